@@ -1,0 +1,97 @@
+cmake_minimum_required(VERSION 3.18)
+project(dse VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(DSE_BUILD_TESTS "Build the GoogleTest suite (ctest)" OFF)
+if(DEFINED SKBUILD)
+  set(DSE_PYTHON_DEFAULT ON)
+else()
+  set(DSE_PYTHON_DEFAULT OFF)
+endif()
+option(DSE_BUILD_PYTHON "Build the pybind11 extension dse._core" ${DSE_PYTHON_DEFAULT})
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+include(DseOpenCV)  # OpenCV core + imgproc only (Debian ships no CMake config without libopencv-dev)
+find_package(Threads REQUIRED)
+
+# --- the core library: everything the planner is ---
+add_library(dse_core STATIC
+  cpp/src/types.cpp
+  cpp/src/geometry.cpp
+  cpp/src/road_model.cpp
+  cpp/src/scenario.cpp
+  cpp/src/predictor.cpp
+  cpp/src/feature_maps.cpp
+  cpp/src/vehicle_model.cpp
+  cpp/src/policy_tree.cpp
+  cpp/src/thread_pool.cpp
+  cpp/src/planner.cpp
+  cpp/src/demonstration.cpp
+  cpp/src/closed_loop.cpp
+)
+target_include_directories(dse_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
+target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::nlohmann_json
+                                      Threads::Threads)
+target_compile_options(dse_core PRIVATE -Wall -Wextra -Wpedantic)
+# The hot loop is arithmetic-bound: let the compiler vectorise, but keep IEEE semantics (no
+# -ffast-math: NaN checks must keep working).
+target_compile_options(dse_core PUBLIC $<$<CONFIG:Release>:-O3>)
+target_compile_definitions(dse_core PUBLIC DSE_VERSION="${PROJECT_VERSION}")
+
+# --- the executable ---
+add_executable(dse-plan cpp/apps/dse_plan.cpp)
+target_link_libraries(dse-plan PRIVATE dse_core CLI11::CLI11)
+
+# --- the Python extension ---
+if(DSE_BUILD_PYTHON)
+  set(PYBIND11_FINDPYTHON ON)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core
+    bindings/module.cpp
+    bindings/geometry.cpp
+    bindings/road_model.cpp
+    bindings/scenario.cpp
+    bindings/feature_maps.cpp
+    bindings/vehicle_model.cpp
+    bindings/policy_tree.cpp
+    bindings/features.cpp
+    bindings/planner.cpp
+    bindings/demonstration.cpp
+    bindings/closed_loop.cpp
+  )
+  target_link_libraries(_core PRIVATE dse_core)
+  install(TARGETS _core DESTINATION dse)
+  if(DEFINED SKBUILD_SCRIPTS_DIR)
+    install(TARGETS dse-plan DESTINATION ${SKBUILD_SCRIPTS_DIR})
+  endif()
+else()
+  install(TARGETS dse-plan DESTINATION bin)
+endif()
+
+# --- tests ---
+if(DSE_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  # One GoogleTest executable per tests/cpp/<x>_test.cpp, mirroring cpp/include/dse/<x>.hpp.
+  file(GLOB DSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/*_test.cpp)
+  foreach(source ${DSE_TEST_SOURCES})
+    get_filename_component(name ${source} NAME_WE)
+    add_executable(${name} ${source})
+    target_link_libraries(${name} PRIVATE dse_core GTest::gtest GTest::gmock GTest::gtest_main)
+    target_compile_definitions(${name} PRIVATE
+      DSE_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
+      DSE_PLAN_EXE="$<TARGET_FILE:dse-plan>")
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  endforeach()
+endif()

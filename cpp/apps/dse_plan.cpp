@@ -1,0 +1,183 @@
+// dse-plan: drive a scenario closed loop (receding horizon, 10 Hz) with a linear reward theta,
+// writing the driven trajectory, per-cycle timing and the resolved configuration.
+#include <CLI/CLI.hpp>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "dse/closed_loop.hpp"
+#include "dse/planner.hpp"
+#include "dse/scenario.hpp"
+
+namespace {
+
+using nlohmann::json;
+
+Eigen::VectorXd load_theta(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::invalid_argument("--theta: cannot read " + path);
+  json doc;
+  try {
+    doc = json::parse(in);
+  } catch (const json::parse_error& e) {
+    throw std::invalid_argument("--theta " + path + ": malformed JSON: " + e.what());
+  }
+  Eigen::VectorXd theta(dse::kNumFeatures);
+  const auto defaults = dse::default_theta();
+  for (int i = 0; i < dse::kNumFeatures; ++i) theta[i] = defaults[i];
+  if (doc.is_object() && doc.contains("theta")) doc = doc.at("theta");
+  if (doc.is_array()) {
+    if (doc.size() != dse::kNumFeatures) {
+      throw std::invalid_argument("--theta " + path + ": theta must have 15 entries, got " +
+                                  std::to_string(doc.size()));
+    }
+    for (int i = 0; i < dse::kNumFeatures; ++i) {
+      if (!doc[i].is_number()) {
+        throw std::invalid_argument("--theta " + path + ": theta[" + std::to_string(i) +
+                                    "] must be a number, got " + doc[i].dump());
+      }
+      theta[i] = doc[i].get<double>();
+    }
+  } else if (doc.is_object()) {
+    // {"name": weight, ...}: named weights override the defaults.
+    const auto& names = dse::feature_names();
+    for (const auto& [key, value] : doc.items()) {
+      const auto it = std::find(names.begin(), names.end(), key);
+      if (it == names.end()) {
+        throw std::invalid_argument("--theta " + path + ": unknown feature \"" + key + "\"");
+      }
+      if (!value.is_number()) {
+        throw std::invalid_argument("--theta " + path + ": " + key + " must be a number, got " +
+                                    value.dump());
+      }
+      theta[it - names.begin()] = value.get<double>();
+    }
+  } else {
+    throw std::invalid_argument("--theta " + path +
+                                ": expected a list of 15 weights or {\"name\": weight}");
+  }
+  for (int i = 0; i < dse::kNumFeatures; ++i) {
+    if (!std::isfinite(theta[i]) || theta[i] < 0.0) {
+      throw std::invalid_argument("--theta " + path + ": theta[" + std::to_string(i) + "] (" +
+                                  dse::feature_names()[i] + ") must be finite and >= 0, got " +
+                                  dse::format_value(theta[i]));
+    }
+  }
+  return theta;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"dse-plan: drive a scenario closed loop with the sampling MPC planner"};
+  std::string scenario_path, theta_path, out_dir = "dse-plan-out";
+  int cycles = 100, policies = 16384, threads = 2;
+  uint64_t seed = 0;
+  double deadline_ms = 0.0, horizon_s = 5.0, dt_s = 0.1;
+  app.add_option("scenario", scenario_path, "scenario JSON (docs/scenario-format.md)")->required();
+  app.add_option("--theta", theta_path,
+                 "JSON with 15 weights ([..] or {\"name\": w}); default: the built-in tuning");
+  app.add_option("--cycles", cycles, "maximum number of 10 Hz cycles")->check(CLI::PositiveNumber);
+  app.add_option("--out", out_dir, "output directory");
+  app.add_option("--policies", policies, "policies per cycle (a power of two)");
+  app.add_option("--threads", threads, "planner threads")->check(CLI::Range(1, 64));
+  app.add_option("--seed", seed, "sampling seed");
+  app.add_option("--deadline-ms", deadline_ms, "anytime budget per cycle (0 = none)");
+  app.add_option("--horizon", horizon_s, "planning horizon, s");
+  app.add_option("--dt", dt_s, "integration step, s");
+  CLI11_PARSE(app, argc, argv);
+
+  try {
+    const dse::Scenario scenario = dse::Scenario::load(scenario_path);
+    Eigen::VectorXd theta(dse::kNumFeatures);
+    const auto defaults = dse::default_theta();
+    for (int i = 0; i < dse::kNumFeatures; ++i) theta[i] = defaults[i];
+    if (!theta_path.empty()) theta = load_theta(theta_path);
+    dse::PlannerParams params;
+    params.tree.branching = dse::PolicyTreeParams::branching_for(policies);
+    params.tree.seed = seed;
+    params.tree.horizon_s = horizon_s;
+    params.tree.dt_s = dt_s;
+    params.num_threads = threads;
+    params.deadline_ms = deadline_ms;
+    dse::Planner planner(scenario, params);
+    dse::ClosedLoopParams loop;
+    loop.cycles = cycles;
+
+    std::filesystem::create_directories(out_dir);
+    json config = {{"scenario", std::filesystem::absolute(scenario_path).string()},
+                   {"scenario_name", scenario.name},
+                   {"theta", std::vector<double>(theta.data(), theta.data() + theta.size())},
+                   {"feature_names", dse::feature_names()},
+                   {"cycles", cycles},
+                   {"cycle_s", loop.cycle_s},
+                   {"policies", planner.num_policies()},
+                   {"branching", params.tree.branching},
+                   {"horizon_s", horizon_s},
+                   {"dt_s", dt_s},
+                   {"seed", seed},
+                   {"threads", threads},
+                   {"deadline_ms", deadline_ms},
+                   {"dse_version", DSE_VERSION}};
+    std::ofstream(out_dir + "/config.json") << config.dump(2) << "\n";
+
+    std::ofstream csv(out_dir + "/trajectory.csv");
+    csv << "cycle,t,x,y,yaw,v,a,steer,status,optimal_index,value,num_valid,fallback_brake,"
+           "map_rebuilt,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms\n";
+    csv << std::setprecision(10);
+    int last_percent = -1;
+    auto on_cycle = [&](const dse::CycleRecord& r) {
+      const auto& s = r.state;
+      csv << r.cycle << ',' << r.time_s << ',' << s.x << ',' << s.y << ',' << s.yaw << ',' << s.v
+          << ',' << s.a << ',' << s.steer << ',' << dse::to_string(r.status) << ','
+          << r.optimal_index << ',' << r.value << ',' << r.num_valid << ',' << int(r.fallback_brake)
+          << ',' << int(r.map_rebuilt) << ',' << r.route_s_m << ',' << r.lateral_m << ','
+          << r.timing.map_ms << ',' << r.timing.rollout_ms << ',' << r.timing.select_ms << ','
+          << r.timing.total_ms << '\n';
+      csv.flush();  // a killed run keeps every finished cycle
+      const int percent = 100 * (r.cycle + 1) / cycles;
+      if (percent != last_percent) {
+        last_percent = percent;
+        std::cerr << "\rdse-plan: cycle " << r.cycle + 1 << "/" << cycles << " ["
+                  << std::string(percent / 5, '#') << std::string(20 - percent / 5, '.') << "] "
+                  << std::fixed << std::setprecision(1) << r.timing.total_ms << " ms  "
+                  << dse::to_string(r.status) << "    " << std::flush;
+      }
+    };
+    const auto log = dse::drive_closed_loop(planner, scenario.ego, theta, loop, on_cycle);
+    std::cerr << "\n";
+
+    std::vector<double> total, map;
+    int ok = 0, fallback = 0;
+    for (const auto& r : log) {
+      total.push_back(r.timing.total_ms);
+      if (r.map_rebuilt) map.push_back(r.timing.map_ms);
+      ok += r.status == dse::PlanStatus::kOk;
+      fallback += r.fallback_brake;
+    }
+    auto percentile = [](std::vector<double> v, double q) {
+      if (v.empty()) return 0.0;
+      std::sort(v.begin(), v.end());
+      return v[static_cast<size_t>(std::lround(q * (v.size() - 1)))];
+    };
+    json summary = {{"cycles", log.size()},
+                    {"cycles_ok", ok},
+                    {"fallback_brakes", fallback},
+                    {"route_length_m", planner.route().length()},
+                    {"final_route_s_m", log.empty() ? 0.0 : log.back().route_s_m},
+                    {"cycle_ms_median", percentile(total, 0.5)},
+                    {"cycle_ms_p99", percentile(total, 0.99)},
+                    {"map_builds", map.size()},
+                    {"map_build_ms_median", percentile(map, 0.5)}};
+    std::ofstream(out_dir + "/summary.json") << summary.dump(2) << "\n";
+    std::cout << summary.dump(2) << std::endl;
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "dse-plan: error: " << e.what() << std::endl;
+    return 2;
+  }
+}

@@ -1,0 +1,44 @@
+// Receding-horizon closed-loop driving: plan, execute the optimal policy for one cycle, repeat.
+#pragma once
+
+#include <functional>
+#include <vector>
+
+#include "dse/planner.hpp"
+
+namespace dse {
+
+struct ClosedLoopParams {
+  int cycles{100};                ///< Maximum number of cycles; >= 1.
+  double cycle_s{0.1};            ///< Planning period (10 Hz); a multiple of the tree's dt.
+  double start_time_s{0.0};       ///< Scenario time of the first cycle.
+  double stop_before_end_m{8.0};  ///< Stop once the vehicle centre is this close to the route end.
+  void validate(double dt_s) const;
+};
+
+/// One cycle of a closed-loop drive.
+struct CycleRecord {
+  int cycle{0};
+  double time_s{0.0};
+  VehicleState state;  ///< state at the start of the cycle (where it planned from)
+  PlanStatus status{PlanStatus::kOk};
+  int optimal_index{-1};
+  float value{0.0f};
+  int num_valid{0};
+  bool fallback_brake{false};  ///< no policy to execute: braked straight ahead instead
+  bool map_rebuilt{false};
+  double route_s_m{0.0};
+  double lateral_m{0.0};
+  PlanTiming timing;
+};
+
+/// Drives from `start` under fixed weights `theta` until `cycles` cycles or the route end. When a
+/// cycle yields no policy (invalid input, off the map), it brakes at the vehicle's minimum
+/// acceleration with the steering held, and goes on: the loop never throws on planning outcomes.
+/// `on_cycle`, if set, is called after each cycle (progress reporting); it must not throw.
+std::vector<CycleRecord> drive_closed_loop(
+    Planner& planner, const VehicleState& start, const Eigen::Ref<const Eigen::VectorXd>& theta,
+    const ClosedLoopParams& params,
+    const std::function<void(const CycleRecord&)>& on_cycle = nullptr);
+
+}  // namespace dse

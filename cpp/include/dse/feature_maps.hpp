@@ -1,0 +1,103 @@
+// Local rasters around the ego, built with OpenCV distance transforms, sampled bilinearly.
+#pragma once
+
+#include <array>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "dse/road_model.hpp"
+
+namespace dse {
+
+/// Raster window parameters.
+struct FeatureMapParams {
+  double resolution_m{0.2};          ///< Cell size; must be positive.
+  double size_m{120.0};              ///< Side of the square window; must exceed 10 resolutions.
+  double look_ahead_m{35.0};         ///< The window centre lies this far ahead of the ego.
+  double recentre_distance_m{10.0};  ///< Rebuild once the wanted centre moved this far.
+  double route_behind_m{40.0};       ///< Route part rasterised behind the ego's arc length.
+  double route_ahead_m{160.0};       ///< ... and ahead of it (keeps far route parts out).
+  void validate() const;
+};
+
+/// Channels of the interleaved raster; each cell holds all of them contiguously.
+enum MapChannel : int {
+  kChLateral = 0,     ///< signed lateral offset to the route centreline, m (left positive)
+  kChDirCos = 1,      ///< cos of the route heading at the nearest centreline point
+  kChDirSin = 2,      ///< sin of the same
+  kChRouteS = 3,      ///< route arc length of the nearest centreline point, m
+  kChCurb = 4,        ///< Euclidean distance to the nearest road boundary, m
+  kChObject = 5,      ///< Euclidean distance to the nearest static object (0 inside), m
+  kChDrivable = 6,    ///< 1 inside any lane, 0 outside
+  kChSpeedLimit = 7,  ///< speed limit of the nearest route lane, m/s
+  kChHalfWidth = 8,   ///< half width of the nearest route lane, m
+  kNumChannels = 9,
+};
+
+const std::array<std::string, kNumChannels>& map_channel_names();
+
+/// The window's rasters. Memory is sized once at construction; `build` reuses it, `sample`
+/// never allocates.
+class FeatureMaps {
+ public:
+  explicit FeatureMaps(FeatureMapParams params = {});
+
+  const FeatureMapParams& params() const { return params_; }
+  int cells() const { return n_; }
+  /// World coordinates of the window's lower-left corner.
+  double origin_x() const { return x0_; }
+  double origin_y() const { return y0_; }
+  bool built() const { return built_; }
+  double build_ms() const { return build_ms_; }
+  int builds() const { return builds_; }
+
+  /// True if the window should be rebuilt for an ego at (x, y, yaw).
+  bool needs_rebuild(double x, double y, double yaw) const;
+  /// Rasterises the road and the route part [s_ego - behind, s_ego + ahead] around the wanted
+  /// centre for an ego at (x, y, yaw) whose route arc length is s_ego. Records build_ms().
+  void build(const RoadModel& road, const Route& route, double x, double y, double yaw,
+             double s_ego);
+
+  /// Bilinear sample of all channels at (x, y); false (out untouched) outside the window.
+  inline bool sample(double x, double y, float* out) const {
+    const double gx = (x - x0_) * inv_res_ - 0.5;
+    const double gy = (y - y0_) * inv_res_ - 0.5;
+    if (!(gx >= 0.0 && gy >= 0.0 && gx < n_ - 1 && gy < n_ - 1)) return false;
+    const int ix = static_cast<int>(gx), iy = static_cast<int>(gy);
+    const float fx = static_cast<float>(gx - ix), fy = static_cast<float>(gy - iy);
+    const float* c00 = data_.data() + (static_cast<size_t>(iy) * n_ + ix) * kNumChannels;
+    const float* c01 = c00 + kNumChannels;
+    const float* c10 = c00 + static_cast<size_t>(n_) * kNumChannels;
+    const float* c11 = c10 + kNumChannels;
+    const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
+    for (int c = 0; c < kNumChannels; ++c) {
+      out[c] = w00 * c00[c] + w01 * c01[c] + w10 * c10[c] + w11 * c11[c];
+    }
+    return true;
+  }
+
+  /// One channel as an (n, n) float image, row = y index (row 0 at origin_y). A copy.
+  cv::Mat channel(int channel) const;
+
+ private:
+  FeatureMapParams params_;
+  int n_{0};
+  double inv_res_{0.0};
+  double x0_{0.0}, y0_{0.0};
+  double centre_x_{0.0}, centre_y_{0.0};
+  bool built_{false};
+  double build_ms_{0.0};
+  int builds_{0};
+  std::vector<float> data_;  // n * n * kNumChannels, interleaved
+  // Scratch images reused across builds.
+  cv::Mat centre_src_, curb_src_, object_src_, drivable_, dist_, labels_, curb_dist_, obj_dist_;
+  struct CentreSample {
+    float s, cos, sin, x, y, vref, halfw;
+  };
+  std::vector<CentreSample> label_samples_;  // indexed by OpenCV label
+  std::vector<CentreSample> samples_;
+  std::vector<int> sample_pixel_;
+};
+
+}  // namespace dse

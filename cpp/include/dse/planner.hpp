@@ -1,0 +1,130 @@
+// One planning cycle: sample the policy tree, roll it out, integrate the 15 PI features, mark
+// invalid policies, value them with -theta . f and pick the optimal one. Deterministic for a
+// seed (whatever the thread count), threaded, anytime under a deadline, allocation-free per cycle
+// once constructed, and it never throws on bad input: it reports a status.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "dse/feature_maps.hpp"
+#include "dse/features.hpp"
+#include "dse/policy_tree.hpp"
+#include "dse/predictor.hpp"
+#include "dse/scenario.hpp"
+#include "dse/thread_pool.hpp"
+#include "dse/vehicle_model.hpp"
+
+namespace dse {
+
+struct PlannerParams {
+  PolicyTreeParams tree;
+  VehicleParams vehicle;
+  FeatureParams features;
+  FeatureMapParams maps;
+  int num_threads{2};       ///< Threads of the cycle, the caller's included; in [1, 64].
+  double deadline_ms{0.0};  ///< Anytime budget per cycle; 0 = none, else positive.
+  PredictionMode prediction{PredictionMode::kConstantVelocity};
+  /// Throws std::invalid_argument "<Params>: <field> must ..., got <value>".
+  void validate() const;
+};
+
+enum class PlanStatus : int {
+  kOk = 0,
+  kNoValidPolicy = 1,  ///< every policy is invalid; optimal_index is the fallback
+  kDeadline = 2,       ///< time ran out; the best policy evaluated so far
+  kInvalidInput = 3,   ///< NaN/inf or negative in state or theta, wrong theta size
+  kOffMap = 4,         ///< the state is outside the map window or too far from the route
+};
+
+const char* to_string(PlanStatus status);
+
+/// Wall time of the cycle's parts, ms. Sampling, rollout and feature integration are one fused
+/// pass over the tree (that is what makes shared prefixes cheap), so they share `rollout_ms`.
+struct PlanTiming {
+  double map_ms{0.0};      ///< feature map rebuild (0 when the window was reused)
+  double rollout_ms{0.0};  ///< sampling + rollout + features + values
+  double select_ms{0.0};   ///< argmax over valid policies
+  double total_ms{0.0};
+};
+
+/// The result of one cycle. Arrays are row-major with P = number of policies.
+struct PolicySet {
+  RowMatrixXf features;        ///< (P, 15) float32 PI features
+  RowMatrixXf actions;         ///< (P, 8) float32 (steer_1, accel_1, ..., steer_4, accel_4)
+  std::vector<uint8_t> valid;  ///< (P) 1 valid, 0 invalid
+  std::vector<uint8_t> invalid_reason;  ///< (P) InvalidReason bit mask
+  std::vector<float> value;             ///< (P) -theta . f (-inf where not evaluated)
+  int optimal_index{-1};  ///< argmax of value over valid policies; fallback: over all evaluated
+  PlanStatus status{PlanStatus::kInvalidInput};
+  std::string message;  ///< why, when status is not kOk
+  int num_valid{0};
+  int num_evaluated{0};
+  double time_s{0.0};
+  VehicleState state;     ///< the root state
+  double route_s_m{0.0};  ///< route arc length of the root (vehicle centre)
+  double lateral_m{0.0};  ///< signed offset of the root from the route centreline
+  bool map_rebuilt{false};
+  PlanTiming timing;
+};
+
+class Planner {
+ public:
+  /// Throws std::invalid_argument for invalid params or a scenario without a usable route.
+  Planner(const Scenario& scenario, const PlannerParams& params);
+  ~Planner();
+
+  const PlannerParams& params() const { return params_; }
+  int num_policies() const { return tree_.num_policies(); }
+  int num_steps() const { return tree_.num_steps(); }
+  const Scenario& scenario() const { return scenario_; }
+  const Route& route() const { return route_; }
+  const FeatureMaps& feature_maps() const { return maps_; }
+  const PolicyTree& tree() const { return tree_; }
+
+  /// Plans one cycle from `state` at scenario time `time_s` with weights `theta` (15, >= 0).
+  /// Never throws; the returned reference stays valid until the next call.
+  const PolicySet& plan(const VehicleState& state, const Eigen::Ref<const Eigen::VectorXd>& theta,
+                        double time_s);
+  /// Re-values the last cycle's set under other weights (the set does not depend on theta).
+  const PolicySet& revalue(const Eigen::Ref<const Eigen::VectorXd>& theta);
+  const PolicySet& last() const { return result_; }
+
+  /// States of the last cycle's policies at steps 0..N: (len(indices), N + 1, 6) into `out`,
+  /// row-major. Throws std::out_of_range for an index outside [0, P).
+  void policy_states(const std::vector<int>& indices, float* out) const;
+
+  /// Drops the route arc-length hint and the feature map, as after a teleport.
+  void reset();
+  /// Replaces the other road users (e.g. a playback's recorded traffic).
+  void set_road_users(std::vector<RoadUser> users) { scenario_.road_users = std::move(users); }
+
+ private:
+  struct Carry;
+  struct Context;
+  bool check_inputs(const VehicleState& state, const Eigen::Ref<const Eigen::VectorXd>& theta);
+  void prepare_context(double time_s);
+  void rollout(int level, int node, const Carry& from, Carry& to);
+  void finish_leaf(int leaf, const Carry& carry);
+  void evaluate_unit(int unit);
+  void select();
+
+  Scenario scenario_;
+  PlannerParams params_;
+  Route route_;
+  FeatureMaps maps_;
+  PolicyTree tree_;
+  Predictor predictor_;
+  std::unique_ptr<ThreadPool> pool_;
+  std::unique_ptr<Context> ctx_;
+  std::vector<Carry> level0_;
+  PolicySet result_;
+  Eigen::VectorXd theta_;
+  double s_hint_{-1.0};
+};
+
+}  // namespace dse

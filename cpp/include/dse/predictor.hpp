@@ -1,0 +1,57 @@
+// Future positions of other road users over the planning horizon.
+#pragma once
+
+#include <vector>
+
+#include "dse/geometry.hpp"
+
+namespace dse {
+
+/// One recorded trajectory sample of a road user.
+struct RoadUserSample {
+  double t{0.0}, x{0.0}, y{0.0}, yaw{0.0}, v{0.0};
+};
+
+/// Another road user: an oriented box with a recorded trajectory (time strictly increasing).
+/// With a single sample it drives at constant velocity from that sample's time on.
+struct RoadUser {
+  int id{0};
+  double length_m{4.5}, width_m{1.8};
+  std::vector<RoadUserSample> trajectory;
+  /// State at time t, interpolated; false if the user is not present at t (before the first
+  /// sample, or after the last of a multi-sample trajectory).
+  bool state_at(double t, RoadUserSample* out) const;
+};
+
+enum class PredictionMode : int {
+  kConstantVelocity = 0,  ///< extrapolate the state at planning time
+  kOracle = 1,            ///< follow the recorded future (playback studies)
+};
+
+/// Predicted circles of the road users present at planning time, per step of the horizon.
+/// `position(k, u)` is the centre of user u at time t0 + k * dt; `radius(u)` is the radius of the
+/// circle the proximity feature keeps away from: half the width plus a quarter of the length
+/// (between the inscribed circle and the half diagonal, which over-covers a car's sides).
+class Predictor {
+ public:
+  explicit Predictor(PredictionMode mode = PredictionMode::kConstantVelocity) : mode_(mode) {}
+  PredictionMode mode() const { return mode_; }
+  void set_mode(PredictionMode mode) { mode_ = mode; }
+  /// Fills the prediction for `steps + 1` time points; reuses its buffers (no allocation once
+  /// capacity suffices).
+  void predict(const std::vector<RoadUser>& users, double t0, double dt, int steps);
+  int num_users() const { return num_users_; }
+  int num_steps() const { return steps_; }
+  /// Centre of user u at step k (k in [0, steps]); NaN when the user has left (oracle mode).
+  const Point2& position(int k, int u) const { return positions_[k * num_users_ + u]; }
+  double radius(int u) const { return radii_[u]; }
+
+ private:
+  PredictionMode mode_;
+  int num_users_{0};
+  int steps_{0};
+  std::vector<Point2> positions_;
+  std::vector<double> radii_;
+};
+
+}  // namespace dse

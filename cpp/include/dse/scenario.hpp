@@ -1,0 +1,42 @@
+// A scenario: road model, route, initial ego state, other road users, situation segments; and
+// its versioned JSON format (docs/scenario-format.md).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "dse/predictor.hpp"
+#include "dse/road_model.hpp"
+#include "dse/types.hpp"
+
+namespace dse {
+
+inline constexpr int kScenarioFormatVersion = 1;
+
+/// A situation label over a route interval (DESIGN.md "Situations": 1..4).
+struct Segment {
+  int id{0};
+  double s_start_m{0.0};
+  double s_end_m{0.0};
+  int situation{4};
+};
+
+struct Scenario {
+  std::string name;
+  RoadModel road;
+  std::vector<int> route_lanes;
+  VehicleState ego;
+  std::vector<RoadUser> road_users;
+  std::vector<Segment> segments;
+
+  Route route() const { return Route(road, route_lanes); }
+
+  /// Parses the JSON text; throws std::invalid_argument "Scenario::from_json(): <path>: ..."
+  /// naming the offending field (e.g. "lanes[2].width_m must be positive, got -1").
+  static Scenario from_json(const std::string& text);
+  /// Reads a file; throws std::invalid_argument naming the file when it cannot be read or parsed.
+  static Scenario load(const std::string& path);
+  std::string to_json() const;
+};
+
+}  // namespace dse

@@ -1,0 +1,77 @@
+#include "dse/closed_loop.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace dse {
+
+void ClosedLoopParams::validate(double dt_s) const {
+  if (cycles < 1) {
+    throw std::invalid_argument("ClosedLoopParams: cycles must be >= 1, got " +
+                                std::to_string(cycles));
+  }
+  const double steps = cycle_s / dt_s;
+  if (!(cycle_s > 0.0) || std::abs(steps - std::round(steps)) > 1e-6) {
+    throw std::invalid_argument("ClosedLoopParams: cycle_s must be a positive multiple of dt_s = " +
+                                format_value(dt_s) + ", got " + format_value(cycle_s));
+  }
+  if (!std::isfinite(start_time_s)) {
+    throw std::invalid_argument("ClosedLoopParams: start_time_s must be finite, got " +
+                                format_value(start_time_s));
+  }
+}
+
+std::vector<CycleRecord> drive_closed_loop(
+    Planner& planner, const VehicleState& start, const Eigen::Ref<const Eigen::VectorXd>& theta,
+    const ClosedLoopParams& params, const std::function<void(const CycleRecord&)>& on_cycle) {
+  const double dt = planner.params().tree.dt_s;
+  params.validate(dt);
+  const int exec_steps = static_cast<int>(std::lround(params.cycle_s / dt));
+  if (exec_steps > planner.num_steps()) {
+    throw std::invalid_argument("drive_closed_loop(): cycle_s must not exceed the horizon");
+  }
+  const VehicleParams& vp = planner.params().vehicle;
+  std::vector<CycleRecord> log;
+  log.reserve(params.cycles);
+  std::vector<float> states(static_cast<size_t>(planner.num_steps() + 1) * kStateDim);
+  VehicleState state = start;
+  for (int cycle = 0; cycle < params.cycles; ++cycle) {
+    const double t = params.start_time_s + cycle * params.cycle_s;
+    const PolicySet& set = planner.plan(state, theta, t);
+    CycleRecord rec;
+    rec.cycle = cycle;
+    rec.time_s = t;
+    rec.state = state;
+    rec.status = set.status;
+    rec.optimal_index = set.optimal_index;
+    rec.num_valid = set.num_valid;
+    rec.map_rebuilt = set.map_rebuilt;
+    rec.route_s_m = set.route_s_m;
+    rec.lateral_m = set.lateral_m;
+    rec.timing = set.timing;
+    if (set.optimal_index >= 0) {
+      rec.value = set.value[set.optimal_index];
+      planner.policy_states({set.optimal_index}, states.data());
+      const float* s = states.data() + static_cast<size_t>(exec_steps) * kStateDim;
+      state = {s[0], s[1], s[2], s[3], s[4], s[5]};
+    } else {
+      rec.fallback_brake = true;
+      for (int k = 0; k < exec_steps; ++k) {
+        const StepResult st = integrate_step(state.x, state.y, state.yaw, state.v, state.steer,
+                                             vp.min_accel_mps2, dt, vp.wheelbase_m);
+        state = {st.x, st.y, st.yaw, st.v, st.accel, state.steer};
+      }
+    }
+    log.push_back(rec);
+    if (on_cycle) on_cycle(rec);
+    const bool finite = std::isfinite(state.x) && std::isfinite(state.y);
+    if (!finite) break;
+    if (set.status != PlanStatus::kInvalidInput && set.status != PlanStatus::kOffMap &&
+        set.route_s_m > planner.route().length() - params.stop_before_end_m) {
+      break;
+    }
+  }
+  return log;
+}
+
+}  // namespace dse

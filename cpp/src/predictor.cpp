@@ -1,0 +1,62 @@
+#include "dse/predictor.hpp"
+
+#include <cmath>
+#include <limits>
+
+#include "dse/geometry.hpp"
+
+namespace dse {
+
+bool RoadUser::state_at(double t, RoadUserSample* out) const {
+  if (trajectory.empty() || t < trajectory.front().t) return false;
+  if (trajectory.size() == 1) {
+    const RoadUserSample& s = trajectory.front();
+    const double dt = t - s.t;
+    *out = {t, s.x + s.v * std::cos(s.yaw) * dt, s.y + s.v * std::sin(s.yaw) * dt, s.yaw, s.v};
+    return true;
+  }
+  if (t > trajectory.back().t) return false;
+  size_t lo = 0, hi = trajectory.size() - 1;
+  while (hi - lo > 1) {
+    const size_t mid = (lo + hi) / 2;
+    (trajectory[mid].t <= t ? lo : hi) = mid;
+  }
+  const RoadUserSample& a = trajectory[lo];
+  const RoadUserSample& b = trajectory[hi];
+  const double u = (t - a.t) / (b.t - a.t);
+  *out = {t, a.x + u * (b.x - a.x), a.y + u * (b.y - a.y), a.yaw + u * wrap_angle(b.yaw - a.yaw),
+          a.v + u * (b.v - a.v)};
+  return true;
+}
+
+void Predictor::predict(const std::vector<RoadUser>& users, double t0, double dt, int steps) {
+  num_users_ = 0;
+  steps_ = steps;
+  radii_.clear();
+  // Only users present at planning time are predicted; count them first.
+  RoadUserSample now;
+  for (const RoadUser& user : users) {
+    if (user.state_at(t0, &now)) ++num_users_;
+  }
+  positions_.resize(static_cast<size_t>(steps + 1) * num_users_);
+  int u = 0;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (const RoadUser& user : users) {
+    if (!user.state_at(t0, &now)) continue;
+    radii_.push_back(0.5 * user.width_m + 0.25 * user.length_m);
+    for (int k = 0; k <= steps; ++k) {
+      const double t = t0 + k * dt;
+      Point2& p = positions_[k * num_users_ + u];
+      if (mode_ == PredictionMode::kConstantVelocity) {
+        const double tau = t - t0;
+        p = {now.x + now.v * std::cos(now.yaw) * tau, now.y + now.v * std::sin(now.yaw) * tau};
+      } else {
+        RoadUserSample future;
+        p = user.state_at(t, &future) ? Point2(future.x, future.y) : Point2(nan, nan);
+      }
+    }
+    ++u;
+  }
+}
+
+}  // namespace dse
