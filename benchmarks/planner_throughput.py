@@ -67,14 +67,20 @@ def main() -> None:
             base = base or r
             r["scaling"] = (r["median_ms"] / base["median_ms"]) / (p / base["policies"])
             rows.append(r)
-    print(f"planner_throughput on {args.scenario.name}: 5 s horizon, dt 0.1 s, 15 features, "
-          f"{args.repeats} cycles each, {cores} cores")
-    print(f"{'P':>7} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'M policy-steps/s':>17} "
-          f"{'time/P ratio':>12} {'map build ms':>12} {'valid':>6}")
+    print(
+        f"planner_throughput on {args.scenario.name}: 5 s horizon, dt 0.1 s, 15 features, "
+        f"{args.repeats} cycles each, {cores} cores"
+    )
+    print(
+        f"{'P':>7} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'M policy-steps/s':>17} "
+        f"{'time/P ratio':>12} {'map build ms':>12} {'valid':>6}"
+    )
     for r in rows:
-        print(f"{r['policies']:>7} {r['threads']:>7} {r['median_ms']:>10.2f} {r['p90_ms']:>8.2f} "
-              f"{r['policy_steps_per_s'] / 1e6:>17.1f} {r['scaling']:>12.2f} "
-              f"{r['map_build_ms']:>12.1f} {r['valid_fraction']:>6.2f}")
+        print(
+            f"{r['policies']:>7} {r['threads']:>7} {r['median_ms']:>10.2f} {r['p90_ms']:>8.2f} "
+            f"{r['policy_steps_per_s'] / 1e6:>17.1f} {r['scaling']:>12.2f} "
+            f"{r['map_build_ms']:>12.1f} {r['valid_fraction']:>6.2f}"
+        )
     print("time/P ratio: (median / median at the smallest P) / (P / smallest P); 1.0 = linear.")
 
 

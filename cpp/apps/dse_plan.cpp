@@ -8,6 +8,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <unistd.h>
 
 #include "dse/closed_loop.hpp"
 #include "dse/planner.hpp"
@@ -130,6 +131,8 @@ int main(int argc, char** argv) {
            "map_rebuilt,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms\n";
     csv << std::setprecision(10);
     int last_percent = -1;
+    // A live bar on a terminal; a line per 10 % in logs.
+    const bool tty = isatty(fileno(stderr));
     auto on_cycle = [&](const dse::CycleRecord& r) {
       const auto& s = r.state;
       csv << r.cycle << ',' << r.time_s << ',' << s.x << ',' << s.y << ',' << s.yaw << ',' << s.v
@@ -140,12 +143,12 @@ int main(int argc, char** argv) {
           << r.timing.total_ms << '\n';
       csv.flush();  // a killed run keeps every finished cycle
       const int percent = 100 * (r.cycle + 1) / cycles;
-      if (percent != last_percent) {
+      if (percent != last_percent && (tty || percent % 10 == 0)) {
         last_percent = percent;
-        std::cerr << "\rdse-plan: cycle " << r.cycle + 1 << "/" << cycles << " ["
+        std::cerr << (tty ? "\r" : "") << "dse-plan: cycle " << r.cycle + 1 << "/" << cycles << " ["
                   << std::string(percent / 5, '#') << std::string(20 - percent / 5, '.') << "] "
                   << std::fixed << std::setprecision(1) << r.timing.total_ms << " ms  "
-                  << dse::to_string(r.status) << "    " << std::flush;
+                  << dse::to_string(r.status) << (tty ? "    " : "\n") << std::flush;
       }
     };
     const auto log = dse::drive_closed_loop(planner, scenario.ego, theta, loop, on_cycle);

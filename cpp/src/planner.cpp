@@ -14,6 +14,13 @@ constexpr uint8_t kStopRequired = 1;  // light not green
 constexpr uint8_t kStopRed = 2;
 using Clock = std::chrono::steady_clock;
 
+// -theta . f, summed in feature order (plan and revalue must agree bit for bit).
+inline float policy_value(const float* f, const float* theta) {
+  float value = 0.0f;
+  for (int i = 0; i < kNumFeatures; ++i) value -= theta[i] * f[i];
+  return value;
+}
+
 double ms_since(Clock::time_point t) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
 }
@@ -484,8 +491,7 @@ void Planner::finish_leaf(int leaf, const Carry& carry) {
   } else {
     f[kManeuverSpace] = f[kEndDirection] = f[kMinProgress] = 0.0f;
   }
-  float value = 0.0f;
-  for (int i = 0; i < kNumFeatures; ++i) value -= ctx.theta[i] * f[i];
+  const float value = policy_value(f, ctx.theta);
   PolicySet& r = result_;
   std::copy(f, f + kNumFeatures, r.features.row(leaf).data());
   tree_.actions(leaf, r.actions.row(leaf).data());
@@ -569,10 +575,10 @@ const PolicySet& Planner::revalue(const Eigen::Ref<const Eigen::VectorXd>& theta
     return r;
   }
   theta_ = theta;
-  const Eigen::VectorXf t = theta.cast<float>();
+  for (int i = 0; i < kNumFeatures; ++i) ctx_->theta[i] = static_cast<float>(theta_[i]);
   for (int i = 0; i < tree_.num_policies(); ++i) {
     if (r.invalid_reason[i] & kNotEvaluated) continue;
-    r.value[i] = -r.features.row(i).dot(t.transpose());
+    r.value[i] = policy_value(r.features.row(i).data(), ctx_->theta);
   }
   select();
   return r;

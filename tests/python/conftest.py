@@ -1,0 +1,44 @@
+"""Shared fixtures. The tests import the installed package `dse` (never python/ on sys.path)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dse
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+@pytest.fixture
+def data_dir() -> Path:
+    return DATA
+
+
+@pytest.fixture
+def straight() -> dse.Scenario:
+    return dse.Scenario.load(str(DATA / "straight.json"))
+
+
+@pytest.fixture
+def curve() -> dse.Scenario:
+    return dse.Scenario.load(str(DATA / "curve.json"))
+
+
+@pytest.fixture
+def small_params() -> dse.PlannerParams:
+    params = dse.PlannerParams()
+    params.tree.branching = dse.PolicyTreeParams.branching_for(1024)
+    return params
+
+
+@pytest.fixture
+def theta() -> np.ndarray:
+    return np.asarray(dse.default_theta())
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(1234)
