@@ -4,9 +4,9 @@
 namespace py = pybind11;
 
 void init_geometry(py::module_& m);
+void init_vehicle_model(py::module_& m);
 void init_road_model(py::module_& m);
 void init_scenario(py::module_& m);
-void init_vehicle_model(py::module_& m);
 void init_feature_maps(py::module_& m);
 void init_policy_tree(py::module_& m);
 void init_features(py::module_& m);
@@ -18,9 +18,9 @@ PYBIND11_MODULE(_core, m) {
   m.doc() = "dse._core: the C++ planner core (private; use the dse package)";
   m.attr("__version__") = DSE_VERSION;
   init_geometry(m);
+  init_vehicle_model(m);
   init_road_model(m);
   init_scenario(m);
-  init_vehicle_model(m);
   init_feature_maps(m);
   init_policy_tree(m);
   init_features(m);

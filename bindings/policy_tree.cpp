@@ -21,6 +21,7 @@ void init_policy_tree(py::module_& m) {
       .def_readwrite("seed", &PolicyTreeParams::seed)
       .def_readwrite("jitter", &PolicyTreeParams::jitter)
       .def_readwrite("steer_concentration", &PolicyTreeParams::steer_concentration)
+      .def_readwrite("accel_concentration", &PolicyTreeParams::accel_concentration)
       .def_property_readonly("num_policies", &PolicyTreeParams::num_policies)
       .def_property_readonly("num_steps", &PolicyTreeParams::num_steps)
       .def_static("branching_for", &PolicyTreeParams::branching_for, py::arg("policies"),

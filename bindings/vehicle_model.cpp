@@ -41,6 +41,7 @@ void init_vehicle_model(py::module_& m) {
       .def_readwrite("min_accel_mps2", &VehicleParams::min_accel_mps2)
       .def_readwrite("max_accel_mps2", &VehicleParams::max_accel_mps2)
       .def_readwrite("max_jerk_mps3", &VehicleParams::max_jerk_mps3)
+      .def_readwrite("sample_jerk_mps3", &VehicleParams::sample_jerk_mps3)
       .def_readwrite("sample_lat_accel_mps2", &VehicleParams::sample_lat_accel_mps2)
       .def_readwrite("max_lat_accel_mps2", &VehicleParams::max_lat_accel_mps2)
       .def("validate", &VehicleParams::validate, "Raises ValueError naming a bad field.")

@@ -1,5 +1,7 @@
 // dse-plan: drive a scenario closed loop (receding horizon, 10 Hz) with a linear reward theta,
 // writing the driven trajectory, per-cycle timing and the resolved configuration.
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
 #include <cmath>
 #include <filesystem>
@@ -8,7 +10,6 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
-#include <unistd.h>
 
 #include "dse/closed_loop.hpp"
 #include "dse/planner.hpp"

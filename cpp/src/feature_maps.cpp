@@ -50,19 +50,28 @@ FeatureMaps::FeatureMaps(FeatureMapParams params) : params_(params) {
   drivable_.create(n_, n_, CV_8U);
 }
 
-bool FeatureMaps::needs_rebuild(double x, double y, double yaw) const {
-  if (!built_) return true;
+FeatureMaps::Placement FeatureMaps::placement(double x, double y, double yaw, double s_ego) const {
+  const double g = params_.recentre_distance_m;
   const double cx = x + params_.look_ahead_m * std::cos(yaw);
   const double cy = y + params_.look_ahead_m * std::sin(yaw);
-  return std::hypot(cx - centre_x_, cy - centre_y_) > params_.recentre_distance_m;
+  return {std::round(cx / g) * g, std::round(cy / g) * g,
+          std::max(0.0, std::floor((s_ego - params_.route_behind_m) / g) * g)};
+}
+
+bool FeatureMaps::needs_rebuild(double x, double y, double yaw, double s_ego) const {
+  if (!built_) return true;
+  const Placement p = placement(x, y, yaw, s_ego);
+  return p.cx != centre_x_ || p.cy != centre_y_ || p.s_lo != route_lo_;
 }
 
 void FeatureMaps::build(const RoadModel& road, const Route& route, double x, double y, double yaw,
                         double s_ego) {
   const auto start = std::chrono::steady_clock::now();
   const double res = params_.resolution_m;
-  centre_x_ = x + params_.look_ahead_m * std::cos(yaw);
-  centre_y_ = y + params_.look_ahead_m * std::sin(yaw);
+  const Placement place = placement(x, y, yaw, s_ego);
+  centre_x_ = place.cx;
+  centre_y_ = place.cy;
+  route_lo_ = place.s_lo;
   // Snap the origin to the grid so that rebuilt windows sample the same cell centres.
   x0_ = std::floor((centre_x_ - 0.5 * params_.size_m) / res) * res;
   y0_ = std::floor((centre_y_ - 0.5 * params_.size_m) / res) * res;
@@ -92,10 +101,13 @@ void FeatureMaps::build(const RoadModel& road, const Route& route, double x, dou
   centre_src_.setTo(255);
   samples_.clear();
   sample_pixel_.clear();
-  const double s_lo = std::max(0.0, s_ego - params_.route_behind_m);
-  const double s_hi = std::min(route.length(), s_ego + params_.route_ahead_m);
+  const double s_lo = route_lo_;
+  const double s_hi =
+      std::min(route.length(), s_lo + params_.route_behind_m + params_.route_ahead_m);
   const double ds = 0.5 * res;
-  for (double s = s_lo; s <= s_hi; s += ds) {
+  const int num_samples = static_cast<int>(std::floor((s_hi - s_lo) / ds)) + 1;
+  for (int k = 0; k < num_samples; ++k) {
+    const double s = s_lo + k * ds;  // no accumulated rounding: equal windows, equal samples
     const Point2 p = route.centerline().point_at(s);
     const int px = static_cast<int>(std::floor((p.x() - x0_) / res));
     const int py = static_cast<int>(std::floor((p.y() - y0_) / res));

@@ -202,7 +202,7 @@ const PolicySet& Planner::plan(const VehicleState& state,
     return r;
   }
   s_hint_ = fp.s;
-  if (maps_.needs_rebuild(state.x, state.y, state.yaw)) {
+  if (maps_.needs_rebuild(state.x, state.y, state.yaw, fp.s)) {
     maps_.build(scenario_.road, route_, state.x, state.y, state.yaw, fp.s);
     r.map_rebuilt = true;
     r.timing.map_ms = maps_.build_ms();

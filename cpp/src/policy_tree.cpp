@@ -55,6 +55,10 @@ void PolicyTreeParams::validate() const {
     throw std::invalid_argument("PolicyTreeParams: steer_concentration must be >= 1, got " +
                                 format_value(steer_concentration));
   }
+  if (!(accel_concentration >= 1.0) || !std::isfinite(accel_concentration)) {
+    throw std::invalid_argument("PolicyTreeParams: accel_concentration must be >= 1, got " +
+                                format_value(accel_concentration));
+  }
   if (num_steps() < kNumControlPoints) {
     throw std::invalid_argument(
         "PolicyTreeParams: horizon_s / dt_s must give at least 4 steps, "
@@ -122,8 +126,8 @@ void PolicyTree::sample_children(int level, int parent, double steer0, double ac
                                  double speed_mps, uint64_t cycle_key) {
   const double T = segment_duration_s(level);
   const VehicleParams& vp = vehicle_;
-  // Acceleration: within the jerk limit of the parent's value and the absolute limits.
-  double a_lo = accel0 - vp.max_jerk_mps3 * T, a_hi = accel0 + vp.max_jerk_mps3 * T;
+  // Acceleration: within the sampling jerk of the parent's value and the absolute limits.
+  double a_lo = accel0 - vp.sample_jerk_mps3 * T, a_hi = accel0 + vp.sample_jerk_mps3 * T;
   intersect(a_lo, a_hi, vp.min_accel_mps2, vp.max_accel_mps2);
   // Steering: within the rate limit, the steering limit and the lateral acceleration the
   // sampler aims at for the parent's speed (the distribution conditioned on dynamics).
@@ -140,16 +144,18 @@ void PolicyTree::sample_children(int level, int parent, double steer0, double ac
   float* out = controls_[level].data() + 2 * static_cast<size_t>(parent) * params_.branching[level];
   // The steering grid's centre is the parent's command clamped into the feasible interval.
   const double s_mid = std::clamp(steer0, s_lo, s_hi);
-  const double c = params_.steer_concentration;
+  const double a_mid = std::clamp(accel0, a_lo, a_hi);
+  const double c = params_.steer_concentration, ca = params_.accel_concentration;
   for (int i = 0; i < ns; ++i) {
     for (int j = 0; j < na; ++j) {
       const double us = (i + (params_.jitter ? uniform(rng) : 0.5)) / ns;  // in [0, 1)
       const double ua = (j + (params_.jitter ? uniform(rng) : 0.5)) / na;
-      const double u = 2.0 * us - 1.0;
-      const double w = std::pow(std::abs(u), c);
+      const double u = 2.0 * us - 1.0, v = 2.0 * ua - 1.0;
+      const double w = std::pow(std::abs(u), c), wa = std::pow(std::abs(v), ca);
       *out++ =
           static_cast<float>(u < 0.0 ? s_mid - w * (s_mid - s_lo) : s_mid + w * (s_hi - s_mid));
-      *out++ = static_cast<float>(a_lo + ua * (a_hi - a_lo));
+      *out++ =
+          static_cast<float>(v < 0.0 ? a_mid - wa * (a_mid - a_lo) : a_mid + wa * (a_hi - a_mid));
     }
   }
 }

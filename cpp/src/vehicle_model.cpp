@@ -23,6 +23,8 @@ void VehicleParams::validate() const {
   require(min_accel_mps2 < 0.0, "min_accel_mps2", "be negative", min_accel_mps2);
   require(max_accel_mps2 > 0.0, "max_accel_mps2", "be positive", max_accel_mps2);
   require(max_jerk_mps3 > 0.0, "max_jerk_mps3", "be positive", max_jerk_mps3);
+  require(sample_jerk_mps3 > 0.0 && sample_jerk_mps3 <= max_jerk_mps3, "sample_jerk_mps3",
+          "be in (0, max_jerk_mps3]", sample_jerk_mps3);
   require(sample_lat_accel_mps2 > 0.0, "sample_lat_accel_mps2", "be positive",
           sample_lat_accel_mps2);
   require(max_lat_accel_mps2 >= sample_lat_accel_mps2, "max_lat_accel_mps2",

@@ -3,17 +3,25 @@ dse._core: the C++ planner core (private; use the dse package)
 """
 
 from __future__ import annotations
-import numpy
-import pybind11_stubgen.typing_ext
+
 import typing
 
+import numpy
+import pybind11_stubgen.typing_ext
+
 __all__: list[str] = [
+    "FEATURE_NAMES",
+    "MAP_CHANNELS",
+    "NUM_ACTIONS",
+    "NUM_CONTROL_POINTS",
+    "NUM_FEATURES",
+    "SCENARIO_FORMAT_VERSION",
+    "STATE_DIM",
     "Boundary",
     "ClosedLoopParams",
     "Demonstration",
     "DemonstrationParams",
     "DemonstrationResult",
-    "FEATURE_NAMES",
     "FeatureMapParams",
     "FeatureMaps",
     "FeatureParams",
@@ -21,10 +29,6 @@ __all__: list[str] = [
     "InvalidReason",
     "Lane",
     "LightState",
-    "MAP_CHANNELS",
-    "NUM_ACTIONS",
-    "NUM_CONTROL_POINTS",
-    "NUM_FEATURES",
     "PlanStatus",
     "PlanTiming",
     "Planner",
@@ -36,8 +40,6 @@ __all__: list[str] = [
     "RoadModel",
     "RoadUser",
     "Route",
-    "SCENARIO_FORMAT_VERSION",
-    "STATE_DIM",
     "Scenario",
     "Segment",
     "StaticObject",
@@ -495,6 +497,7 @@ class PolicyTreeParams:
     Policy tree: branching per level, horizon, step, seed.
     """
 
+    accel_concentration: float
     dt_s: float
     horizon_s: float
     jitter: bool
@@ -677,7 +680,7 @@ class Scenario:
     Road model, route, initial ego state, road users, situation segments.
     """
 
-    ego: ...
+    ego: VehicleState
     name: str
     road: RoadModel
     road_users: list[RoadUser]
@@ -697,7 +700,7 @@ class Scenario:
         self,
         road: RoadModel,
         route: list[int],
-        ego: ...,
+        ego: VehicleState,
         road_users: list[RoadUser] = [],
         segments: list[Segment] = [],
         name: str = "",
@@ -796,6 +799,7 @@ class VehicleParams:
     max_steer_rad: float
     max_steer_rate_radps: float
     min_accel_mps2: float
+    sample_jerk_mps3: float
     sample_lat_accel_mps2: float
     wheelbase_m: float
     width_m: float

@@ -80,14 +80,14 @@ def plot_policy_set(
     if len(shown_invalid):
         states = planner.policy_states(shown_invalid.tolist())
         ax.add_collection(
-            LineCollection(states[:, :, :2], colors="lightgray", linewidths=0.3, alpha=0.5)
+            LineCollection(list(states[:, :, :2]), colors="lightgray", linewidths=0.3, alpha=0.5)
         )
     if len(shown_valid):
         # Draw the best last so they are on top.
         order = shown_valid[np.argsort(policy_set.value[shown_valid])]
         states = planner.policy_states(order.tolist())
         values = policy_set.value[order]
-        lc = LineCollection(states[:, :, :2], cmap="viridis", linewidths=0.5, alpha=0.8)
+        lc = LineCollection(list(states[:, :, :2]), cmap="viridis", linewidths=0.5, alpha=0.8)
         lc.set_array(values)
         ax.add_collection(lc)
         fig.colorbar(lc, ax=ax, label="value  -θ·f", shrink=0.8)

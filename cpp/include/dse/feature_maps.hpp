@@ -12,12 +12,15 @@ namespace dse {
 
 /// Raster window parameters.
 struct FeatureMapParams {
-  double resolution_m{0.2};          ///< Cell size; must be positive.
-  double size_m{120.0};              ///< Side of the square window; must exceed 10 resolutions.
-  double look_ahead_m{35.0};         ///< The window centre lies this far ahead of the ego.
-  double recentre_distance_m{10.0};  ///< Rebuild once the wanted centre moved this far.
-  double route_behind_m{40.0};       ///< Route part rasterised behind the ego's arc length.
-  double route_ahead_m{160.0};       ///< ... and ahead of it (keeps far route parts out).
+  double resolution_m{0.2};   ///< Cell size; must be positive.
+  double size_m{120.0};       ///< Side of the square window; must exceed 10 resolutions.
+  double look_ahead_m{35.0};  ///< The window centre lies this far ahead of the ego.
+  /// Grid on which the window centre and the rasterised route range are snapped: the window
+  /// moves in these steps, and is a function of the ego state alone (not of the history), so
+  /// a replay from any cycle gives bit-identical features. Must be positive.
+  double recentre_distance_m{10.0};
+  double route_behind_m{40.0};  ///< Route part rasterised behind the ego's arc length.
+  double route_ahead_m{160.0};  ///< ... and ahead of it (keeps far route parts out).
   void validate() const;
 };
 
@@ -52,10 +55,11 @@ class FeatureMaps {
   double build_ms() const { return build_ms_; }
   int builds() const { return builds_; }
 
-  /// True if the window should be rebuilt for an ego at (x, y, yaw).
-  bool needs_rebuild(double x, double y, double yaw) const;
-  /// Rasterises the road and the route part [s_ego - behind, s_ego + ahead] around the wanted
-  /// centre for an ego at (x, y, yaw) whose route arc length is s_ego. Records build_ms().
+  /// True if the window for an ego at (x, y, yaw) with route arc length s_ego differs from the
+  /// built one (its snapped centre or snapped route range changed).
+  bool needs_rebuild(double x, double y, double yaw, double s_ego) const;
+  /// Rasterises the road and the route part from snap(s_ego - behind) to that + behind + ahead
+  /// around the snapped wanted centre (look_ahead_m ahead of the ego). Records build_ms().
   void build(const RoadModel& road, const Route& route, double x, double y, double yaw,
              double s_ego);
 
@@ -86,6 +90,11 @@ class FeatureMaps {
   double inv_res_{0.0};
   double x0_{0.0}, y0_{0.0};
   double centre_x_{0.0}, centre_y_{0.0};
+  double route_lo_{0.0};
+  struct Placement {
+    double cx, cy, s_lo;
+  };
+  Placement placement(double x, double y, double yaw, double s_ego) const;
   bool built_{false};
   double build_ms_{0.0};
   int builds_{0};

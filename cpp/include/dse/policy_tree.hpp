@@ -22,7 +22,9 @@ struct PolicyTreeParams {
   /// Steering samples are spaced as sign(u) |u|^c around the parent's command, u in [-1, 1]:
   /// c = 1 is uniform over the feasible interval, c > 1 puts more policies near "keep steering"
   /// (lane following) while still reaching the interval's ends. Must be >= 1.
-  double steer_concentration{2.0};
+  double steer_concentration{3.0};
+  /// The same spacing for the acceleration samples around the parent's command. Must be >= 1.
+  double accel_concentration{2.0};
   void validate() const;
   int num_policies() const;
   int num_steps() const;

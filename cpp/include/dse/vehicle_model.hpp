@@ -18,7 +18,8 @@ struct VehicleParams {
   double min_accel_mps2{-6.0};        ///< Must be negative.
   double max_accel_mps2{3.0};         ///< Must be positive.
   double max_jerk_mps3{4.0};          ///< |d a / dt| limit; must be positive.
-  double sample_lat_accel_mps2{4.0};  ///< Lateral acceleration the sampler aims within; > 0.
+  double sample_jerk_mps3{2.0};       ///< Jerk the sampler spans per segment; in (0, max_jerk].
+  double sample_lat_accel_mps2{3.0};  ///< Lateral acceleration the sampler aims within; > 0.
   double max_lat_accel_mps2{6.0};     ///< Beyond this a policy is invalid; >= sample limit.
 
   /// Throws std::invalid_argument "VehicleParams: <field> must ..., got <value>".
