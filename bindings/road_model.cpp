@@ -115,6 +115,8 @@ void init_road_model(py::module_& m) {
       .def_property_readonly("length", &Route::length)
       .def_property_readonly("lane_starts", &Route::lane_starts)
       .def("project", &Route::project, py::arg("point"))
+      .def("reference_speed", &Route::reference_speed, py::arg("s"),
+           "Reference speed at arc length s, m/s (the planner's route has its profile computed)")
       .def(
           "stop_line_s",
           [](const Route& r) {

@@ -25,7 +25,7 @@ Eigen::VectorXd load_theta(const std::string& path) {
   json doc;
   try {
     doc = json::parse(in);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {
     throw std::invalid_argument("--theta " + path + ": malformed JSON: " + e.what());
   }
   Eigen::VectorXd theta(dse::kNumFeatures);

@@ -1,5 +1,6 @@
 #include "dse/closed_loop.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -49,16 +50,20 @@ std::vector<CycleRecord> drive_closed_loop(
     rec.route_s_m = set.route_s_m;
     rec.lateral_m = set.lateral_m;
     rec.timing = set.timing;
-    if (set.optimal_index >= 0) {
-      rec.value = set.value[set.optimal_index];
+    if (set.optimal_index >= 0) rec.value = set.value[set.optimal_index];
+    if (set.status == PlanStatus::kOk || set.status == PlanStatus::kDeadline) {
       planner.policy_states({set.optimal_index}, states.data());
       const float* s = states.data() + static_cast<size_t>(exec_steps) * kStateDim;
       state = {s[0], s[1], s[2], s[3], s[4], s[5]};
     } else {
+      // No valid policy (or no set at all): never execute an invalid one. Brake with the
+      // physical jerk limit towards the minimum acceleration, steering held.
       rec.fallback_brake = true;
       for (int k = 0; k < exec_steps; ++k) {
+        const double a_cmd =
+            std::max(vp.min_accel_mps2, std::min(state.a, 0.0) - vp.max_jerk_mps3 * dt);
         const StepResult st = integrate_step(state.x, state.y, state.yaw, state.v, state.steer,
-                                             vp.min_accel_mps2, dt, vp.wheelbase_m);
+                                             a_cmd, dt, vp.wheelbase_m);
         state = {st.x, st.y, st.yaw, st.v, st.accel, state.steer};
       }
     }

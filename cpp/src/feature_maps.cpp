@@ -119,7 +119,7 @@ void FeatureMaps::build(const RoadModel& road, const Route& route, double x, dou
     const Lane& lane = route.lane_at(s);
     samples_.push_back({static_cast<float>(s), static_cast<float>(std::cos(h)),
                         static_cast<float>(std::sin(h)), static_cast<float>(p.x()),
-                        static_cast<float>(p.y()), static_cast<float>(lane.speed_limit_mps),
+                        static_cast<float>(p.y()), static_cast<float>(route.reference_speed(s)),
                         static_cast<float>(0.5 * lane.width_m)});
     sample_pixel_.push_back(py * n_ + px);
   }
@@ -138,7 +138,7 @@ void FeatureMaps::build(const RoadModel& road, const Route& route, double x, dou
   // --- curbs ---
   curb_src_.setTo(255);
   bool has_curb = false;
-  std::vector<cv::Point> pts;
+  std::vector<cv::Point>& pts = poly_;
   for (const Boundary& b : road.boundaries()) {
     if (!line_near_window(b.points, margin)) continue;
     pts.clear();
@@ -171,9 +171,9 @@ void FeatureMaps::build(const RoadModel& road, const Route& route, double x, dou
     for (size_t i = 0; i + 1 < c.size(); ++i) {
       const Point2 u = (c[i + 1] - c[i]).normalized();
       const Point2 nrm(-u.y(), u.x());
-      const std::vector<cv::Point> quad = {to_px(c[i] + hw * nrm), to_px(c[i + 1] + hw * nrm),
-                                           to_px(c[i + 1] - hw * nrm), to_px(c[i] - hw * nrm)};
-      cv::fillConvexPoly(drivable_, quad, cv::Scalar(1), cv::LINE_8, kShift);
+      const cv::Point quad[4] = {to_px(c[i] + hw * nrm), to_px(c[i + 1] + hw * nrm),
+                                 to_px(c[i + 1] - hw * nrm), to_px(c[i] - hw * nrm)};
+      cv::fillConvexPoly(drivable_, quad, 4, cv::Scalar(1), cv::LINE_8, kShift);
       if (i > 0) {
         cv::circle(drivable_, to_px(c[i]), static_cast<int>(hw / res * (1 << kShift)),
                    cv::Scalar(1), cv::FILLED, cv::LINE_8, kShift);

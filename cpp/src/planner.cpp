@@ -61,6 +61,8 @@ void FeatureParams::validate() const {
           progress_fraction);
   require(stop_standoff_m >= 0.0, "stop_standoff_m", "be >= 0", stop_standoff_m);
   require(max_route_offset_m > 0.0, "max_route_offset_m", "be positive", max_route_offset_m);
+  require(ref_lat_accel_mps2 > 0.0, "ref_lat_accel_mps2", "be positive", ref_lat_accel_mps2);
+  require(ref_decel_mps2 > 0.0, "ref_decel_mps2", "be positive", ref_decel_mps2);
 }
 
 void PlannerParams::validate() const {
@@ -115,6 +117,8 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
       pool_(std::make_unique<ThreadPool>(params.num_threads)),
       ctx_(std::make_unique<Context>()),
       theta_(Eigen::VectorXd::Zero(kNumFeatures)) {
+  route_.compute_reference_speed(params_.features.ref_lat_accel_mps2,
+                                 params_.features.ref_decel_mps2);
   const int P = tree_.num_policies();
   const int N = tree_.num_steps();
   result_.features.resize(P, kNumFeatures);
@@ -189,9 +193,13 @@ const PolicySet& Planner::plan(const VehicleState& state,
   theta_ = theta;
   const double c = params_.vehicle.center_offset_m();
   const Point2 centre(state.x + c * std::cos(state.yaw), state.y + c * std::sin(state.yaw));
-  const FrenetPoint fp = s_hint_ < 0.0
-                             ? route_.project(centre)
-                             : route_.centerline().project(centre, s_hint_ - 50.0, s_hint_ + 100.0);
+  FrenetPoint fp = s_hint_ < 0.0
+                       ? route_.project(centre)
+                       : route_.centerline().project(centre, s_hint_ - 50.0, s_hint_ + 100.0);
+  // Far from the hinted part of the route: a jump along it, not necessarily off the map.
+  if (s_hint_ >= 0.0 && std::abs(fp.d) > params_.features.max_route_offset_m) {
+    fp = route_.project(centre);
+  }
   if (std::abs(fp.d) > params_.features.max_route_offset_m) {
     r.status = PlanStatus::kOffMap;
     r.message = "Planner::plan(): state (x=" + format_value(state.x) +
@@ -424,11 +432,13 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     const float s_front = ch[kChRouteS] + ctx.half_length;
     const bool near_route = std::abs(lat) < 2.0f * ch[kChHalfWidth];
     if (near_route) {
+      bool next_counted = false;  // proximity sees only the next stop line ahead
       for (int i = 0; i < ctx.num_stops; ++i) {
         const uint8_t flags = ctx.stop_flags[k * kMaxStops + i];
         const float s_stop = ctx.stop_s[i];
-        if ((flags & kStopRequired) && s_front < s_stop) {
-          prox += std::exp(-(s_stop - s_front) * inv_sigma_stop);
+        if (!next_counted && s_front < s_stop) {
+          next_counted = true;
+          if (flags & kStopRequired) prox += std::exp(-(s_stop - s_front) * inv_sigma_stop);
         }
         if ((flags & kStopRed) && s_front_prev < s_stop && s_front >= s_stop) {
           invalid |= kRedLight;
@@ -448,6 +458,10 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     f[kLaneChangeDelay] += (std::abs(lat) > ch[kChHalfWidth]) ? w : 0.0f;
     f[kStateClass] += w * (1.0f - std::clamp(ch[kChDrivable], 0.0f, 1.0f));
   }
+  // At standstill a braking command only holds the car: the next segment starts from zero
+  // acceleration (otherwise "hold, then ramp up from the negative command" is cheaper than
+  // starting, and the receding horizon never starts).
+  if (v <= 0.0 && to.cmd_accel < 0.0) to.cmd_accel = 0.0;
   to.x = x;
   to.y = y;
   to.yaw = yaw;
@@ -558,10 +572,14 @@ void Planner::select() {
                   " ms reached after " + std::to_string(evaluated) + " of " + std::to_string(P) +
                   " policies";
     }
+  } else if (evaluated == 0 && ctx_->deadline_hit.load()) {
+    r.optimal_index = -1;
+    r.status = PlanStatus::kDeadline;
+    r.message = "Planner::plan(): deadline of " + format_value(params_.deadline_ms) +
+                " ms reached before any policy was evaluated; no policy to return";
   } else {
     r.optimal_index = fallback;
-    r.status = evaluated == 0 && ctx_->deadline_hit.load() ? PlanStatus::kDeadline
-                                                           : PlanStatus::kNoValidPolicy;
+    r.status = PlanStatus::kNoValidPolicy;
     r.message = "Planner::plan(): no valid policy among " + std::to_string(evaluated) +
                 " evaluated; optimal_index is the highest-valued invalid one";
   }

@@ -158,6 +158,14 @@ void PolicyTree::sample_children(int level, int parent, double steer0, double ac
           static_cast<float>(v < 0.0 ? a_mid - wa * (a_mid - a_lo) : a_mid + wa * (a_hi - a_mid));
     }
   }
+  // One child always brakes as hard as the physical jerk allows, keeping the steering: a stop
+  // (red light, obstacle) stays feasible even where the sampling range is too gentle for it.
+  if (params_.branching[level] >= 8) {
+    float* brake = controls_[level].data() +
+                   2 * (static_cast<size_t>(parent) * params_.branching[level] + (ns / 2) * na);
+    brake[0] = static_cast<float>(s_mid);
+    brake[1] = static_cast<float>(std::max(vp.min_accel_mps2, accel0 - vp.max_jerk_mps3 * T));
+  }
 }
 
 void PolicyTree::actions(int leaf, float* out) const {

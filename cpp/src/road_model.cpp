@@ -187,3 +187,40 @@ const Lane& Route::lane_at(double s) const {
 }
 
 }  // namespace dse
+
+namespace dse {
+
+void Route::compute_reference_speed(double lat_accel_mps2, double decel_mps2) {
+  if (!(lat_accel_mps2 > 0.0) || !(decel_mps2 > 0.0)) {
+    throw std::invalid_argument("Route::compute_reference_speed(): accelerations must be positive");
+  }
+  const int n = static_cast<int>(std::floor(length())) + 1;
+  std::vector<double> heading(n), kappa(n, 0.0);
+  for (int k = 0; k < n; ++k) heading[k] = centerline_.heading_at(k + 0.5);
+  for (int k = 1; k + 1 < n; ++k) kappa[k] = 0.5 * wrap_angle(heading[k + 1] - heading[k - 1]);
+  ref_speed_.assign(n, 0.0);
+  constexpr int kSmooth = 3;  // +-3 m: polyline corners are not curvature spikes
+  for (int k = 0; k < n; ++k) {
+    double sum = 0.0;
+    int count = 0;
+    for (int j = std::max(0, k - kSmooth); j <= std::min(n - 1, k + kSmooth); ++j, ++count) {
+      sum += kappa[j];
+    }
+    const double curv = std::abs(sum / count);
+    const double v_curve = std::sqrt(lat_accel_mps2 / std::max(curv, 1e-6));
+    ref_speed_[k] = std::min(lane_at(k).speed_limit_mps, v_curve);
+  }
+  for (int k = n - 2; k >= 0; --k) {
+    ref_speed_[k] = std::min(ref_speed_[k],
+                             std::sqrt(ref_speed_[k + 1] * ref_speed_[k + 1] + 2.0 * decel_mps2));
+  }
+}
+
+double Route::reference_speed(double s) const {
+  if (ref_speed_.empty()) return lane_at(s).speed_limit_mps;
+  const int k =
+      std::clamp(static_cast<int>(std::lround(s)), 0, static_cast<int>(ref_speed_.size()) - 1);
+  return ref_speed_[k];
+}
+
+}  // namespace dse

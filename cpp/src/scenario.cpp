@@ -99,7 +99,7 @@ Scenario Scenario::from_json(const std::string& text) {
   json doc;
   try {
     doc = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {
     throw std::invalid_argument(std::string("Scenario::from_json(): malformed JSON: ") + e.what());
   }
   const std::string root = "scenario";

@@ -25,7 +25,7 @@ struct CycleRecord {
   int optimal_index{-1};
   float value{0.0f};
   int num_valid{0};
-  bool fallback_brake{false};  ///< no policy to execute: braked straight ahead instead
+  bool fallback_brake{false};  ///< no valid policy to execute: braked instead
   bool map_rebuilt{false};
   double route_s_m{0.0};
   double lateral_m{0.0};
@@ -33,8 +33,9 @@ struct CycleRecord {
 };
 
 /// Drives from `start` under fixed weights `theta` until `cycles` cycles or the route end. When a
-/// cycle yields no policy (invalid input, off the map), it brakes at the vehicle's minimum
-/// acceleration with the steering held, and goes on: the loop never throws on planning outcomes.
+/// cycle yields no valid policy (none valid, invalid input, off the map), it never executes an
+/// invalid one: it brakes towards the minimum acceleration at the physical jerk limit with the
+/// steering held, and goes on: the loop never throws on planning outcomes.
 /// `on_cycle`, if set, is called after each cycle (progress reporting); it must not throw.
 std::vector<CycleRecord> drive_closed_loop(
     Planner& planner, const VehicleState& start, const Eigen::Ref<const Eigen::VectorXd>& theta,

@@ -33,15 +33,17 @@ enum MapChannel : int {
   kChCurb = 4,        ///< Euclidean distance to the nearest road boundary, m
   kChObject = 5,      ///< Euclidean distance to the nearest static object (0 inside), m
   kChDrivable = 6,    ///< 1 inside any lane, 0 outside
-  kChSpeedLimit = 7,  ///< speed limit of the nearest route lane, m/s
+  kChSpeedLimit = 7,  ///< reference speed of the route there (Route::reference_speed), m/s
   kChHalfWidth = 8,   ///< half width of the nearest route lane, m
   kNumChannels = 9,
 };
 
 const std::array<std::string, kNumChannels>& map_channel_names();
 
-/// The window's rasters. Memory is sized once at construction; `build` reuses it, `sample`
-/// never allocates.
+/// The window's rasters. The rasters are sized once at construction and `sample` never
+/// allocates; `build` reuses the rasters and its own scratch, but OpenCV's distance transforms
+/// and drawing allocate temporaries, so a cycle that rebuilds the window allocates (a few hundred
+/// small blocks), a cycle that reuses it does not.
 class FeatureMaps {
  public:
   explicit FeatureMaps(FeatureMapParams params = {});
@@ -107,6 +109,7 @@ class FeatureMaps {
   std::vector<CentreSample> label_samples_;  // indexed by OpenCV label
   std::vector<CentreSample> samples_;
   std::vector<int> sample_pixel_;
+  std::vector<cv::Point> poly_;  // drawing scratch, reused across builds
 };
 
 }  // namespace dse

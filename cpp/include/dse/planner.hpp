@@ -1,7 +1,8 @@
 // One planning cycle: sample the policy tree, roll it out, integrate the 15 PI features, mark
 // invalid policies, value them with -theta . f and pick the optimal one. Deterministic for a
 // seed (whatever the thread count), threaded, anytime under a deadline, allocation-free per cycle
-// once constructed, and it never throws on bad input: it reports a status.
+// once constructed (except the cycles that rebuild the feature-map window: OpenCV allocates
+// there), and it never throws on bad input: it reports a status.
 #pragma once
 
 #include <Eigen/Core>

@@ -51,7 +51,9 @@ class PolicyTree {
   /// Samples the `branching[level]` children controls of one node into
   /// controls(level)[2 * first_child ...]. `steer0`, `accel0`: the parent's control (the root's
   /// state for level 0); `speed_mps`: the parent's end speed. Deterministic in (seed, cycle_key,
-  /// level, parent).
+  /// level, parent). With 8 or more children, one of them (steering cell ns/2, acceleration cell 0)
+  /// is the emergency brake: the parent's steering and the deceleration the physical jerk limit
+  /// reaches in the segment.
   void sample_children(int level, int parent, double steer0, double accel0, double speed_mps,
                        uint64_t cycle_key);
 

@@ -114,12 +114,20 @@ class Route {
   /// Stop lines on route lanes, sorted by s.
   const std::vector<RouteStopLine>& stop_lines() const { return stop_lines_; }
 
+  /// Computes the reference speed profile on a 1 m grid: the lane's speed limit, lowered in
+  /// curves to sqrt(lat_accel / |kappa|) (kappa of the centreline, smoothed over +-3 m) and
+  /// before them so that a deceleration of `decel` reaches the curve's speed. Both positive.
+  void compute_reference_speed(double lat_accel_mps2, double decel_mps2);
+  /// The profile at arc length s (the speed limit before compute_reference_speed is called).
+  double reference_speed(double s) const;
+
  private:
   std::vector<Lane> lanes_;  // copies of the route lanes: a Route outlives no RoadModel
   std::vector<int> lane_ids_;
   std::vector<double> lane_start_s_;
   Polyline centerline_;
   std::vector<RouteStopLine> stop_lines_;
+  std::vector<double> ref_speed_;  // on a 1 m grid from s = 0
 };
 
 }  // namespace dse

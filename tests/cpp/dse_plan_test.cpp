@@ -1,0 +1,209 @@
+// End-to-end runs of the dse-plan executable on good and bad inputs.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+#include "dse/features.hpp"
+#include "test_scenarios.hpp"
+
+namespace dse {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using ::testing::StartsWith;
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  return buffer.str();
+}
+
+class DsePlan : public ::testing::Test {
+ protected:
+  struct Result {
+    int exit_code;
+    std::string out, err;
+  };
+
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) /
+           ("dse_plan_test_" +
+            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  std::string write(const std::string& name, const std::string& text) {
+    const fs::path path = dir_ / name;
+    std::ofstream(path) << text;
+    return path.string();
+  }
+
+  // Runs dse-plan with `args` (already quoted where needed), capturing stdout and stderr.
+  Result run(const std::string& args) {
+    const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
+    const std::string cmd = std::string("'") + DSE_PLAN_EXE + "' " + args + " > '" + out.string() +
+                            "' 2> '" + err.string() + "'";
+    const int status = std::system(cmd.c_str());
+    Result r{WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text(out), read_text(err)};
+    return r;
+  }
+
+  // A short run of the straight scenario into dir_/out with extra arguments.
+  Result run_straight(const std::string& extra = "") {
+    return run("'" + test::data_path("straight.json") + "' --cycles 3 --policies 256 --out '" +
+               (dir_ / "out").string() + "' " + extra);
+  }
+
+  std::string scenario_with(const std::string& name, const std::function<void(json&)>& mutate) {
+    json doc = json::parse(read_text(test::data_path("straight.json")));
+    mutate(doc);
+    return write(name, doc.dump());
+  }
+
+  fs::path dir_;
+};
+
+TEST_F(DsePlan, AGoodRunWritesTrajectorySummaryAndConfig) {
+  const Result r = run_straight();
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const fs::path out = dir_ / "out";
+  // trajectory.csv: a header and one row per cycle.
+  std::ifstream csv(out / "trajectory.csv");
+  std::string line;
+  ASSERT_TRUE(std::getline(csv, line));
+  EXPECT_THAT(line, StartsWith("cycle,t,x,y,yaw,v,a,steer,status,optimal_index,value"));
+  int rows = 0;
+  while (std::getline(csv, line)) {
+    EXPECT_THAT(line, StartsWith(std::to_string(rows) + ","));
+    EXPECT_THAT(line, HasSubstr(",ok,"));
+    ++rows;
+  }
+  EXPECT_EQ(rows, 3);
+  // summary.json, also printed on stdout.
+  const json summary = json::parse(read_text(out / "summary.json"));
+  EXPECT_EQ(summary.at("cycles"), 3);
+  EXPECT_EQ(summary.at("cycles_ok"), 3);
+  EXPECT_EQ(summary.at("fallback_brakes"), 0);
+  EXPECT_NEAR(summary.at("route_length_m").get<double>(), 300.0, 1e-6);
+  EXPECT_GT(summary.at("final_route_s_m").get<double>(), 6.0);
+  EXPECT_EQ(json::parse(r.out), summary);
+  // config.json: the full resolved configuration.
+  const json config = json::parse(read_text(out / "config.json"));
+  EXPECT_EQ(config.at("policies"), 256);
+  EXPECT_EQ(config.at("cycles"), 3);
+  EXPECT_EQ(config.at("scenario_name"), "straight-two-lanes");
+  ASSERT_EQ(config.at("theta").size(), static_cast<size_t>(kNumFeatures));
+  const auto theta = default_theta();
+  for (int i = 0; i < kNumFeatures; ++i) EXPECT_EQ(config.at("theta")[i].get<double>(), theta[i]);
+  EXPECT_EQ(config.at("feature_names")[kCenterline], "centerline");
+  EXPECT_THAT(r.err, HasSubstr("cycle 3/3"));  // progress on stderr
+}
+
+TEST_F(DsePlan, ThetaFilesAreListsOrNamedOverrides) {
+  std::string list = "[";
+  for (int i = 0; i < kNumFeatures; ++i) list += (i ? ", " : "") + std::to_string(i + 1);
+  const Result a = run_straight("--theta '" + write("list.json", list + "]") + "'");
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  json config = json::parse(read_text(dir_ / "out" / "config.json"));
+  for (int i = 0; i < kNumFeatures; ++i) EXPECT_EQ(config.at("theta")[i].get<double>(), i + 1.0);
+  const Result b = run_straight("--theta '" + write("named.json", R"({"centerline": 7.5})") + "'");
+  ASSERT_EQ(b.exit_code, 0) << b.err;
+  config = json::parse(read_text(dir_ / "out" / "config.json"));
+  EXPECT_EQ(config.at("theta")[kCenterline].get<double>(), 7.5);
+  EXPECT_EQ(config.at("theta")[kDirection].get<double>(), default_theta()[kDirection]);
+}
+
+TEST_F(DsePlan, BadScenariosFailWithAClearMessage) {
+  struct Case {
+    std::string path, message;
+  };
+  const std::vector<Case> cases = {
+      {(dir_ / "missing.json").string(), "cannot read scenario file"},
+      {write("malformed.json", "{\"format\": \"dse-scenario\", \"version\": "), "malformed JSON"},
+      {scenario_with("v2.json", [](json& d) { d["version"] = 2; }),
+       "scenario.version must be 1, got 2"},
+      {scenario_with("width.json", [](json& d) { d["lanes"][0]["width_m"] = -3.5; }),
+       "lanes[0].width_m must be positive, got -3.5"},
+  };
+  for (const Case& c : cases) {
+    const Result r =
+        run("'" + c.path + "' --cycles 1 --policies 16 --out '" + (dir_ / "out").string() + "'");
+    EXPECT_NE(r.exit_code, 0) << c.message;
+    EXPECT_THAT(r.err,
+                AllOf(HasSubstr("dse-plan: error:"), HasSubstr(c.path), HasSubstr(c.message)));
+    EXPECT_FALSE(fs::exists(dir_ / "out" / "summary.json"));
+  }
+}
+
+TEST_F(DsePlan, BadThetaFilesFailWithAClearMessage) {
+  std::string fourteen = "[1";
+  for (int i = 1; i < 14; ++i) fourteen += ", 1";
+  fourteen += "]";
+  struct Case {
+    std::string text, message;
+  };
+  const std::vector<Case> cases = {
+      // NaN is no JSON number: the file is refused as malformed.
+      {R"({"theta": [NaN, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]})", "malformed JSON"},
+      {R"({"lon_velocity": NaN})", "malformed JSON"},
+      {fourteen, "theta must have 15 entries, got 14"},
+      {R"({"lon_velocity": -1})", "theta[2] (lon_velocity) must be finite and >= 0, got -1"},
+      {R"({"speed": 1})", "unknown feature \"speed\""},
+      {R"({"centerline": "high"})", "centerline must be a number"},
+      {"42", "expected a list of 15 weights"},
+  };
+  for (const Case& c : cases) {
+    const std::string theta = write("theta.json", c.text);
+    const Result r = run_straight("--theta '" + theta + "'");
+    EXPECT_NE(r.exit_code, 0) << c.text;
+    EXPECT_THAT(r.err, AllOf(HasSubstr("dse-plan: error: --theta"), HasSubstr(c.message)))
+        << c.text;
+  }
+  const Result missing = run_straight("--theta '" + (dir_ / "nope.json").string() + "'");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_THAT(missing.err, HasSubstr("--theta: cannot read"));
+}
+
+// DISABLED: a theta file with a number out of double range (1e999) fails, but with nlohmann's
+// "dse-plan: error: [json.exception.out_of_range.406] number overflow parsing '1e999'", which names
+// neither --theta nor the file: load_theta() in cpp/apps/dse_plan.cpp catches only
+// json::parse_error; it should catch json::exception (406 is an out_of_range exception).
+TEST_F(DsePlan, AnOverflowingThetaNamesTheOptionAndTheFile) {
+  const std::string theta = write("theta.json", R"({"lon_velocity": 1e999})");
+  const Result r = run_straight("--theta '" + theta + "'");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_THAT(r.err, AllOf(HasSubstr("dse-plan: error: --theta"), HasSubstr(theta)));
+}
+
+TEST_F(DsePlan, BadOptionsFail) {
+  const Result policies =
+      run("'" + test::data_path("straight.json") + "' --cycles 1 --policies 100 --out '" +
+          (dir_ / "out").string() + "'");
+  EXPECT_NE(policies.exit_code, 0);
+  EXPECT_THAT(policies.err, HasSubstr("policies must be a power of two"));
+  const Result dt = run_straight("--dt 0");
+  EXPECT_NE(dt.exit_code, 0);
+  EXPECT_THAT(dt.err, HasSubstr("dt_s must be positive, got 0"));
+  const Result threads = run_straight("--threads 0");
+  EXPECT_NE(threads.exit_code, 0);
+  EXPECT_THAT(threads.err, HasSubstr("threads"));
+  const Result no_scenario = run("--cycles 1");
+  EXPECT_NE(no_scenario.exit_code, 0);
+  EXPECT_THAT(no_scenario.err, HasSubstr("scenario"));
+}
+
+}  // namespace
+}  // namespace dse

@@ -1,0 +1,466 @@
+#include "dse/planner.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <limits>
+#include <new>
+#include <random>
+
+#include "test_scenarios.hpp"
+
+// Counts operator new calls while `g_count_allocations` is set (planner.hpp promises a cycle
+// without allocation once the planner is constructed).
+namespace {
+std::atomic<bool> g_count_allocations{false};
+std::atomic<long> g_allocations{0};
+}  // namespace
+
+void* operator new(std::size_t size) {
+  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
+  if (void* p = std::malloc(size ? size : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t size) { return operator new(size); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace dse {
+namespace {
+
+// Allocations (operator new) made by f().
+template <class F>
+long allocations_of(F&& f) {
+  g_allocations = 0;
+  g_count_allocations = true;
+  f();
+  g_count_allocations = false;
+  return g_allocations.load();
+}
+
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using ::testing::ThrowsMessage;
+
+PlannerParams small_params(int policies = 1024, int threads = 2, uint64_t seed = 0) {
+  PlannerParams p;
+  p.tree.branching = PolicyTreeParams::branching_for(policies);
+  p.tree.seed = seed;
+  p.num_threads = threads;
+  return p;
+}
+
+Scenario straight() { return Scenario::load(test::data_path("straight.json")); }
+
+TEST(Planner, PlanReturnsTheDocumentedSet) {
+  const Scenario sc = straight();
+  Planner planner(sc, small_params());
+  const Eigen::VectorXd theta = test::theta_default();
+  const PolicySet& set = planner.plan(sc.ego, theta, 0.0);
+  const int P = planner.num_policies();
+  ASSERT_EQ(P, 1024);
+  EXPECT_EQ(set.status, PlanStatus::kOk) << set.message;
+  EXPECT_TRUE(set.message.empty());
+  EXPECT_EQ(set.features.rows(), P);
+  EXPECT_EQ(set.features.cols(), kNumFeatures);
+  EXPECT_EQ(set.actions.cols(), kNumActions);
+  ASSERT_EQ(set.valid.size(), static_cast<size_t>(P));
+  EXPECT_EQ(set.num_evaluated, P);
+  EXPECT_TRUE(set.features.allFinite());
+  EXPECT_GE(set.features.minCoeff(), 0.0f);
+  // value = -theta . f; optimal_index is the argmax over valid policies.
+  int valid = 0;
+  for (int i = 0; i < P; ++i) {
+    double v = 0.0;
+    for (int j = 0; j < kNumFeatures; ++j) v -= theta[j] * set.features(i, j);
+    EXPECT_NEAR(set.value[i], v, 1e-4 * std::abs(v) + 1e-4) << "policy " << i;
+    EXPECT_EQ(set.valid[i] != 0, set.invalid_reason[i] == kValid);
+    if (set.valid[i]) {
+      ++valid;
+      EXPECT_LE(set.value[i], set.value[set.optimal_index]);
+    }
+  }
+  EXPECT_EQ(set.num_valid, valid);
+  ASSERT_GE(set.optimal_index, 0);
+  EXPECT_TRUE(set.valid[set.optimal_index]);
+  // The root: route arc length and offset of the vehicle centre (rear axle at x = 5).
+  EXPECT_NEAR(set.route_s_m, 5.0 + 1.35, 0.05);
+  EXPECT_NEAR(set.lateral_m, 0.0, 0.05);
+  EXPECT_EQ(set.time_s, 0.0);
+  EXPECT_EQ(set.state.x, sc.ego.x);
+  EXPECT_TRUE(set.map_rebuilt);
+  EXPECT_GT(set.timing.map_ms, 0.0);
+  EXPECT_GE(set.timing.total_ms, set.timing.rollout_ms);
+  // A second cycle from a nearby state reuses the window.
+  const PolicySet& again = planner.plan(test::state_at(6.0, 0.0, 10.0), theta, 0.1);
+  EXPECT_FALSE(again.map_rebuilt);
+  EXPECT_EQ(again.timing.map_ms, 0.0);
+  EXPECT_EQ(planner.feature_maps().builds(), 1);
+}
+
+TEST(Planner, DeterministicForASeedWhateverTheThreadCount) {
+  const Scenario sc = straight();
+  const Eigen::VectorXd theta = test::theta_default();
+  Planner one(sc, small_params(1024, 1, 7)), two(sc, small_params(1024, 2, 7));
+  const PolicySet a = one.plan(sc.ego, theta, 0.0);
+  const PolicySet& b = two.plan(sc.ego, theta, 0.0);
+  EXPECT_EQ(a.features, b.features);  // bit-identical
+  EXPECT_EQ(a.actions, b.actions);
+  EXPECT_EQ(a.value, b.value);
+  EXPECT_EQ(a.invalid_reason, b.invalid_reason);
+  EXPECT_EQ(a.optimal_index, b.optimal_index);
+  // Replanning the same cycle gives the same set again.
+  const PolicySet& c = one.plan(sc.ego, theta, 0.0);
+  EXPECT_EQ(c.features, a.features);
+  // Another seed or another planning time samples another set.
+  Planner other(sc, small_params(1024, 2, 8));
+  EXPECT_NE(other.plan(sc.ego, theta, 0.0).actions, a.actions);
+  EXPECT_NE(one.plan(sc.ego, theta, 0.1).actions, a.actions);
+}
+
+TEST(Planner, TheSetDoesNotDependOnTheta) {
+  const Scenario sc = straight();
+  Planner planner(sc, small_params(512));
+  const Eigen::VectorXd theta = test::theta_default();
+  const Eigen::VectorXd ones = Eigen::VectorXd::Ones(kNumFeatures);
+  const PolicySet a = planner.plan(sc.ego, theta, 0.0);
+  const PolicySet b = planner.plan(sc.ego, ones, 0.0);
+  EXPECT_EQ(a.features, b.features);
+  EXPECT_EQ(a.actions, b.actions);
+  EXPECT_NE(a.value, b.value);
+  // revalue() gives what plan() with that theta gives, without a new rollout.
+  const PolicySet& c = planner.revalue(theta);
+  EXPECT_EQ(c.features, a.features);
+  for (size_t i = 0; i < a.value.size(); ++i) {
+    EXPECT_NEAR(c.value[i], a.value[i], 1e-4 * std::abs(a.value[i]) + 1e-4) << i;
+  }
+  EXPECT_EQ(c.status, PlanStatus::kOk);
+  // A centreline-only reward picks the policy with the least centreline cost.
+  Eigen::VectorXd centre_only = Eigen::VectorXd::Zero(kNumFeatures);
+  centre_only[kCenterline] = 1.0;
+  const PolicySet& d = planner.revalue(centre_only);
+  float least = std::numeric_limits<float>::infinity();
+  for (int i = 0; i < d.features.rows(); ++i) {
+    if (d.valid[i]) least = std::min(least, d.features(i, kCenterline));
+  }
+  EXPECT_EQ(d.features(d.optimal_index, kCenterline), least);
+}
+
+TEST(Planner, DeadlineReturnsTheBestSoFarWithFewerEvaluatedPolicies) {
+  const Scenario sc = straight();
+  PlannerParams params = small_params(4096);
+  params.deadline_ms = 1e-3;
+  Planner planner(sc, params);
+  const PolicySet& set = planner.plan(sc.ego, test::theta_default(), 0.0);
+  EXPECT_EQ(set.status, PlanStatus::kDeadline);
+  EXPECT_LT(set.num_evaluated, planner.num_policies());
+  int not_evaluated = 0;
+  for (int i = 0; i < planner.num_policies(); ++i) {
+    if (set.invalid_reason[i] & kNotEvaluated) {
+      ++not_evaluated;
+      EXPECT_FALSE(set.valid[i]);
+      EXPECT_EQ(set.value[i], -std::numeric_limits<float>::infinity());
+    }
+  }
+  EXPECT_EQ(not_evaluated, planner.num_policies() - set.num_evaluated);
+  if (set.optimal_index >= 0) EXPECT_FALSE(set.invalid_reason[set.optimal_index] & kNotEvaluated);
+  // Without a deadline, the same planner parameters evaluate everything.
+  params.deadline_ms = 0.0;
+  Planner unhurried(sc, params);
+  const PolicySet& full = unhurried.plan(sc.ego, test::theta_default(), 0.0);
+  EXPECT_EQ(full.status, PlanStatus::kOk);
+  EXPECT_EQ(full.num_evaluated, unhurried.num_policies());
+}
+
+// DISABLED: when the deadline passes before any policy is evaluated, plan() returns kDeadline with
+// optimal_index -1 but the message "no valid policy among 0 evaluated; optimal_index is the
+// highest-valued invalid one" (planner.cpp, Planner::select(), the `else` branch sets that message
+// whatever the status). It should say the deadline of N ms was reached after 0 of P policies.
+TEST(Planner, DeadlineBeforeAnyPolicyNamesTheDeadlineInTheMessage) {
+  const Scenario sc = straight();
+  PlannerParams params = small_params(4096);
+  params.deadline_ms = 1e-3;
+  Planner planner(sc, params);
+  const PolicySet& set = planner.plan(sc.ego, test::theta_default(), 0.0);
+  ASSERT_EQ(set.status, PlanStatus::kDeadline);
+  ASSERT_EQ(set.num_evaluated, 0);
+  EXPECT_EQ(set.optimal_index, -1);
+  EXPECT_THAT(set.message, HasSubstr("deadline"));
+  EXPECT_THAT(set.message, ::testing::Not(HasSubstr("highest-valued invalid one")));
+}
+
+TEST(Planner, BadInputIsAStatusWithAMessageNeverAnException) {
+  const Scenario sc = straight();
+  Planner planner(sc, small_params(256));
+  const Eigen::VectorXd theta = test::theta_default();
+  struct Case {
+    VehicleState state;
+    Eigen::VectorXd theta;
+    double time_s;
+    std::string message;
+  };
+  auto with = [&](auto mutate) {
+    VehicleState s = sc.ego;
+    mutate(s);
+    return s;
+  };
+  Eigen::VectorXd nan_theta = theta, neg_theta = theta;
+  nan_theta[3] = NAN;
+  neg_theta[14] = -1.0;
+  const std::vector<Case> cases = {
+      {with([](VehicleState& s) { s.v = NAN; }), theta, 0.0,
+       "Planner::plan(): state.v must be finite, got nan"},
+      {with([](VehicleState& s) { s.x = INFINITY; }), theta, 0.0,
+       "state.x must be finite, got inf"},
+      {with([](VehicleState& s) { s.yaw = NAN; }), theta, 0.0, "state.yaw must be finite, got nan"},
+      {with([](VehicleState& s) { s.steer = NAN; }), theta, 0.0, "state.steer must be finite"},
+      {with([](VehicleState& s) { s.v = -1.0; }), theta, 0.0, "state.v must be >= 0, got -1"},
+      {sc.ego, nan_theta, 0.0,
+       "Planner::plan(): theta[3] (lat_acceleration) must be finite and >= 0, got nan"},
+      {sc.ego, neg_theta, 0.0, "theta[14] (min_progress) must be finite and >= 0, got -1"},
+      {sc.ego, Eigen::VectorXd::Ones(14), 0.0, "theta must have 15 entries, got 14"},
+      {sc.ego, theta, NAN, "time_s must be finite, got nan"},
+  };
+  for (const Case& c : cases) {
+    const PolicySet* set = nullptr;
+    EXPECT_NO_THROW(set = &planner.plan(c.state, c.theta, c.time_s)) << c.message;
+    ASSERT_NE(set, nullptr);
+    EXPECT_EQ(set->status, PlanStatus::kInvalidInput) << c.message;
+    EXPECT_THAT(set->message, HasSubstr(c.message));
+    EXPECT_EQ(set->optimal_index, -1);
+    EXPECT_EQ(set->num_evaluated, 0);
+  }
+  // The planner recovers on the next good cycle.
+  EXPECT_EQ(planner.plan(sc.ego, theta, 0.0).status, PlanStatus::kOk);
+  // revalue() checks theta the same way.
+  EXPECT_NO_THROW(planner.revalue(nan_theta));
+  EXPECT_EQ(planner.last().status, PlanStatus::kInvalidInput);
+  EXPECT_THAT(planner.last().message, HasSubstr("theta[3] (lat_acceleration)"));
+}
+
+TEST(Planner, AStateFarFromTheRouteIsOffMap) {
+  const Scenario sc = straight();
+  Planner planner(sc, small_params(256));
+  const Eigen::VectorXd theta = test::theta_default();
+  const PolicySet& set = planner.plan(test::state_at(50.0, 40.0, 10.0), theta, 0.0);
+  EXPECT_EQ(set.status, PlanStatus::kOffMap);
+  EXPECT_THAT(set.message, AllOf(HasSubstr("Planner::plan(): state (x=50, y=40)"),
+                                 HasSubstr("m from the route, more than max_route_offset_m = 15")));
+  EXPECT_EQ(set.optimal_index, -1);
+  // Back on the road, the planner plans again (the arc-length hint was dropped).
+  EXPECT_EQ(planner.plan(sc.ego, theta, 0.1).status, PlanStatus::kOk);
+  // Teleporting along the route works after reset(), which also drops the window.
+  planner.reset();
+  EXPECT_FALSE(planner.feature_maps().built());
+  const PolicySet& far = planner.plan(test::state_at(250.0, 0.0, 10.0), theta, 0.2);
+  EXPECT_EQ(far.status, PlanStatus::kOk) << far.message;
+  EXPECT_TRUE(far.map_rebuilt);
+  EXPECT_NEAR(far.route_s_m, 251.35, 0.05);
+}
+
+// DISABLED: after a cycle at route s = 11, a cycle from a state on the route 190 m further on
+// (without reset()) returns kOffMap with "state (x=200, y=0) is 81.35 m from the route": plan()
+// projects onto the route range [s_hint - 50, s_hint + 100] only (planner.cpp, Planner::plan()),
+// and takes the distance to that range's end for the distance to the route. reset() avoids it,
+// but the status and the message are false; a cheap fix is to re-project onto the whole route
+// when the restricted projection exceeds max_route_offset_m, before declaring kOffMap.
+TEST(Planner, AJumpAlongTheRouteIsNotOffMap) {
+  const Scenario sc = straight();
+  Planner planner(sc, small_params(256));
+  const Eigen::VectorXd theta = test::theta_default();
+  ASSERT_EQ(planner.plan(test::state_at(10.0, 0.0, 10.0), theta, 0.0).status, PlanStatus::kOk);
+  const PolicySet& set = planner.plan(test::state_at(200.0, 0.0, 10.0), theta, 0.1);
+  EXPECT_EQ(set.status, PlanStatus::kOk) << set.message;
+}
+
+TEST(Planner, InvalidParametersThrowNamingTheField) {
+  const Scenario sc = straight();
+  auto check = [&](auto mutate, const std::string& message) {
+    PlannerParams p = small_params(256);
+    mutate(p);
+    EXPECT_THAT([&] { p.validate(); }, ThrowsMessage<std::invalid_argument>(HasSubstr(message)));
+    EXPECT_THAT([&] { Planner planner(sc, p); },
+                ThrowsMessage<std::invalid_argument>(HasSubstr(message)));
+  };
+  check([](PlannerParams& p) { p.num_threads = 0; },
+        "PlannerParams: num_threads must be in [1, 64], got 0");
+  check([](PlannerParams& p) { p.num_threads = 65; }, "num_threads must be in [1, 64], got 65");
+  check([](PlannerParams& p) { p.deadline_ms = -1.0; },
+        "deadline_ms must be >= 0 (0 = none), got -1");
+  check([](PlannerParams& p) { p.deadline_ms = NAN; }, "deadline_ms must be >= 0");
+  check([](PlannerParams& p) { p.tree.horizon_s = 0.0; }, "PolicyTreeParams: horizon_s");
+  check([](PlannerParams& p) { p.vehicle.wheelbase_m = 0.0; }, "VehicleParams: wheelbase_m");
+  check([](PlannerParams& p) { p.features.stop_sigma_m = 0.0; }, "FeatureParams: stop_sigma_m");
+  check([](PlannerParams& p) { p.maps.resolution_m = -0.2; }, "FeatureMapParams: resolution_m");
+  Scenario no_route = sc;
+  no_route.route_lanes.clear();
+  EXPECT_THAT([&] { Planner planner(no_route, small_params(256)); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("the route has no lanes")));
+}
+
+TEST(Planner, PolicyStatesStartAtTheRootAndRespectTheLimits) {
+  const Scenario sc = straight();
+  PlannerParams params = small_params(256);
+  Planner planner(sc, params);
+  const PolicySet& set = planner.plan(sc.ego, test::theta_default(), 0.0);
+  const VehicleParams& vp = params.vehicle;
+  const double dt = params.tree.dt_s;
+  for (int p = 0; p < planner.num_policies(); p += 5) {
+    const RowMatrixXd s = test::policy_states(planner, p);
+    ASSERT_EQ(s.rows(), planner.num_steps() + 1);
+    EXPECT_EQ(s(0, 0), sc.ego.x);
+    EXPECT_EQ(s(0, 3), sc.ego.v);
+    for (int k = 1; k < s.rows(); ++k) {
+      EXPECT_GE(s(k, 3), 0.0);
+      EXPECT_LE(std::abs(s(k, 5)), vp.max_steer_rad + 1e-6);
+      EXPECT_LE(std::abs(s(k, 5) - s(k - 1, 5)) / dt, vp.max_steer_rate_radps + 1e-4);
+      EXPECT_GE(s(k, 4), vp.min_accel_mps2 - 1e-6);
+      EXPECT_LE(s(k, 4), vp.max_accel_mps2 + 1e-6);
+    }
+    // The last state's steering is the last control point's command.
+    EXPECT_NEAR(s(s.rows() - 1, 5), set.actions(p, 6), 1e-6);
+  }
+  std::vector<float> buf((planner.num_steps() + 1) * kStateDim);
+  EXPECT_THAT([&] { planner.policy_states({256}, buf.data()); },
+              ThrowsMessage<std::out_of_range>(HasSubstr("index 256 outside [0, 256)")));
+  EXPECT_THAT([&] { planner.policy_states({-1}, buf.data()); },
+              ThrowsMessage<std::out_of_range>(HasSubstr("index -1")));
+}
+
+TEST(Planner, AConstantSteeringRolloutLiesOnTheAnalyticCircle) {
+  test::StraightRoad road;
+  const double steer = 0.05, L = 2.7;
+  const VehicleState ego = test::state_at(10.0, 0.0, 8.0, 0.0, steer);
+  Planner planner(road.build(ego), test::analytic_params());
+  ASSERT_EQ(planner.plan(ego, test::theta_default(), 0.0).status, PlanStatus::kOk);
+  const double R = L / std::tan(steer);
+  const RowMatrixXd s = test::policy_states(planner, 0);
+  for (int k = 0; k < s.rows(); ++k) {
+    EXPECT_NEAR(std::hypot(s(k, 0) - 10.0, s(k, 1) - R), R, 2e-3) << "step " << k;
+    EXPECT_NEAR(s(k, 2), 8.0 * 0.1 * k / R, 1e-4) << "step " << k;
+    EXPECT_NEAR(s(k, 5), steer, 1e-6);
+  }
+}
+
+TEST(Planner, TheOptimalPolicyKeepsTheLane) {
+  for (const char* name : {"straight.json", "curve.json"}) {
+    const Scenario sc = Scenario::load(test::data_path(name));
+    Planner planner(sc, small_params(1024));
+    const PolicySet& set = planner.plan(sc.ego, test::theta_default(), 0.0);
+    ASSERT_EQ(set.status, PlanStatus::kOk) << name << ": " << set.message;
+    const RowMatrixXd s = test::policy_states(planner, set.optimal_index);
+    const Route& route = planner.route();
+    for (int k = 0; k < s.rows(); ++k) {
+      const FrenetPoint f = route.project(test::centre_of(s, k, 2.7));
+      EXPECT_LT(std::abs(f.d), 1.0) << name << ", step " << k;
+    }
+    // It drives on: at least some metres along the route.
+    const double s0 = route.project(test::centre_of(s, 0, 2.7)).s;
+    EXPECT_GT(route.project(test::centre_of(s, s.rows() - 1, 2.7)).s - s0, 15.0) << name;
+  }
+}
+
+TEST(Planner, RoadUsersCanBeReplaced) {
+  test::StraightRoad road;
+  const VehicleState ego = test::state_at(10.0, 0.0, 10.0);
+  Planner planner(road.build(ego), test::analytic_params());
+  const float before = planner.plan(ego, test::theta_default(), 0.0).features(0, kProximity);
+  EXPECT_EQ(before, 0.0f);
+  RoadUser user;
+  user.id = 3;
+  user.trajectory = {{0.0, 11.35, 4.0, 0.0, 10.0}};
+  planner.set_road_users({user});
+  EXPECT_GT(planner.plan(ego, test::theta_default(), 0.0).features(0, kProximity), 0.1f);
+}
+
+TEST(Planner, OraclePredictionFollowsTheRecordedFuture) {
+  // A user that stands beside the ego for 1 s and then jumps away: constant velocity (v = 0)
+  // keeps it there for the whole horizon, the oracle only for the first second.
+  test::StraightRoad road;
+  RoadUser user;
+  user.id = 1;
+  user.trajectory = {{0.0, 12.0, 4.0, 0.0, 0.0},
+                     {1.0, 12.0, 4.0, 0.0, 0.0},
+                     {1.1, 12.0, 40.0, 0.0, 0.0},
+                     {10.0, 12.0, 40.0, 0.0, 0.0}};
+  road.users.push_back(user);
+  const VehicleState ego = test::state_at(10.0, 0.0, 0.0);
+  PlannerParams params = test::analytic_params();
+  Planner cv(road.build(ego), params);
+  params.prediction = PredictionMode::kOracle;
+  Planner oracle(road.build(ego), params);
+  const float f_cv = cv.plan(ego, test::theta_default(), 0.0).features(0, kProximity);
+  const float f_or = oracle.plan(ego, test::theta_default(), 0.0).features(0, kProximity);
+  EXPECT_GT(f_or, 0.0f);
+  EXPECT_LT(f_or, 0.5f * f_cv);
+}
+
+Scenario busy_road() {
+  test::StraightRoad road;
+  road.curb(-1.75).object(60.0, 3.5, 4.0, 1.8).stop_line(120.0);
+  RoadUser user;
+  user.id = 1;
+  user.trajectory = {{0.0, 40.0, 3.5, 0.0, 8.0}};
+  road.users.push_back(user);
+  return road.build(test::state_at(10.0, 0.0, 10.0));
+}
+
+TEST(Planner, ACycleThatReusesTheWindowDoesNotAllocate) {
+  const Scenario sc = busy_road();
+  Planner planner(sc, small_params(1024, 2));
+  const Eigen::VectorXd theta = test::theta_default();
+  ASSERT_EQ(planner.plan(sc.ego, theta, 0.0).status, PlanStatus::kOk);
+  const long n = allocations_of([&] { planner.plan(test::state_at(11.0, 0.0, 10.0), theta, 0.1); });
+  ASSERT_FALSE(planner.last().map_rebuilt);
+  EXPECT_EQ(planner.last().status, PlanStatus::kOk);
+  EXPECT_EQ(n, 0);
+}
+
+// A cycle that rebuilds the window allocates inside OpenCV (documented in planner.hpp and
+// feature_maps.hpp); the cycles between rebuilds are the ones tested above to allocate nothing.
+
+TEST(Planner, AnyValidInputPlansWithoutError) {
+  const Scenario sc = straight();
+  Planner planner(sc, small_params(64));
+  std::mt19937 rng(1234);
+  auto uniform = [&](double lo, double hi) {
+    return std::uniform_real_distribution<>(lo, hi)(rng);
+  };
+  for (int i = 0; i < 60; ++i) {
+    VehicleState s;
+    s.x = uniform(0.0, 290.0);
+    s.y = uniform(-1.0, 4.5);
+    s.yaw = uniform(-0.5, 0.5);
+    s.v = i % 7 == 0 ? 0.0 : uniform(0.0, 20.0);
+    s.a = uniform(-8.0, 5.0);      // beyond the limits too: the root command is clamped
+    s.steer = uniform(-0.7, 0.7);  // likewise
+    Eigen::VectorXd theta(kNumFeatures);
+    for (int j = 0; j < kNumFeatures; ++j) theta[j] = uniform(0.0, 10.0);
+    const double t = uniform(0.0, 100.0);
+    planner.reset();  // each state is a teleport
+    const PolicySet* set = nullptr;
+    ASSERT_NO_THROW(set = &planner.plan(s, theta, t));
+    EXPECT_TRUE(set->status == PlanStatus::kOk || set->status == PlanStatus::kNoValidPolicy)
+        << i << ": " << set->message;
+    EXPECT_GE(set->optimal_index, 0) << i;
+    EXPECT_TRUE(set->features.allFinite()) << i;
+    EXPECT_GE(set->features.minCoeff(), 0.0f) << i;
+    for (float v : set->value) EXPECT_TRUE(std::isfinite(v)) << i;
+  }
+}
+
+TEST(PlanStatus, HasNames) {
+  EXPECT_STREQ(to_string(PlanStatus::kOk), "ok");
+  EXPECT_STREQ(to_string(PlanStatus::kNoValidPolicy), "no_valid_policy");
+  EXPECT_STREQ(to_string(PlanStatus::kDeadline), "deadline");
+  EXPECT_STREQ(to_string(PlanStatus::kInvalidInput), "invalid_input");
+  EXPECT_STREQ(to_string(PlanStatus::kOffMap), "off_map");
+}
+
+}  // namespace
+}  // namespace dse
