@@ -25,6 +25,7 @@ void init_features(py::module_& m) {
       .def_readwrite("max_route_offset_m", &FeatureParams::max_route_offset_m)
       .def_readwrite("ref_lat_accel_mps2", &FeatureParams::ref_lat_accel_mps2)
       .def_readwrite("ref_decel_mps2", &FeatureParams::ref_decel_mps2)
+      .def_readwrite("ref_accel_mps2", &FeatureParams::ref_accel_mps2)
       .def("validate", &FeatureParams::validate)
       .def("__repr__", [](const FeatureParams& p) {
         return "FeatureParams(discount_per_s=" + format_value(p.discount_per_s) +

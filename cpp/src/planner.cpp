@@ -63,6 +63,7 @@ void FeatureParams::validate() const {
   require(max_route_offset_m > 0.0, "max_route_offset_m", "be positive", max_route_offset_m);
   require(ref_lat_accel_mps2 > 0.0, "ref_lat_accel_mps2", "be positive", ref_lat_accel_mps2);
   require(ref_decel_mps2 > 0.0, "ref_decel_mps2", "be positive", ref_decel_mps2);
+  require(ref_accel_mps2 > 0.0, "ref_accel_mps2", "be positive", ref_accel_mps2);
 }
 
 void PlannerParams::validate() const {
@@ -118,7 +119,7 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
       ctx_(std::make_unique<Context>()),
       theta_(Eigen::VectorXd::Zero(kNumFeatures)) {
   route_.compute_reference_speed(params_.features.ref_lat_accel_mps2,
-                                 params_.features.ref_decel_mps2);
+                                 params_.features.ref_decel_mps2, params_.features.ref_accel_mps2);
   const int P = tree_.num_policies();
   const int N = tree_.num_steps();
   result_.features.resize(P, kNumFeatures);

@@ -190,8 +190,8 @@ const Lane& Route::lane_at(double s) const {
 
 namespace dse {
 
-void Route::compute_reference_speed(double lat_accel_mps2, double decel_mps2) {
-  if (!(lat_accel_mps2 > 0.0) || !(decel_mps2 > 0.0)) {
+void Route::compute_reference_speed(double lat_accel_mps2, double decel_mps2, double accel_mps2) {
+  if (!(lat_accel_mps2 > 0.0) || !(decel_mps2 > 0.0) || !(accel_mps2 > 0.0)) {
     throw std::invalid_argument("Route::compute_reference_speed(): accelerations must be positive");
   }
   const int n = static_cast<int>(std::floor(length())) + 1;
@@ -210,9 +210,14 @@ void Route::compute_reference_speed(double lat_accel_mps2, double decel_mps2) {
     const double v_curve = std::sqrt(lat_accel_mps2 / std::max(curv, 1e-6));
     ref_speed_[k] = std::min(lane_at(k).speed_limit_mps, v_curve);
   }
+  // Slow down before a curve at `decel`, speed up after it at `accel` (1 m grid: ds = 1).
   for (int k = n - 2; k >= 0; --k) {
     ref_speed_[k] = std::min(ref_speed_[k],
                              std::sqrt(ref_speed_[k + 1] * ref_speed_[k + 1] + 2.0 * decel_mps2));
+  }
+  for (int k = 1; k < n; ++k) {
+    ref_speed_[k] = std::min(ref_speed_[k],
+                             std::sqrt(ref_speed_[k - 1] * ref_speed_[k - 1] + 2.0 * accel_mps2));
   }
 }
 

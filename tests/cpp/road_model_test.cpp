@@ -251,8 +251,8 @@ TEST(Route, ReferenceSpeedSlowsForCurvesAndBeforeThem) {
   Route route(RoadModel({lane}, {}, {}, {}), {1});
   const double curve_mid = 60.0 + 0.25 * M_PI * 20.0;
   EXPECT_DOUBLE_EQ(route.reference_speed(curve_mid), 15.0) << "the limit until computed";
-  const double lat = 2.0, decel = 1.5;
-  route.compute_reference_speed(lat, decel);
+  const double lat = 2.0, decel = 1.5, accel = 1.0;
+  route.compute_reference_speed(lat, decel, accel);
   const double v_curve = std::sqrt(lat * 20.0);  // 6.3 m/s
   EXPECT_NEAR(route.reference_speed(curve_mid), v_curve, 0.1 * v_curve);
   // 30 m before the curve the reference has slowed to about sqrt(v_curve^2 + 2 decel 30); the
@@ -261,14 +261,18 @@ TEST(Route, ReferenceSpeedSlowsForCurvesAndBeforeThem) {
   EXPECT_GT(route.reference_speed(30.0), v_curve + 1.0);
   // Far from the curve: the limit.
   EXPECT_DOUBLE_EQ(route.reference_speed(0.0), std::min(15.0, route.reference_speed(0.0)));
-  EXPECT_NEAR(route.reference_speed(route.length() - 1.0), 15.0, 1e-9);
-  // Nowhere does the reference slow down faster than decel (backwards in s, on the 1 m grid).
+  // After the curve it rises at accel: 55 m past the curve's end, about sqrt(v^2 + 2 a 55).
+  const double end = route.reference_speed(route.length() - 1.0);
+  EXPECT_GT(end, v_curve + 3.0);
+  EXPECT_LE(end, std::sqrt(v_curve * v_curve + 2 * accel * 66.0) + 0.1);  // +-3 m smoothing
+  // Nowhere does the reference slow down faster than decel nor rise faster than accel.
   for (double s = 0.0; s + 1.0 < route.length(); s += 1.0) {
     const double v0 = route.reference_speed(s), v1 = route.reference_speed(s + 1.0);
     EXPECT_LE(v0 * v0, v1 * v1 + 2.0 * decel * 1.0 + 1e-9) << "s = " << s;
+    EXPECT_LE(v1 * v1, v0 * v0 + 2.0 * accel * 1.0 + 1e-9) << "s = " << s;
     EXPECT_LE(route.reference_speed(s), 15.0);
   }
-  EXPECT_THAT([&] { route.compute_reference_speed(0.0, 1.0); },
+  EXPECT_THAT([&] { route.compute_reference_speed(0.0, 1.0, 1.0); },
               ThrowsMessage<std::invalid_argument>(HasSubstr("must be positive")));
 }
 

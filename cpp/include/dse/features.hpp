@@ -8,7 +8,8 @@
 //  1  lon_jerk           j^2, j = da/dt of the segment               [m^2/s^6]
 //  2  lon_velocity       (v - v_ref)^2, v_ref = the route's reference speed: the speed limit,
 //                        lowered in curves to sqrt(ref_lat_accel / kappa) and before them at
-//                        ref_decel (Route::compute_reference_speed)    [m^2/s^2]
+//                        ref_decel, rising after them at ref_accel
+//                        (Route::compute_reference_speed)               [m^2/s^2]
 //  3  lat_acceleration   (v^2 kappa)^2, kappa = tan(steer) / wheelbase [m^2/s^4]
 //  4  lat_jerk           (d/dt v^2 kappa)^2 = (2 v a kappa + v^2 steer_rate / (L cos^2 steer))^2
 //  5  centerline         D_center^2, signed lateral offset to the route centreline [m^2]
@@ -59,6 +60,7 @@ struct FeatureParams {
   double max_route_offset_m{15.0};   ///< A state farther from the route is off the map; > 0.
   double ref_lat_accel_mps2{2.0};    ///< Curve speed of the reference: sqrt(this / kappa); > 0.
   double ref_decel_mps2{1.5};        ///< The reference slows before curves at this rate; > 0.
+  double ref_accel_mps2{1.0};        ///< ... and speeds up after them at this rate; > 0.
   void validate() const;
 };
 

@@ -116,8 +116,9 @@ class Route {
 
   /// Computes the reference speed profile on a 1 m grid: the lane's speed limit, lowered in
   /// curves to sqrt(lat_accel / |kappa|) (kappa of the centreline, smoothed over +-3 m) and
-  /// before them so that a deceleration of `decel` reaches the curve's speed. Both positive.
-  void compute_reference_speed(double lat_accel_mps2, double decel_mps2);
+  /// before them so that a deceleration of `decel` reaches the curve's speed, and after them so
+  /// that it rises at `accel` (the route start counts as the curve's end). All positive.
+  void compute_reference_speed(double lat_accel_mps2, double decel_mps2, double accel_mps2);
   /// The profile at arc length s (the speed limit before compute_reference_speed is called).
   double reference_speed(double s) const;
 
