@@ -1,8 +1,11 @@
 """``dse demo``: the main job on the built-in default scenario suite.
 
-Now: generate the default course, drive it closed loop with the C++ executable ``dse-plan`` under
-the hand-tuned baseline reward, and write its outputs (trajectory log, per-cycle timing, the
-policy set over the feature map at a few cycles, the driven path over the course).
+1. generate the default course and drive it closed loop with the C++ executable ``dse-plan``
+   under the hand-tuned baseline reward (trajectory log, per-cycle timing, the policy set over
+   the feature map at a few cycles, the driven path over the course);
+2. drive it three times with the human driver model (different noise seeds), play the drives
+   back into the planning-cycle buffer and print ``dse buffer info``, with a picture of a
+   buffered cycle (policy set, human demonstration and its projection).
 """
 
 from __future__ import annotations
@@ -33,6 +36,10 @@ class DemoConfig:
     policies: int = 16384
     threads: int = 2
     snapshots: int = 3  # policy-set pictures along the drive
+    drives: int = 3  # human drives over the course (noise seeds 0, 1, 2, ...)
+    style: str = "calm"
+    buffer_policies: int = 1024  # policies per buffered cycle
+    workers: int = 0  # buffer build processes; 0 = all cores
 
     def __post_init__(self) -> None:
         if self.cycles < 1:
@@ -45,6 +52,17 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.threads must be in [1, 64], got {self.threads}")
         if self.snapshots < 0:
             raise ValueError(f"DemoConfig.snapshots must be >= 0, got {self.snapshots}")
+        if self.drives < 1:
+            raise ValueError(f"DemoConfig.drives must be >= 1, got {self.drives}")
+        if self.style not in ("calm", "sporty"):
+            raise ValueError(f"DemoConfig.style must be 'calm' or 'sporty', got {self.style!r}")
+        if self.buffer_policies < 16 or self.buffer_policies & (self.buffer_policies - 1):
+            raise ValueError(
+                "DemoConfig.buffer_policies must be a power of two >= 16, "
+                f"got {self.buffer_policies}"
+            )
+        if self.workers < 0:
+            raise ValueError(f"DemoConfig.workers must be >= 0, got {self.workers}")
 
     @classmethod
     def from_args(cls, args: Any) -> DemoConfig:
@@ -143,13 +161,52 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
         pictures.append(
             plot_policy_set(planner, ps, out / f"policy_set_cycle{i:04d}.png", seed=config.seed)
         )
+    buffer_info, buffer_pictures = _drives_and_buffer(config, course, scenario_path)
     result = {
         "scenario": str(scenario_path),
         "trajectory": str(plan_dir / "trajectory.csv"),
         "summary": summary,
-        "pictures": [str(p) for p in [out / "course.png", out / "timing.png", *pictures]],
+        "buffer": buffer_info,
+        "pictures": [
+            str(p) for p in [out / "course.png", out / "timing.png", *pictures, *buffer_pictures]
+        ],
     }
     (out / "demo_summary.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     print(f"dse demo: done; pictures: {', '.join(result['pictures'])}", file=sys.stderr)
     return result
+
+
+def _drives_and_buffer(
+    config: DemoConfig, course: dict[str, Any], scenario_path: Path
+) -> tuple[dict[str, Any], list[Path]]:
+    """Human drives, their playback into the buffer, ``dse buffer info``, one cycle's picture."""
+    from dse.buffer import Buffer
+    from dse.driver import DriverStyle, drive
+    from dse.playback import PlaybackConfig, build_buffer
+    from dse.scenarios import plot_course
+    from dse.visualize import plot_buffer_cycle
+
+    out = config.out
+    style = DriverStyle.calm() if config.style == "calm" else DriverStyle.sporty()
+    drives = []
+    for seed in range(config.drives):
+        odo = drive(course, style, seed=seed)
+        odo.to_csv(out / f"drive{seed}.csv")
+        drives.append(odo)
+    plot_course(course, out / "drive0.png", odometry=drives[0])
+    playback = PlaybackConfig(policies=config.buffer_policies, seed=config.seed)
+    print(f"dse demo: playback of {len(drives)} drives into {out / 'buffer'}", file=sys.stderr)
+    build = build_buffer(
+        scenario_path, course, drives, out / "buffer", playback, workers=config.workers or None
+    )
+    buf = Buffer(out / "buffer")
+    info = buf.info()
+    info["build"] = build
+    (out / "buffer_info.json").write_text(json.dumps(info, indent=2) + "\n")
+    print("dse buffer info " + str(out / "buffer") + ":\n" + json.dumps(info, indent=2))
+    pictures = [out / "drive0.png"]
+    test = buf.select("test")
+    if len(test):
+        pictures.append(plot_buffer_cycle(buf, int(test[len(test) // 2]), out / "buffer_cycle.png"))
+    return info, pictures
