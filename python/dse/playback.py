@@ -95,11 +95,15 @@ def code_version() -> str:
 
 
 def segment_splits(scenario: dict[str, Any]) -> dict[int, str]:
-    """Train / test split by course segment, never by cycles of one segment: per situation, every
+    """Train / test split by course segment, never by cycles of one segment: a segment's own
+    ``"split"`` field wins (imported recordings split by file); otherwise, per situation, every
     third segment (in route order) is a test segment, so each situation is in both splits."""
     out: dict[int, str] = {}
     count: dict[int, int] = {}
     for seg in sorted(scenario.get("segments", []), key=lambda s: s["s_start_m"]):
+        if seg.get("split") in ("train", "test"):
+            out[int(seg["id"])] = seg["split"]
+            continue
         k = count.get(seg["situation"], 0)
         count[seg["situation"]] = k + 1
         out[int(seg["id"])] = "test" if k % SPLIT_TEST_EVERY == SPLIT_TEST_EVERY - 1 else "train"

@@ -227,3 +227,13 @@ def test_playback_config_validation():
     with pytest.raises(ValueError, match="min_future_s must be <= horizon_s"):
         PlaybackConfig(min_future_s=9.0)
     assert dse.NUM_FEATURES == 15
+
+
+def test_explicit_segment_split_wins():
+    scenario = {
+        "segments": [
+            {"id": 0, "s_start_m": 0.0, "s_end_m": 10.0, "situation": 4, "split": "test"},
+            {"id": 1, "s_start_m": 10.0, "s_end_m": 20.0, "situation": 4},
+        ]
+    }
+    assert segment_splits(scenario) == {0: "test", 1: "train"}
