@@ -3,25 +3,17 @@ dse._core: the C++ planner core (private; use the dse package)
 """
 
 from __future__ import annotations
-
-import typing
-
 import numpy
 import pybind11_stubgen.typing_ext
+import typing
 
 __all__: list[str] = [
-    "FEATURE_NAMES",
-    "MAP_CHANNELS",
-    "NUM_ACTIONS",
-    "NUM_CONTROL_POINTS",
-    "NUM_FEATURES",
-    "SCENARIO_FORMAT_VERSION",
-    "STATE_DIM",
     "Boundary",
     "ClosedLoopParams",
     "Demonstration",
     "DemonstrationParams",
     "DemonstrationResult",
+    "FEATURE_NAMES",
     "FeatureMapParams",
     "FeatureMaps",
     "FeatureParams",
@@ -29,6 +21,10 @@ __all__: list[str] = [
     "InvalidReason",
     "Lane",
     "LightState",
+    "MAP_CHANNELS",
+    "NUM_ACTIONS",
+    "NUM_CONTROL_POINTS",
+    "NUM_FEATURES",
     "PlanStatus",
     "PlanTiming",
     "Planner",
@@ -40,6 +36,8 @@ __all__: list[str] = [
     "RoadModel",
     "RoadUser",
     "Route",
+    "SCENARIO_FORMAT_VERSION",
+    "STATE_DIM",
     "Scenario",
     "Segment",
     "StaticObject",
@@ -180,6 +178,9 @@ class FeatureParams:
     overshoot_deadband_m: float
     progress_fraction: float
     proximity_sigma_m: float
+    ref_accel_mps2: float
+    ref_decel_mps2: float
+    ref_lat_accel_mps2: float
     space_min_m: float
     stop_sigma_m: float
     stop_standoff_m: float
@@ -662,6 +663,10 @@ class Route:
             tuple[typing.Literal[2], typing.Literal[1]], numpy.dtype[numpy.float64]
         ],
     ) -> FrenetPoint: ...
+    def reference_speed(self, s: float) -> float:
+        """
+        Reference speed at arc length s, m/s (the planner's route has its profile computed)
+        """
     def stop_line_s(self) -> list[float]:
         """
         Route arc length of each stop line on the route, sorted.
