@@ -3,17 +3,25 @@ dse._core: the C++ planner core (private; use the dse package)
 """
 
 from __future__ import annotations
-import numpy
-import pybind11_stubgen.typing_ext
+
 import typing
 
+import numpy
+import pybind11_stubgen.typing_ext
+
 __all__: list[str] = [
+    "FEATURE_NAMES",
+    "MAP_CHANNELS",
+    "NUM_ACTIONS",
+    "NUM_CONTROL_POINTS",
+    "NUM_FEATURES",
+    "SCENARIO_FORMAT_VERSION",
+    "STATE_DIM",
     "Boundary",
     "ClosedLoopParams",
     "Demonstration",
     "DemonstrationParams",
     "DemonstrationResult",
-    "FEATURE_NAMES",
     "FeatureMapParams",
     "FeatureMaps",
     "FeatureParams",
@@ -21,10 +29,6 @@ __all__: list[str] = [
     "InvalidReason",
     "Lane",
     "LightState",
-    "MAP_CHANNELS",
-    "NUM_ACTIONS",
-    "NUM_CONTROL_POINTS",
-    "NUM_FEATURES",
     "PlanStatus",
     "PlanTiming",
     "Planner",
@@ -36,8 +40,6 @@ __all__: list[str] = [
     "RoadModel",
     "RoadUser",
     "Route",
-    "SCENARIO_FORMAT_VERSION",
-    "STATE_DIM",
     "Scenario",
     "Segment",
     "StaticObject",

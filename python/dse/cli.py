@@ -100,6 +100,120 @@ def _buffer_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _import_commonroad(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from dse.commonroad import ImportConfig, import_commonroad
+    from dse.config import load_config, write_config
+
+    config = load_config(
+        ImportConfig,
+        args.config,
+        min_track_s=args.min_track_s,
+        label_horizon_s=args.label_horizon_s,
+        turn_threshold_deg=args.turn_threshold_deg,
+        stop_speed_mps=args.stop_speed_mps,
+        test_every=args.test_every,
+    )
+    out = Path(args.out)
+    write_config(
+        config,
+        out,
+        name="import_config.json",
+        command="import commonroad",
+        files=[str(p) for p in args.files],
+    )
+    summary = import_commonroad(
+        args.files,
+        out,
+        config,
+        progress=True,
+        report=lambda skip: tqdm.write(skip.message, file=sys.stderr),
+    )
+    d = summary.to_dict()
+    brief = {
+        k: d[k]
+        for k in (
+            "files",
+            "imported_files",
+            "tracks",
+            "seconds",
+            "situations_cycles_at_horizon",
+            "skipped_counts",
+        )
+    }
+    print(json.dumps(brief, indent=2))
+    print(f"wrote {out / 'summary.json'} and {out / 'import_config.json'}")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from dse.config import load_config
+    from dse.irl.train import TrainConfig, saved_config, train
+
+    given = {
+        "method": args.method,
+        "epochs": args.epochs,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "seed": args.seed,
+        "clusters": args.clusters,
+        "subset": args.subset,
+        "history": args.history,
+        "threads": args.threads,
+        "tensorboard": True if args.tensorboard else None,
+        "progress": False if args.no_progress else None,
+    }
+    # A resumed run starts from its own resolved config; options given now override it.
+    base = saved_config(args.out) if args.resume else {}
+    overrides = {**base, **{k: v for k, v in given.items() if v is not None}}
+    config = load_config(TrainConfig, args.config, **overrides)
+    result = train(args.buffer, config, args.out, resume=args.resume)
+    print(json.dumps({"run": str(result.run_dir), **result.metrics[-1]}, indent=2))
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from dse.config import load_config
+    from dse.evaluate import EvaluateConfig, evaluate_run
+
+    config = load_config(
+        EvaluateConfig,
+        None,
+        split=args.split,
+        buffer=args.buffer,
+        expert=True if args.expert else None,
+        match_threshold_m=args.match_threshold_m,
+        history=args.history,
+        threads=args.threads,
+    )
+    for run in args.runs:
+        summary = evaluate_run(run, config)
+        ed = summary["ed"]["mean"]
+        dist = summary["optimal_distance"]["mean"]
+        print(
+            f"{run}: {summary['method']} on {summary['cycles']} {config.split} cycles: "
+            f"ED {ed:.3f} m, optimal-policy distance {dist:.3f} m"
+        )
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from dse.config import load_config
+    from dse.report import ReportConfig, write_report
+
+    config = load_config(
+        ReportConfig,
+        None,
+        out=args.out,
+        expert=True if args.expert else None,
+        match_threshold_m=args.match_threshold_m,
+        reevaluate=True if args.reevaluate else None,
+    )
+    print(f"wrote {write_report(args.run_dir, config)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dse", description="dse, the driving style encoder")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -150,6 +264,63 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--cycle", type=int, required=True, help="cycle position in the buffer")
     show.add_argument("--out", type=Path, required=True, help="PNG to write")
     show.set_defaults(func=_buffer_show)
+
+    trn = sub.add_parser("train", help="train a reward model (inverse RL) on a cycle buffer")
+    trn.add_argument("buffer", type=Path)
+    trn.add_argument(
+        "--method",
+        choices=["piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set"],
+        default=None,
+        help="reward model (default piirl)",
+    )
+    trn.add_argument("--out", type=Path, required=True, help="run folder")
+    trn.add_argument("--config", type=Path, default=None, help="TOML file with TrainConfig fields")
+    trn.add_argument("--epochs", type=int, default=None)
+    trn.add_argument("--batch-size", type=int, default=None, help="cycles per mini-batch")
+    trn.add_argument("--lr", type=float, default=None, help="Adam step (method default)")
+    trn.add_argument("--seed", type=int, default=None)
+    trn.add_argument("--clusters", type=int, default=None, help="pilirl: reward functions N")
+    trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
+    trn.add_argument("--history", type=int, default=None, help="pidirl: inference history h")
+    trn.add_argument("--threads", type=int, default=None, help="torch threads")
+    trn.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    trn.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
+    trn.add_argument("--no-progress", action="store_true", help="no progress bars")
+    trn.set_defaults(func=_train)
+
+    ev = sub.add_parser("evaluate", help="evaluate trained runs on the test split")
+    ev.add_argument("runs", type=Path, nargs="+", help="run folders")
+    ev.add_argument("--split", choices=["train", "test"], default=None)
+    ev.add_argument("--buffer", type=Path, default=None, help="default: the training buffer")
+    ev.add_argument("--expert", action="store_true", help="buffer of expert drives (theta*)")
+    ev.add_argument("--match-threshold-m", type=float, default=None)
+    ev.add_argument("--history", type=int, default=None, help="pidirl: override history h")
+    ev.add_argument("--threads", type=int, default=None)
+    ev.set_defaults(func=_evaluate)
+
+    rep = sub.add_parser("report", help="Markdown report with plots of the runs in a folder")
+    rep.add_argument("run_dir", type=Path, help="a run folder or a folder of run folders")
+    rep.add_argument("--out", type=Path, default=None, help="Markdown file (RUN_DIR/report.md)")
+    rep.add_argument("--expert", action="store_true", help="buffer of expert drives (theta*)")
+    rep.add_argument("--match-threshold-m", type=float, default=None)
+    rep.add_argument("--reevaluate", action="store_true", help="evaluate every run again")
+    rep.set_defaults(func=_report)
+
+    imp = sub.add_parser("import", help="import recorded driving").add_subparsers(
+        dest="import_command", required=True
+    )
+    cr = imp.add_parser(
+        "commonroad", help="CommonRoad scenarios (e.g. NGSIM) to dse scenarios + odometry"
+    )
+    cr.add_argument("files", type=Path, nargs="+", help="CommonRoad files or folders of them")
+    cr.add_argument("--out", type=Path, required=True, help="output directory")
+    cr.add_argument("--config", type=Path, default=None, help="TOML file with ImportConfig fields")
+    cr.add_argument("--min-track-s", type=float, default=None, help="shortest track kept (s)")
+    cr.add_argument("--label-horizon-s", type=float, default=None, help="situation window (s)")
+    cr.add_argument("--turn-threshold-deg", type=float, default=None, help="turn heading span")
+    cr.add_argument("--stop-speed-mps", type=float, default=None, help="near-standstill speed")
+    cr.add_argument("--test-every", type=int, default=None, help="window %% k == 0: test file")
+    cr.set_defaults(func=_import_commonroad)
     return parser
 
 

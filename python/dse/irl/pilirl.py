@@ -1,0 +1,188 @@
+"""PILIRL: path-integral latent maximum-entropy IRL by expectation maximisation (Section IV).
+
+N reward functions ``theta_c`` and priors ``psi(c)``. Each training epoch is one EM iteration:
+
+* E-step (Eq. 3): ``beta_c(pi^D) = p(pi^D | theta_c) psi(c) / sum_c' p(pi^D | theta_c') psi(c')``
+  for every training demonstration, under the current parameters;
+* M-step: ``psi(c) = mean beta_c`` (Eq. 4), then one pass of mini-batch Adam on
+  ``-sum_D sum_c beta_c log p(pi^D | theta_c)`` (Eq. 5), whose gradient in ``theta_c`` is
+  ``beta_c (f_D - E_p[f])`` (Eq. 6): a generalised EM step (the M-step improves, not maximises).
+
+Online (no demonstration while driving), the mixture for cycle k+1 is inferred from the optimal
+policy of cycle k under the reward used at cycle k: ``beta_c ∝ psi(c) p(pi*_k | theta_c)``, and the
+planner gets the single linear reward ``theta_{k+1} = sum_c beta_c theta_c`` (its optimal policy
+and the reported weights use it), while ED and -log p(pi^D) are taken under the latent model's
+own policy distribution ``sum_c beta_c p(pi | theta_c)``. A cycle without a previous cycle (drive
+start, a gap) uses the priors ``psi``.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import torch
+from torch import nn
+
+from dse.irl.base import EVAL_CHUNK, LOG_THETA_CLAMP, RewardModel, score_cycles
+from dse.irl.data import CycleData
+from dse.irl.maths import NUM_FEATURES, FeatureScale
+
+
+class PILIRL(RewardModel):
+    """``log_theta`` (N, 15) parameters; ``psi`` (N,) a buffer (the M-step sets it in closed
+    form). The cluster weights start at Gaussian noise of ``init_std`` around 0 (a wider spread
+    than PIIRL, so that the clusters can separate)."""
+
+    method: ClassVar[str] = "pilirl"
+    psi: torch.Tensor
+
+    def __init__(
+        self,
+        feature_scale: FeatureScale,
+        clusters: int = 4,
+        init_std: float = 1.0,
+        seed: int = 0,
+    ):
+        super().__init__(feature_scale)
+        if clusters < 1:
+            raise ValueError(f"PILIRL: clusters must be >= 1, got {clusters}")
+        gen = torch.Generator().manual_seed(seed)
+        self.log_theta = nn.Parameter(
+            init_std * torch.randn((clusters, NUM_FEATURES), generator=gen)
+        )
+        self.register_buffer("psi", torch.full((clusters,), 1.0 / clusters))
+        self._beta: torch.Tensor | None = None
+
+    @property
+    def clusters(self) -> int:
+        return int(self.log_theta.shape[0])
+
+    def cluster_logits(self, features: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Logits ``-theta_c . f`` (B, N, P) of every cluster, ``-inf`` at invalid policies."""
+        theta = self.theta_raw(self.log_theta)  # (N, 15)
+        logits = -torch.einsum("bpf,nf->bnp", features, theta)
+        return logits.masked_fill(~valid.unsqueeze(1), float("-inf"))
+
+    def demo_log_likelihoods(self, data: CycleData, idx: torch.Tensor) -> torch.Tensor:
+        """``log p(pi^D | theta_c)`` (B, N) of the cycles ``idx``."""
+        lp = torch.log_softmax(self.cluster_logits(data.features[idx], data.valid[idx]), dim=-1)
+        demo = data.demo_index[idx].view(-1, 1, 1).expand(-1, self.clusters, 1)
+        return lp.gather(2, demo).squeeze(2)
+
+    @torch.no_grad()
+    def e_step(self, data: CycleData) -> tuple[torch.Tensor, float]:
+        """Responsibilities beta (n, N) of every target cycle (zero rows elsewhere) and the mean
+        mixture log-likelihood ``mean_D log sum_c psi(c) p(pi^D | theta_c)`` (nats)."""
+        beta = torch.zeros((len(data), self.clusters))
+        targets = data.target_indices
+        total = 0.0
+        log_psi = self.psi.clamp(min=1e-12).log()
+        for lo in range(0, len(targets), EVAL_CHUNK):
+            idx = targets[lo : lo + EVAL_CHUNK]
+            joint = self.demo_log_likelihoods(data, idx) + log_psi
+            total += float(torch.logsumexp(joint, dim=1).sum())
+            beta[idx] = torch.softmax(joint, dim=1)
+        return beta, total / max(len(targets), 1)
+
+    def mixture_log_likelihood(self, data: CycleData) -> float:
+        """The EM objective (mean over target cycles, nats); rises over EM iterations."""
+        return self.e_step(data)[1]
+
+    def begin_epoch(self, data: CycleData) -> dict[str, float]:
+        beta, ll = self.e_step(data)
+        self._beta = beta
+        targets = data.target_indices
+        self.psi.copy_(beta[targets].mean(0))
+        return {"mixture_ll": ll, **{f"psi_{c}": float(p) for c, p in enumerate(self.psi)}}
+
+    def batch_loss(self, data: CycleData, idx: torch.Tensor) -> torch.Tensor:
+        if self._beta is None or self._beta.shape[0] != len(data):
+            raise RuntimeError("PILIRL.batch_loss(): begin_epoch() (the E-step) must run first")
+        ll = self.demo_log_likelihoods(data, idx)
+        return -(self._beta[idx] * ll).sum(1).mean()
+
+    def batch_log_theta(self, data: CycleData, idx: torch.Tensor) -> torch.Tensor:
+        """Training-time weights: the mixture under the prior (used only where no sequence is
+        available; evaluation uses :meth:`infer_log_theta`)."""
+        theta = (self.psi.unsqueeze(1) * self.log_theta.exp()).sum(0)
+        return theta.log().expand(len(idx), -1)
+
+    @torch.no_grad()
+    def online_beta(self, data: CycleData) -> torch.Tensor:
+        """Online cluster mixture beta (n, N) of every cycle, in drive order (module docstring):
+        from the optimal policy of the previous cycle under the reward used there."""
+        n = len(data)
+        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
+        log_psi = self.psi.clamp(min=1e-12).log()
+        betas = torch.empty((n, self.clusters))
+        evidence: torch.Tensor | None = None  # log p(pi*_{k-1} | theta_c) (N,)
+        for lo in range(0, n, EVAL_CHUNK):
+            hi = min(lo + EVAL_CHUNK, n)
+            logits = self.cluster_logits(data.features[lo:hi], data.valid[lo:hi])  # (c, N, P)
+            lse = torch.logsumexp(logits, dim=2)  # (c, N); -inf without a valid policy
+            has_valid = data.valid[lo:hi].any(1)
+            for i in range(hi - lo):
+                k = lo + i
+                if data.prev[k] < 0 or evidence is None:
+                    beta = self.psi
+                else:
+                    beta = torch.softmax(log_psi + evidence, dim=0)
+                betas[k] = beta
+                if not bool(has_valid[i]):
+                    evidence = None
+                    continue
+                # The planner's choice under the mixed reward sum_c beta_c theta_c.
+                theta_raw = (beta.unsqueeze(1) * theta_c).sum(0) / self.feature_scale
+                value = -(data.features[k] @ theta_raw)
+                opt = int(value.masked_fill(~data.valid[k], float("-inf")).argmax())
+                evidence = logits[i, :, opt] - lse[i]
+        return betas
+
+    @torch.no_grad()
+    def infer_log_theta(self, data: CycleData, history: int | None = None) -> torch.Tensor:
+        """The linear reward the planner gets, ``log sum_c beta_c theta_c`` (n, 15), with the
+        online beta."""
+        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
+        return (self.online_beta(data) @ theta_c).log()
+
+    @torch.no_grad()
+    def score(self, data: CycleData, history: int | None = None) -> dict[str, torch.Tensor]:
+        """As the base class, but ED and NLL under the latent model's own policy distribution
+        ``p(pi) = sum_c beta_c p(pi | theta_c)`` with the online beta; the optimal policy and the
+        weights are those of the planner's mixed linear reward."""
+        beta = self.online_beta(data)
+        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
+        theta = self.theta_raw((beta @ theta_c).log())
+        out = {**score_cycles(theta, data), "theta_raw": theta}
+        log_beta = beta.clamp(min=1e-12).log()
+        for lo in range(0, len(data), EVAL_CHUNK):
+            hi = min(lo + EVAL_CHUNK, len(data))
+            lp = torch.log_softmax(self.cluster_logits(data.features[lo:hi], data.valid[lo:hi]), 2)
+            mix = torch.logsumexp(lp + log_beta[lo:hi].unsqueeze(2), dim=1)  # (c, P)
+            out["ed"][lo:hi] = (mix.exp().nan_to_num(0.0) * data.distance[lo:hi]).sum(1)
+            out["nll"][lo:hi] = -mix.gather(1, data.demo_index[lo:hi].view(-1, 1)).squeeze(1)
+        return out
+
+    @torch.no_grad()
+    def extra_metrics(self, data: CycleData, prefix: str) -> dict[str, float]:
+        """ED and NLL under the training-time posterior mixture ``sum_c beta_c(pi^D) p(pi|theta_c)``
+        (beta from the demonstration itself): what the clustering achieves when the cluster is
+        known, against which the online rule is measured (``{prefix}_ed_posterior``, ...)."""
+        beta = self.e_step(data)[0]
+        t = data.target_indices
+        ed, nll = torch.empty(len(t)), torch.empty(len(t))
+        for lo in range(0, len(t), EVAL_CHUNK):
+            idx = t[lo : lo + EVAL_CHUNK]
+            lp = torch.log_softmax(self.cluster_logits(data.features[idx], data.valid[idx]), 2)
+            mix = torch.logsumexp(lp + beta[idx].clamp(min=1e-12).log().unsqueeze(2), dim=1)
+            ed[lo : lo + len(idx)] = (mix.exp().nan_to_num(0.0) * data.distance[idx]).sum(1)
+            nll[lo : lo + len(idx)] = -mix.gather(1, data.demo_index[idx].view(-1, 1)).squeeze(1)
+        return {
+            f"{prefix}_ed_posterior": float(ed.mean()),
+            f"{prefix}_nll_posterior": float(nll.mean()),
+        }
+
+    @torch.no_grad()
+    def posterior(self, data: CycleData) -> torch.Tensor:
+        """Training-time responsibilities beta (n, N) from the demonstrations (E-step)."""
+        return self.e_step(data)[0]

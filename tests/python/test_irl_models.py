@@ -1,0 +1,158 @@
+"""PIIRL, PILIRL and PIDIRL on synthetic policy sets with known rewards."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+from dse.irl import PIDIRL, PIIRL, PILIRL, FeatureScale, PIDIRLSet, PIIRLSituation
+from dse.irl.data import subset_indices
+from dse.irl.synthetic import synthetic_cycles
+from dse.irl.train import fit
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _cos(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b))
+
+
+def _true_theta(rng: np.random.Generator, spread: float = 0.5) -> np.ndarray:
+    """A theta* for raw synthetic features: O(1) weights in normalised units."""
+    return np.exp(rng.normal(0.0, spread, 15))
+
+
+SCALES = 10.0 ** np.linspace(-1.5, 1.5, 15)  # raw feature magnitudes, 3 decades
+
+
+def _data(seed: int, thetas_norm: list[np.ndarray], **kw):
+    """Synthetic cycles whose demonstrations follow thetas given in units of SCALES."""
+    thetas = [t / SCALES for t in thetas_norm]
+    data, style = synthetic_cycles(np.random.default_rng(seed), thetas, feature_scales=SCALES, **kw)
+    return data, style, thetas
+
+
+def test_piirl_recovers_a_known_theta_from_boltzmann_demonstrations() -> None:
+    theta_star = _true_theta(np.random.default_rng(1))
+    data, _, (truth,) = _data(0, [theta_star], cycles=500, policies=128)
+    model = PIIRL(FeatureScale.from_features(data.features, data.valid), init_std=0.5, seed=0)
+    losses = fit(model, data, epochs=20, lr=0.05, batch_size=32)
+    learned = model.theta_raw(model.log_theta[0]).detach().numpy()
+    assert losses[-1] < losses[0]
+    assert _cos(learned, truth) > 0.95, (learned / truth).round(2)
+
+
+def test_situation_piirl_fits_labelled_styles_better_than_one_theta() -> None:
+    rng = np.random.default_rng(2)
+    data, _, (ta, tb) = _data(1, [_true_theta(rng, 1.0), _true_theta(rng, 1.0)], cycles=400)
+    scale = FeatureScale.from_features(data.features, data.valid)
+    one, per = PIIRL(scale, seed=0), PIIRLSituation(scale, seed=0)
+    l_one = fit(one, data, epochs=15, lr=0.05)[-1]
+    l_per = fit(per, data, epochs=15, lr=0.05)[-1]
+    assert l_per < l_one - 0.05
+    learned = per.theta_raw(per.log_theta).detach().numpy()
+    assert _cos(learned[0], ta) > 0.9 and _cos(learned[1], tb) > 0.9
+
+
+def test_em_raises_the_likelihood_on_a_two_style_mixture() -> None:
+    rng = np.random.default_rng(3)
+    styles = [_true_theta(rng, 1.0), _true_theta(rng, 1.0)]
+    data, style, _ = _data(2, styles, cycles=400)
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model = PILIRL(scale, clusters=2, init_std=1.0, seed=0)
+    optimizer = torch.optim.Adam(model.parameters(), lr=0.05)
+    from dse.irl.train import run_epoch
+
+    ll = [run_epoch(model, optimizer, data, 32, seed=e)[0]["mixture_ll"] for e in range(15)]
+    final = model.mixture_log_likelihood(data)
+    assert final > ll[0] + 0.5
+    # Generalised EM: the likelihood rises every iteration (up to mini-batch noise).
+    assert all(b > a - 1e-2 for a, b in itertools.pairwise(ll)), np.round(ll, 3)
+    # The mixture beats one linear reward, and the responsibilities find the two styles.
+    single = PIIRL(scale, seed=0)
+    single_ll = -fit(single, data, epochs=15, lr=0.05)[-1]
+    assert final > single_ll
+    found = model.posterior(data).argmax(1).numpy()
+    acc = max(np.mean(found == style), np.mean(found != style))
+    assert acc > 0.75
+    np.testing.assert_allclose(float(model.psi.sum()), 1.0, rtol=1e-5)
+
+
+def test_pilirl_online_inference_follows_the_previous_optimal_policy() -> None:
+    rng = np.random.default_rng(4)
+    data, _, _ = _data(3, [_true_theta(rng), _true_theta(rng)], cycles=60)
+    model = PILIRL(FeatureScale.from_features(data.features, data.valid), clusters=3, seed=1)
+    with torch.no_grad():
+        model.psi.copy_(torch.tensor([0.5, 0.3, 0.2]))
+    log_theta = model.infer_log_theta(data)
+    assert log_theta.shape == (60, 15) and torch.isfinite(log_theta).all()
+    theta_c = model.log_theta.detach().exp()
+    # The first cycle has no predecessor: the prior mixture.
+    torch.testing.assert_close(log_theta[0].exp(), (model.psi[:, None] * theta_c).sum(0))
+    # Cycle 1: beta from the optimal policy of cycle 0 under cycle 0's reward.
+    f0, v0 = data.features[0], data.valid[0]
+    theta0_raw = log_theta[0].exp() / model.feature_scale
+    opt = int(torch.where(v0, -(f0 @ theta0_raw), torch.tensor(-torch.inf)).argmax())
+    lp = torch.log_softmax(model.cluster_logits(f0[None], v0[None])[0], dim=-1)[:, opt]
+    beta = torch.softmax(model.psi.log() + lp, 0)
+    torch.testing.assert_close(log_theta[1].exp(), (beta[:, None] * theta_c).sum(0))
+
+
+def test_pidirl_history_is_the_mean_of_the_last_predictions() -> None:
+    data, _, _ = _data(5, [np.ones(15)], cycles=12, policies=64, subset=32)
+    data.prev[6] = -1  # a gap: cycle 6 starts a new chain
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model = PIDIRL(scale, torch.ones(8), subset=32, history=3, seed=0).eval()
+    with torch.no_grad():
+        raw = model(data.enc_features, data.enc_actions, data.enc_valid).exp()  # per input cycle
+    got = model.infer_log_theta(data).exp()
+    torch.testing.assert_close(got[0], raw[0])  # no predecessor: its own policy set
+    torch.testing.assert_close(got[1], raw[0])  # theta_{k+1} = g(cycle k)
+    torch.testing.assert_close(got[2], (raw[1] + raw[0]) / 2)
+    torch.testing.assert_close(got[5], (raw[4] + raw[3] + raw[2]) / 3)
+    torch.testing.assert_close(got[6], raw[6])
+    torch.testing.assert_close(got[7], raw[6])
+    h1 = model.infer_log_theta(data, history=1).exp()
+    torch.testing.assert_close(h1[5], raw[4])
+
+
+def test_set_encoder_is_permutation_invariant_and_the_conv_encoder_is_not() -> None:
+    data, _, _ = _data(6, [np.ones(15)], cycles=4, policies=64, subset=64)
+    scale = FeatureScale.from_features(data.features, data.valid)
+    perm = torch.randperm(64, generator=torch.Generator().manual_seed(0))
+    args = (data.enc_features, data.enc_actions, data.enc_valid)
+    shuffled = tuple(a[:, perm] for a in args)
+    s = PIDIRLSet(scale, torch.ones(8), subset=64).eval()
+    c = PIDIRL(scale, torch.ones(8), subset=64).eval()
+    with torch.no_grad():
+        torch.testing.assert_close(s(*args), s(*shuffled), rtol=1e-5, atol=1e-5)
+        assert not torch.allclose(c(*args), c(*shuffled))
+
+
+def test_subset_rule_is_every_kth_policy_in_sampler_order() -> None:
+    np.testing.assert_array_equal(subset_indices(1024, 256)[:4], [0, 4, 8, 12])
+    np.testing.assert_array_equal(subset_indices(256, 256), np.arange(256))
+    with pytest.raises(ValueError, match="exceeds the buffer's 128 policies"):
+        subset_indices(128, 256)
+
+
+# torch 2.13 deprecates torch.jit.script, but the C++ RewardEncoder (libtorch) loads TorchScript.
+@pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+def test_encoders_compile_to_torchscript_with_equal_outputs() -> None:
+    data, _, _ = _data(7, [np.ones(15)], cycles=3, policies=64, subset=32)
+    scale = FeatureScale.from_features(data.features, data.valid)
+    args = (data.enc_features, data.enc_actions, data.enc_valid)
+    for cls in (PIDIRL, PIDIRLSet):
+        model = cls(scale, torch.rand(8) + 0.5, subset=32).eval()
+        scripted = torch.jit.script(model)
+        with torch.no_grad():
+            torch.testing.assert_close(scripted(*args), model(*args))
