@@ -40,6 +40,7 @@ class DemoConfig:
     style: str = "calm"
     buffer_policies: int = 1024  # policies per buffered cycle
     workers: int = 0  # buffer build processes; 0 = all cores
+    train_epochs: int = 5  # per method; 0 skips training, evaluation and the report
 
     def __post_init__(self) -> None:
         if self.cycles < 1:
@@ -63,6 +64,8 @@ class DemoConfig:
             )
         if self.workers < 0:
             raise ValueError(f"DemoConfig.workers must be >= 0, got {self.workers}")
+        if self.train_epochs < 0:
+            raise ValueError(f"DemoConfig.train_epochs must be >= 0, got {self.train_epochs}")
 
     @classmethod
     def from_args(cls, args: Any) -> DemoConfig:
@@ -162,7 +165,9 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
             plot_policy_set(planner, ps, out / f"policy_set_cycle{i:04d}.png", seed=config.seed)
         )
     buffer_info, buffer_pictures = _drives_and_buffer(config, course, scenario_path)
+    report = _train_and_report(config) if config.train_epochs else None
     result = {
+        "report": str(report) if report else None,
         "scenario": str(scenario_path),
         "trajectory": str(plan_dir / "trajectory.csv"),
         "summary": summary,
@@ -210,3 +215,23 @@ def _drives_and_buffer(
     if len(test):
         pictures.append(plot_buffer_cycle(buf, int(test[len(test) // 2]), out / "buffer_cycle.png"))
     return info, pictures
+
+
+def _train_and_report(config: DemoConfig) -> Path:
+    """Every method, ``train_epochs`` epochs on the demo buffer; evaluation; the report."""
+    from dse.evaluate import evaluate_run
+    from dse.irl.train import METHODS, TrainConfig, train
+    from dse.report import write_report
+
+    runs = config.out / "runs"
+    for method in METHODS:
+        print(f"dse demo: training {method}", file=sys.stderr)
+        run = runs / method
+        train_config = TrainConfig(
+            method=method, epochs=config.train_epochs, seed=config.seed, threads=config.threads
+        )
+        train(config.out / "buffer", train_config, run, resume=(run / "model.pt").exists())
+        evaluate_run(run)
+    report = write_report(runs)
+    print(f"dse demo: report {report}", file=sys.stderr)
+    return report
