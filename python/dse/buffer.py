@@ -22,8 +22,7 @@ from __future__ import annotations
 import errno
 import json
 import os
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -202,14 +201,6 @@ class ShardWriter:
         self.group.attrs["complete"] = True
 
 
-@dataclass(frozen=True)
-class CycleRef:
-    """Where one cycle lives."""
-
-    shard: int
-    row: int
-
-
 class Buffer:
     """Read side: the manifest, the shards, and a small in-memory index of every cycle (split,
     situation, segment, drive, filtered). Big arrays stay on disk until asked for."""
@@ -314,7 +305,3 @@ class Buffer:
             "size_on_disk_mb": size / 1e6,
             "code_version": self.manifest.get("code_version"),
         }
-
-
-def iter_shards(root: Path) -> Iterator[Path]:
-    yield from sorted((Path(root) / "shards").glob("*.zarr"))
