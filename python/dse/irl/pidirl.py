@@ -64,6 +64,20 @@ def _kaiming(net: nn.Module) -> None:
                 nn.init.zeros_(m.bias)
 
 
+def _mlp(c_in: int, widths: Sequence[int], out: int | None = None) -> tuple[list[nn.Module], int]:
+    """Linear + ReLU per width, then a plain Linear to ``out`` if given; returns the layers
+    and the output width."""
+    layers: list[nn.Module] = []
+    c = c_in
+    for w in widths:
+        layers += [nn.Linear(c, w), nn.ReLU()]
+        c = w
+    if out is not None:
+        layers.append(nn.Linear(c, out))
+        c = out
+    return layers, c
+
+
 class ConvEncoder(nn.Module):
     """The paper's network: (B, K, 24) -> (B, 15). K must be a multiple of 2**5 = 32."""
 
@@ -90,13 +104,8 @@ class ConvEncoder(nn.Module):
             ]
             c_in = c
         self.conv = nn.Sequential(*layers)
-        fc: list[nn.Module] = [nn.Flatten()]
-        width = c_in * (subset // 2**NUM_BLOCKS)
-        for h in hidden:
-            fc += [nn.Linear(width, h), nn.ReLU()]
-            width = h
-        fc.append(nn.Linear(width, NUM_FEATURES))
-        self.fc = nn.Sequential(*fc)
+        fc, _ = _mlp(c_in * (subset // 2**NUM_BLOCKS), hidden, NUM_FEATURES)
+        self.fc = nn.Sequential(nn.Flatten(), *fc)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc(self.conv(x.transpose(1, 2)))
@@ -108,19 +117,10 @@ class SetEncoder(nn.Module):
 
     def __init__(self, width: Sequence[int] = (64, 128, 128), head: Sequence[int] = (128, 64)):
         super().__init__()
-        layers: list[nn.Module] = []
-        c = IN_CHANNELS
-        for w in width:
-            layers += [nn.Linear(c, w), nn.ReLU()]
-            c = w
-        self.phi = nn.Sequential(*layers)
-        hl: list[nn.Module] = []
-        c = 2 * c
-        for w in head:
-            hl += [nn.Linear(c, w), nn.ReLU()]
-            c = w
-        hl.append(nn.Linear(c, NUM_FEATURES))
-        self.rho = nn.Sequential(*hl)
+        phi, c = _mlp(IN_CHANNELS, width)
+        self.phi = nn.Sequential(*phi)
+        rho, _ = _mlp(2 * c, head, NUM_FEATURES)  # input: masked mean and max, concatenated
+        self.rho = nn.Sequential(*rho)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         m = x[..., -1:] > 0.5  # the valid-mask channel
