@@ -91,16 +91,25 @@ def shard_name(drive_id: int, segment_id: int) -> str:
     return f"d{drive_id:02d}-s{segment_id:04d}.zarr"
 
 
-def create_or_check_manifest(root: Path, manifest: dict[str, Any]) -> dict[str, Any]:
+def create_or_check_manifest(
+    root: Path, manifest: dict[str, Any], defaults: dict[str, dict[str, Any]] | None = None
+) -> dict[str, Any]:
     """Creates ``root/manifest.json``, or checks that an existing buffer was written with the same
-    schema and parameters (so that resuming appends compatible cycles)."""
+    schema and parameters (so that resuming appends compatible cycles).
+
+    ``defaults``: per dict-valued key (e.g. ``"playback"``), the values of entries that were added
+    after a buffer was written; an existing manifest without them counts as holding these
+    defaults (so a buffer written before the entry existed still resumes)."""
     root.mkdir(parents=True, exist_ok=True)
     path = root / "manifest.json"
     full = {"format": BUFFER_FORMAT, "schema_version": BUFFER_SCHEMA_VERSION, **manifest}
     if path.exists():
         existing = read_manifest(root)
-        for key in ("planner", "demonstration", "playback", "policies", "steps"):
-            if existing.get(key) != full.get(key):
+        for key in ("planner", "demonstration", "playback", "policies", "steps", "scenarios"):
+            have = existing.get(key)
+            if defaults and key in defaults and isinstance(have, dict):
+                have = {**defaults[key], **have}
+            if have != full.get(key):
                 raise BufferError(
                     f"buffer {root} was written with other {key} "
                     f"({existing.get(key)!r} != {full.get(key)!r}); write to a new directory"
@@ -229,6 +238,36 @@ class Buffer:
     def policies(self) -> int:
         return int(self.manifest["policies"])
 
+    @property
+    def multi_scenario(self) -> bool:
+        """True for a buffer over many scenarios (``manifest["scenarios"]``, one per drive)."""
+        return "scenarios" in self.manifest
+
+    def situation_names(self) -> dict[int, str]:
+        """Names of the situation ids: the manifest's ``situation_names`` (an imported buffer's
+        kinematic labels), else the paper's four (:data:`SITUATIONS`)."""
+        given = self.manifest.get("situation_names")
+        if isinstance(given, dict):
+            return {int(k): str(v) for k, v in given.items()}
+        return dict(SITUATIONS)
+
+    def shard_attrs(self, position: int) -> dict[str, Any]:
+        """The attributes of the shard holding cycle ``position`` (drive, segment, situation,
+        split; in a multi-scenario buffer also ``scenario``, ``source``, ``group`` and
+        ``local_segment_id``)."""
+        if not 0 <= position < len(self):
+            raise ValueError(f"cycle position must be in [0, {len(self)}), got {position}")
+        return dict(self.shards[int(self.index["shard"][position])].attrs)
+
+    def scenario_path(self, position: int) -> str:
+        """The scenario JSON cycle ``position`` was planned in: the shard's ``scenario``
+        attribute (multi-scenario buffers), else the manifest's single ``scenario``."""
+        attrs = self.shard_attrs(position)
+        path = attrs.get("scenario", self.manifest.get("scenario"))
+        if not isinstance(path, str):
+            raise BufferError(f"buffer {self.root}: no scenario recorded for cycle {position}")
+        return path
+
     def __len__(self) -> int:
         return len(self.index["shard"])
 
@@ -274,6 +313,7 @@ class Buffer:
     def info(self) -> dict[str, Any]:
         """Counts per split and situation, filtered demonstrations, size on disk."""
         idx = self.index
+        names = self.situation_names()
         per: dict[str, Any] = {}
         for split_name, split_id in SPLITS.items():
             m = idx["split"] == split_id
@@ -282,7 +322,7 @@ class Buffer:
                 "filtered": int((idx["filtered"].astype(bool) & m).sum()),
                 "segments": len(np.unique(idx["segment_id"][m])),
                 "by_situation": {
-                    SITUATIONS.get(int(s), str(s)): int(((idx["situation"] == s) & m).sum())
+                    names.get(int(s), str(s)): int(((idx["situation"] == s) & m).sum())
                     for s in sorted(np.unique(idx["situation"]))
                 },
             }
@@ -299,6 +339,7 @@ class Buffer:
             "filtered": filtered,
             "filtered_rate": filtered / total if total else 0.0,
             "drives": len(np.unique(idx["drive_id"])) if total else 0,
+            "scenarios": len(self.manifest["scenarios"]) if self.multi_scenario else 1,
             "shards": len(self.shards),
             "incomplete_shards": incomplete,
             "splits": per,

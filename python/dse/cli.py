@@ -8,6 +8,10 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dse.playback import PlaybackConfig
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -68,9 +72,20 @@ def _buffer_build(args: argparse.Namespace) -> int:
     from dse.playback import PlaybackConfig, build_buffer
     from dse.scenarios import read_scenario
 
+    options = {"horizon_s": args.horizon_s, "cycle_stride": args.stride}
+    config = PlaybackConfig(
+        policies=args.policies,
+        seed=args.seed,
+        predictor=args.predictor,
+        **{k: v for k, v in options.items() if v is not None},
+        **({"min_future_s": args.horizon_s} if args.horizon_s is not None else {}),
+    )
+    if args.imported:
+        return _buffer_build_imported(args, config)
+    if args.scenario is None or not args.drives:
+        raise ValueError("buffer build needs SCENARIO and --drives, or --imported DIR...")
     scenario = read_scenario(args.scenario)
     drives = [Odometry.from_csv(p) for p in args.drives]
-    config = PlaybackConfig(policies=args.policies, seed=args.seed)
     summary = build_buffer(args.scenario, scenario, drives, args.out, config, workers=args.workers)
     write_config(
         config,
@@ -82,6 +97,39 @@ def _buffer_build(args: argparse.Namespace) -> int:
         summary=summary,
     )
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _buffer_build_imported(args: argparse.Namespace, config: PlaybackConfig) -> int:
+    from tqdm import tqdm
+
+    from dse.config import write_config
+    from dse.playback import SelectionConfig, build_multi_buffer, find_drive_sources
+
+    selection = SelectionConfig(
+        min_track_s=args.min_track_s if args.min_track_s is not None else config.min_future_s,
+        max_cycles_per_group=args.max_cycles_per_file,
+        seed=args.seed,
+    )
+    sources = find_drive_sources(args.imported)
+    summary = build_multi_buffer(
+        sources,
+        args.out,
+        config,
+        selection,
+        workers=args.workers,
+        report=lambda message: tqdm.write(message, file=sys.stderr),
+    )
+    write_config(
+        config,
+        Path(args.out),
+        name="build_config.json",
+        imported=[str(p) for p in args.imported],
+        selection=selection,
+        workers=args.workers,
+        summary={k: v for k, v in summary.items() if k != "skipped"},
+    )
+    print(json.dumps({k: v for k, v in summary.items() if k != "skipped"}, indent=2))
     return 0
 
 
@@ -198,6 +246,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _real(args: argparse.Namespace) -> int:
+    from dse.real import config_from_args, run_real
+
+    summary = run_real(config_from_args(args))
+    print(json.dumps({"report": summary["report"], **summary["timings"]}, indent=2))
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from dse.config import load_config
     from dse.report import ReportConfig, write_report
@@ -209,6 +265,7 @@ def _report(args: argparse.Namespace) -> int:
         expert=True if args.expert else None,
         match_threshold_m=args.match_threshold_m,
         reevaluate=True if args.reevaluate else None,
+        real=args.real,
     )
     print(f"wrote {write_report(args.run_dir, config)}")
     return 0
@@ -249,12 +306,32 @@ def build_parser() -> argparse.ArgumentParser:
         dest="buffer_command", required=True
     )
     build = buf.add_parser("build", help="playback simulation of drives into a buffer")
-    build.add_argument("scenario", type=Path)
-    build.add_argument("--drives", type=Path, nargs="+", required=True, help="odometry CSVs")
+    build.add_argument("scenario", type=Path, nargs="?", help="scenario JSON of the --drives")
+    build.add_argument("--drives", type=Path, nargs="+", help="odometry CSVs")
+    build.add_argument(
+        "--imported",
+        type=Path,
+        nargs="+",
+        help="instead: `dse import` output folders / scenario JSONs (CSV beside), many scenarios",
+    )
     build.add_argument("--out", type=Path, required=True, help="buffer directory")
     build.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     build.add_argument("--policies", type=int, default=4096)
     build.add_argument("--seed", type=int, default=0)
+    build.add_argument("--horizon-s", type=float, default=None, help="planning horizon (5 s)")
+    build.add_argument("--stride", type=int, default=None, help="plan every k-th sample (1)")
+    build.add_argument(
+        "--predictor", choices=["constant_velocity", "oracle"], default="constant_velocity"
+    )
+    build.add_argument(
+        "--min-track-s", type=float, default=None, help="--imported: shortest drive (horizon)"
+    )
+    build.add_argument(
+        "--max-cycles-per-file",
+        type=int,
+        default=0,
+        help="--imported: cap of cycles per recording (0: none)",
+    )
     build.set_defaults(func=_buffer_build)
     info = buf.add_parser("info", help="counts per split / situation, filtered, size")
     info.add_argument("buffer", type=Path)
@@ -304,7 +381,29 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--expert", action="store_true", help="buffer of expert drives (theta*)")
     rep.add_argument("--match-threshold-m", type=float, default=None)
     rep.add_argument("--reevaluate", action="store_true", help="evaluate every run again")
+    rep.add_argument("--real", type=Path, default=None, help="append `dse real`'s OUT section")
     rep.set_defaults(func=_report)
+
+    real = sub.add_parser(
+        "real", help="CommonRoad/NGSIM: import, buffer, train + evaluate all methods, report"
+    )
+    real.add_argument("--data", type=Path, default=None, help="../shared/data/ngsim-commonroad")
+    real.add_argument("--out", type=Path, default=None, help="output directory (runs/real)")
+    real.add_argument("--config", type=Path, default=None, help="TOML file with RealConfig fields")
+    real.add_argument("--folders", nargs="*", default=None, help="sub-folders of --data to import")
+    real.add_argument("--policies", type=int, default=None, help="policies per cycle (512)")
+    real.add_argument("--horizon-s", type=float, default=None, help="horizon (3 s)")
+    real.add_argument("--min-track-s", type=float, default=None, help="shortest track (4 s)")
+    real.add_argument("--stride", type=int, default=None, help="plan every k-th sample (5)")
+    real.add_argument(
+        "--max-cycles-per-file", type=int, default=None, help="cap per recording (400; 0: none)"
+    )
+    real.add_argument("--predictor", choices=["constant_velocity", "oracle"], default=None)
+    real.add_argument("--epochs", type=int, default=None, help="per method (8)")
+    real.add_argument("--methods", nargs="+", default=None, help="default: all five")
+    real.add_argument("--workers", type=int, default=None, help="buffer processes (0: all cores)")
+    real.add_argument("--no-progress", action="store_true", help="no progress bars")
+    real.set_defaults(func=_real)
 
     imp = sub.add_parser("import", help="import recorded driving").add_subparsers(
         dest="import_command", required=True

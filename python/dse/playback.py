@@ -27,6 +27,15 @@ from dse.buffer import ShardWriter, create_or_check_manifest
 from dse.driver import Odometry
 
 SPLIT_TEST_EVERY = 3  # per situation, every third course segment is a test segment
+PREDICTORS = {
+    "constant_velocity": _core.PredictionMode.CONSTANT_VELOCITY,
+    "oracle": _core.PredictionMode.ORACLE,
+}
+#: PlaybackConfig fields added after buffer schema 1 was first written, with the value that
+#: older buffers were built with (their manifests lack the field; resuming them still works).
+PLAYBACK_ADDED_FIELDS: dict[str, Any] = {"predictor": "constant_velocity"}
+#: Segment ids of a multi-scenario buffer: drive_id * SEGMENT_ID_STRIDE + the scenario's own id.
+SEGMENT_ID_STRIDE = 1000
 
 
 @dataclass(frozen=True)
@@ -43,8 +52,15 @@ class PlaybackConfig:
     weight_lon: float = 1.0
     weight_lat: float = 1.0
     weight_yaw: float = 1.0
+    #: Future of the other road users: "constant_velocity" (default) or "oracle" (recorded).
+    predictor: str = "constant_velocity"
 
     def __post_init__(self) -> None:
+        if self.predictor not in PREDICTORS:
+            raise ValueError(
+                f"PlaybackConfig.predictor must be one of {sorted(PREDICTORS)}, "
+                f"got {self.predictor!r}"
+            )
         if self.policies < 16 or self.policies & (self.policies - 1):
             raise ValueError(
                 f"PlaybackConfig.policies must be a power of two >= 16, got {self.policies}"
@@ -67,6 +83,7 @@ class PlaybackConfig:
         params.tree.horizon_s = self.horizon_s
         params.tree.dt_s = self.dt_s
         params.tree.seed = self.seed
+        params.prediction = PREDICTORS[self.predictor]
         params.num_threads = threads
         return params
 
@@ -169,8 +186,10 @@ def run_unit(
     buffer_dir: str,
     config: PlaybackConfig,
     threads: int = 1,
+    attrs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Plays back one unit into its shard (resuming a partial shard). Returns counts."""
+    """Plays back one unit into its shard (resuming a partial shard). Returns counts.
+    ``attrs``: extra shard attributes (a multi-scenario buffer records the scenario here)."""
     writer = ShardWriter(
         Path(buffer_dir),
         unit.drive_id,
@@ -183,6 +202,7 @@ def run_unit(
             "situation": unit.situation,
             "split": unit.split,
             "planned_cycles": len(unit.samples),
+            **(attrs or {}),
         },
     )
     if writer.complete:
@@ -256,6 +276,55 @@ def _run_unit_star(args: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
     return index, run_unit(*rest)
 
 
+def _manifest(config: PlaybackConfig, **extra: Any) -> dict[str, Any]:
+    params = config.planner_params()
+    return {
+        "policies": config.policies,
+        "steps": params.tree.num_steps,
+        "planner": repr(params),
+        "demonstration": repr(config.demonstration_params()),
+        "playback": dataclasses.asdict(config),
+        "theta0": list(_core.default_theta()),
+        "feature_names": list(_core.FEATURE_NAMES),
+        **extra,
+        "code_version": code_version(),
+    }
+
+
+def _run_jobs(
+    jobs: Sequence[tuple[Any, ...]], sizes: Sequence[int], workers: int, progress: bool
+) -> dict[str, Any]:
+    """Runs ``run_unit`` jobs ``(k, *args)`` in ``workers`` processes; ``sizes[k]``: the cycles
+    of job k (for the progress bar). Returns the summed counts and the throughput."""
+    from tqdm import tqdm
+
+    totals = {"cycles": 0, "skipped": 0, "filtered": 0}
+    start = time.perf_counter()
+    bar = tqdm(total=sum(sizes), unit="cycle", desc="buffer build", disable=not progress)
+    if workers == 1:
+        results: Any = (_run_unit_star(j) for j in jobs)
+        for k, r in results:
+            for key in totals:
+                totals[key] += r[key]
+            bar.update(sizes[k])
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers) as pool:
+            for k, r in pool.imap_unordered(_run_unit_star, jobs):
+                for key in totals:
+                    totals[key] += r[key]
+                bar.update(sizes[k])
+    bar.close()
+    elapsed = time.perf_counter() - start
+    return {
+        **totals,
+        "units": len(jobs),
+        "seconds": elapsed,
+        "cycles_per_s": totals["cycles"] / elapsed if elapsed > 0 else 0.0,
+        "workers": workers,
+    }
+
+
 def build_buffer(
     scenario_path: str | Path,
     scenario: dict[str, Any],
@@ -267,25 +336,16 @@ def build_buffer(
 ) -> dict[str, Any]:
     """Plays back all drives into the buffer at ``out`` with ``workers`` processes (default: all
     cores). Idempotent: complete shards are skipped, partial ones resumed."""
-    from tqdm import tqdm
-
     workers = workers or os.cpu_count() or 1
     out = Path(out)
-    params = config.planner_params()
     manifest = create_or_check_manifest(
         out,
-        {
-            "policies": config.policies,
-            "steps": params.tree.num_steps,
-            "planner": repr(params),
-            "demonstration": repr(config.demonstration_params()),
-            "playback": dataclasses.asdict(config),
-            "theta0": list(_core.default_theta()),
-            "feature_names": list(_core.FEATURE_NAMES),
-            "scenario": str(Path(scenario_path).resolve()),
-            "scenario_name": scenario.get("name", ""),
-            "code_version": code_version(),
-        },
+        _manifest(
+            config,
+            scenario=str(Path(scenario_path).resolve()),
+            scenario_name=scenario.get("name", ""),
+        ),
+        defaults={"playback": PLAYBACK_ADDED_FIELDS},
     )
     units = plan_units(scenario, drives, config)
     threads = max(1, (os.cpu_count() or 1) // workers)
@@ -293,30 +353,226 @@ def build_buffer(
         (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads)
         for k, u in enumerate(units)
     ]
-    total_cycles = sum(len(u.samples) for u in units)
-    totals = {"cycles": 0, "skipped": 0, "filtered": 0}
-    start = time.perf_counter()
-    bar = tqdm(total=total_cycles, unit="cycle", desc="buffer build", disable=not progress)
-    if workers == 1:
-        results = (_run_unit_star(j) for j in jobs)
-        for k, r in results:
-            for key in totals:
-                totals[key] += r[key]
-            bar.update(len(units[k].samples))
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers) as pool:
-            for k, r in pool.imap_unordered(_run_unit_star, jobs):
-                for key in totals:
-                    totals[key] += r[key]
-                bar.update(len(units[k].samples))
-    bar.close()
-    elapsed = time.perf_counter() - start
+    result = _run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
+    return {**result, "manifest": manifest.get("code_version")}
+
+
+# --------------------------------------------------------------------------------------------
+# Many scenarios: imported recordings (one scenario + one odometry per recorded vehicle)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DriveSource:
+    """One recorded drive with its own scenario, as ``dse import commonroad`` writes them:
+    ``scenario`` (JSON) and ``odometry`` (CSV) paths; ``name`` identifies it in the buffer
+    (``<folder>/<file stem>/<obstacle id>``); ``group`` is the recording it belongs to (the
+    CommonRoad file: the unit of the split and of ``max_cycles_per_group``)."""
+
+    scenario: str
+    odometry: str
+    name: str
+    group: str
+
+
+def find_drive_sources(paths: Sequence[str | Path]) -> list[DriveSource]:
+    """Drive sources from import output folders (every ``*.json`` below with a ``*.csv`` of the
+    same stem beside it) or from scenario JSON files (CSV beside), sorted by name. Raises
+    ValueError naming the path when a path does not exist or a folder holds no pair."""
+    found: dict[str, DriveSource] = {}
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            pairs = [j for j in sorted(p.rglob("*.json")) if j.with_suffix(".csv").is_file()]
+            if not pairs:
+                raise ValueError(
+                    f"find_drive_sources(): {p} holds no scenario JSON + odometry CSV pair "
+                    "(run `dse import commonroad ... --out DIR` first)"
+                )
+            base = p
+        elif p.is_file() and p.suffix == ".json":
+            if not p.with_suffix(".csv").is_file():
+                raise ValueError(
+                    f"find_drive_sources(): {p} has no odometry "
+                    f"{p.with_suffix('.csv').name} beside it"
+                )
+            pairs, base = [p], p.parent.parent.parent
+        else:
+            raise ValueError(f"find_drive_sources(): {p} is neither a folder nor a scenario JSON")
+        for j in pairs:
+            try:
+                rel = j.relative_to(base)
+            except ValueError:
+                rel = Path(j.name)
+            name = str(rel.with_suffix(""))
+            found[name] = DriveSource(
+                scenario=str(j.resolve()),
+                odometry=str(j.with_suffix(".csv").resolve()),
+                name=name,
+                group=str(rel.parent) if str(rel.parent) != "." else j.parent.name,
+            )
+    return [found[k] for k in sorted(found)]
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Which drives of many enter a multi-scenario buffer (recorded in its manifest)."""
+
+    min_track_s: float = 5.0  #: Drives shorter than this are skipped (counted ``too_short``).
+    #: At most this many cycles per group (recording); whole drives are kept, in a seeded random
+    #: order, until the next one would pass the cap (``over_cap``). 0: no cap.
+    max_cycles_per_group: int = 0
+    seed: int = 0  #: Order of the drives tried against the cap.
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_track_s) and self.min_track_s >= 0):
+            raise ValueError(f"SelectionConfig.min_track_s must be >= 0, got {self.min_track_s!r}")
+        if self.max_cycles_per_group < 0:
+            raise ValueError(
+                "SelectionConfig.max_cycles_per_group must be >= 0, "
+                f"got {self.max_cycles_per_group}"
+            )
+
+
+def _group_seed(seed: int, group: str) -> int:
+    return (seed * 1_000_003 + sum((i + 1) * ord(c) for i, c in enumerate(group))) % 2**32
+
+
+def build_multi_buffer(
+    sources: Sequence[DriveSource],
+    out: str | Path,
+    config: PlaybackConfig,
+    selection: SelectionConfig | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    report: Any = None,
+    situation_names: dict[int, str] | None = None,
+) -> dict[str, Any]:
+    """Plays back many drives, each in its own scenario, into ONE buffer at ``out``.
+
+    Drive ids are unique across scenarios (their order in the sorted ``sources`` after the
+    selection); segment ids are ``drive_id * SEGMENT_ID_STRIDE + the scenario's segment id``,
+    unique too. The manifest lists every drive under ``"scenarios"`` (drive id, name, group,
+    scenario, odometry, split); every shard carries ``scenario``, ``source`` (the name),
+    ``group`` and ``local_segment_id``. Splits come from the scenarios' segments (the import
+    splits by file); ``situation_names`` (e.g. the import's kinematic labels) go into the
+    manifest and name the situations in ``Buffer.info``. A source that cannot be read is
+    skipped with a message (``report``: a callable taking it, default: ignored; all of them are
+    in the summary's ``skipped``) and the batch goes on; short drives and drives over the
+    per-group cap are counted. Idempotent and resumable like :func:`build_buffer`; resuming
+    with another selection is refused."""
+    from dse.scenarios import read_scenario
+
+    selection = selection or SelectionConfig()
+    workers = workers or os.cpu_count() or 1
+    out = Path(out)
+    emit = report or (lambda message: None)
+    skipped: list[dict[str, Any]] = []
+    counts: dict[str, int] = {}
+
+    def skip(src: DriveSource, reason: str, message: str) -> None:
+        counts[reason] = counts.get(reason, 0) + 1
+        skipped.append({"name": src.name, "reason": reason, "message": message})
+        if reason not in ("too_short", "over_cap", "no_cycles"):
+            emit(message)
+
+    loaded: list[tuple[DriveSource, dict[str, Any], Odometry, int]] = []
+    for src in sorted(sources, key=lambda s: s.name):
+        try:
+            scenario = read_scenario(src.scenario)
+            odo = Odometry.from_csv(src.odometry)
+        except (ValueError, OSError, KeyError) as err:
+            skip(src, "bad_input", f"{src.name}: cannot be read: {err}")
+            continue
+        if odo.duration_s < selection.min_track_s:
+            skip(
+                src,
+                "too_short",
+                f"{src.name}: track of {odo.duration_s:.1f} s is shorter than "
+                f"min_track_s = {selection.min_track_s} s",
+            )
+            continue
+        n_cycles = sum(len(u.samples) for u in plan_units(scenario, [odo], config))
+        if n_cycles == 0:
+            skip(src, "no_cycles", f"{src.name}: no cycle with {config.min_future_s} s of future")
+            continue
+        loaded.append((src, scenario, odo, n_cycles))
+    if selection.max_cycles_per_group:
+        by_group: dict[str, list[int]] = {}
+        for k, (src, *_rest) in enumerate(loaded):
+            by_group.setdefault(src.group, []).append(k)
+        keep: set[int] = set()
+        for group, members in by_group.items():
+            order = np.random.default_rng(_group_seed(selection.seed, group)).permutation(members)
+            total = 0
+            for k in order:
+                n = loaded[int(k)][3]
+                if total + n <= selection.max_cycles_per_group or total == 0:
+                    keep.add(int(k))
+                    total += n
+                else:
+                    skip(loaded[int(k)][0], "over_cap", f"{loaded[int(k)][0].name}: over the cap")
+        loaded = [x for k, x in enumerate(loaded) if k in keep]
+    if len(loaded) > np.iinfo(np.int16).max:
+        raise ValueError(
+            f"build_multi_buffer(): {len(loaded)} drives exceed the buffer's int16 drive ids; "
+            "lower max_cycles_per_group or split the sources"
+        )
+    drives_table = []
+    units: list[Unit] = []
+    jobs: list[tuple[Any, ...]] = []
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    for drive_id, (src, scenario, odo, _n) in enumerate(loaded):
+        drive_units = plan_units(scenario, [odo], config)
+        drives_table.append(
+            {
+                "drive_id": drive_id,
+                "name": src.name,
+                "group": src.group,
+                "scenario": src.scenario,
+                "odometry": src.odometry,
+                "split": scenario.get("split", ""),
+                "scenario_name": scenario.get("name", ""),
+                "cycles": sum(len(u.samples) for u in drive_units),
+            }
+        )
+        for u in drive_units:
+            if u.segment_id >= SEGMENT_ID_STRIDE:
+                raise ValueError(
+                    f"build_multi_buffer(): {src.name}: segment id {u.segment_id} must be below "
+                    f"{SEGMENT_ID_STRIDE}"
+                )
+            unit = dataclasses.replace(
+                u, drive_id=drive_id, segment_id=drive_id * SEGMENT_ID_STRIDE + u.segment_id
+            )
+            attrs = {
+                "scenario": src.scenario,
+                "source": src.name,
+                "group": src.group,
+                "local_segment_id": u.segment_id,
+            }
+            jobs.append((len(units), src.scenario, odo, unit, str(out), config, threads, attrs))
+            units.append(unit)
+    manifest = create_or_check_manifest(
+        out,
+        _manifest(
+            config,
+            scenarios=drives_table,
+            selection=dataclasses.asdict(selection),
+            **(
+                {"situation_names": {str(k): v for k, v in situation_names.items()}}
+                if situation_names
+                else {}
+            ),
+        ),
+        defaults={"playback": PLAYBACK_ADDED_FIELDS},
+    )
+    result = _run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
     return {
-        **totals,
-        "units": len(units),
-        "seconds": elapsed,
-        "cycles_per_s": totals["cycles"] / elapsed if elapsed > 0 else 0.0,
-        "workers": workers,
+        **result,
+        "drives": len(loaded),
+        "sources": len(sources),
+        "skipped_counts": counts,
+        "skipped": skipped,
         "manifest": manifest.get("code_version"),
     }

@@ -55,13 +55,15 @@ def plot_policy_set(
     demo_index: int | None = None,
     title: str | None = None,
     seed: int = 0,
+    others: np.ndarray | None = None,
 ) -> Path:
     """Top view of the planner's last policy set over its feature map, coloured by value.
 
     ``human``: optional (M, >=3) odometry rows (t, x, y, ...) drawn green; ``demo_index``: the
     demonstration policy (its projection) drawn red. The optimal policy is black, invalid
-    policies light grey. ``policy_set`` must be the planner's last plan (its states are read from
-    the planner).
+    policies light grey. ``others``: optional (U, 2) positions of other road users at the
+    cycle's time, drawn as grey squares. ``policy_set`` must be the planner's last plan (its
+    states are read from the planner).
     """
     path = Path(path)
     rng = np.random.default_rng(seed)
@@ -100,6 +102,8 @@ def plot_policy_set(
     if demo_index is not None and demo_index >= 0:
         s = planner.policy_states([demo_index])[0]
         ax.plot(s[:, 0], s[:, 1], color="red", lw=1.8, ls="--", label="projection into the set")
+    if others is not None and len(others):
+        ax.plot(others[:, 0], others[:, 1], "s", color="0.35", ms=5, label="other road users")
     st = policy_set.state
     ax.plot(st.x, st.y, "o", color="orange", ms=6, label="ego")
     # Frame the policies, not the whole window.

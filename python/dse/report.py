@@ -55,6 +55,7 @@ class ReportConfig:
     expert: bool = False  # the buffer holds expert drives (adds the theta* comparison)
     match_threshold_m: float = 0.5
     reevaluate: bool = False  # evaluate every run again even if it has an evaluation
+    real: Path | None = None  # a `dse real` output folder: append the real-data section
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.match_threshold_m) and self.match_threshold_m > 0):
@@ -438,6 +439,10 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
         "several test segments per situation (aggregated per situation above). Relative "
         "differences compare mean d(ζ, π*) (negative: the first method is closer to the human).\n"
     )
+    if config.real is not None:
+        from dse.report_real import real_section
+
+        L.append("\n" + real_section(config.real, fig_dir, rel))
     md_path.write_text("\n".join(L) + "\n")
     return md_path
 
