@@ -225,6 +225,20 @@ def _evaluate(args: argparse.Namespace) -> int:
     from dse.config import load_config
     from dse.evaluate import EvaluateConfig, evaluate_run
 
+    if args.closed_loop:
+        from dse.closed_loop_eval import ClosedLoopConfig, main_closed_loop
+
+        closed = load_config(
+            ClosedLoopConfig,
+            args.closed_loop_config,
+            split=args.split,
+            policies=args.policies,
+            drive=args.drive,
+            threads=args.threads,
+            segments=tuple(args.segments) if args.segments else None,
+            progress=False if args.no_progress else None,
+        )
+        return main_closed_loop(list(args.runs), closed)
     config = load_config(
         EvaluateConfig,
         None,
@@ -243,6 +257,22 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"{run}: {summary['method']} on {summary['cycles']} {config.split} cycles: "
             f"ED {ed:.3f} m, optimal-policy distance {dist:.3f} m"
         )
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from dse.config import load_config
+    from dse.export import ExportConfig, export_run
+
+    config = load_config(
+        ExportConfig, None, verify_cycles=args.verify_cycles, rtol=args.rtol, threads=args.threads
+    )
+    result = export_run(args.run_dir, args.out, config)
+    print(
+        f"wrote {result['path']} ({result['metadata']['model']} model of {result['run']}; "
+        f"checked on {result['verified_cycles']} cycles, max relative difference "
+        f"{result['max_relative_difference']:.2g})"
+    )
     return 0
 
 
@@ -373,7 +403,33 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--match-threshold-m", type=float, default=None)
     ev.add_argument("--history", type=int, default=None, help="pidirl: override history h")
     ev.add_argument("--threads", type=int, default=None)
+    ev.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="drive the test segments in C++ with every run's exported model (RUNS: folders of "
+        "runs; writes RUNS/closed_loop/)",
+    )
+    ev.add_argument("--policies", type=int, default=None, help="--closed-loop: planner policies")
+    ev.add_argument("--drive", type=int, default=None, help="--closed-loop: reference drive id")
+    ev.add_argument("--segments", type=int, nargs="+", default=None, help="--closed-loop: ids")
+    ev.add_argument(
+        "--closed-loop-config", type=Path, default=None, help="TOML with ClosedLoopConfig fields"
+    )
+    ev.add_argument("--no-progress", action="store_true", help="no progress bars")
     ev.set_defaults(func=_evaluate)
+
+    exp = sub.add_parser("export", help="export a trained run for the C++ planner (--reward)")
+    exp.add_argument("run_dir", type=Path, help="run folder (dse train --out)")
+    exp.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="FILE.pt (pidirl*) / FILE.json (RUN_DIR/reward_model.*)",
+    )
+    exp.add_argument("--verify-cycles", type=int, default=None, help="cycles of the check (32)")
+    exp.add_argument("--rtol", type=float, default=None, help="relative tolerance (1e-5)")
+    exp.add_argument("--threads", type=int, default=None)
+    exp.set_defaults(func=_export)
 
     rep = sub.add_parser("report", help="Markdown report with plots of the runs in a folder")
     rep.add_argument("run_dir", type=Path, help="a run folder or a folder of run folders")

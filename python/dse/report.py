@@ -443,6 +443,9 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
         from dse.report_real import real_section
 
         L.append("\n" + real_section(config.real, fig_dir, rel))
+    from dse.closed_loop_eval import report_section
+
+    L += report_section(root, md_path.parent)  # only when ROOT/closed_loop/ exists
     md_path.write_text("\n".join(L) + "\n")
     return md_path
 

@@ -1397,12 +1397,16 @@ def plot_course(
     path: str | os.PathLike[str],
     odometry: Any = None,
     extent: tuple[float, float, float, float] | None = None,
+    paths: dict[str, tuple[Any, Any]] | None = None,
+    title: str | None = None,
 ) -> Path:
     """Write a PNG top view of the course: lane edges (grey), other lanes' centrelines (dashed),
     the route centreline coloured by the situation of its segment, curbs (black), parked cars,
     stop lines (red) and, given an odometry (anything with arrays ``x``, ``y``, e.g.
     :class:`dse.driver.Odometry`), the driven path. Uses matplotlib's Agg canvas (no display
-    needed). `extent` (x_min, x_max, y_min, y_max) in metres zooms in. Returns the path."""
+    needed). `extent` (x_min, x_max, y_min, y_max) in metres zooms in. `paths`: more driven
+    paths, ``{label: (anything with x, y, matplotlib colour)}``, drawn over the human's.
+    Returns the path."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
@@ -1479,13 +1483,16 @@ def plot_course(
     ]
     if odometry is not None:
         handles.append(Line2D([], [], color="magenta", lw=0.8, label="human path"))
+    for label, (path_xy, color) in (paths or {}).items():
+        ax.plot(np.asarray(path_xy.x), np.asarray(path_xy.y), color=color, lw=0.9, zorder=7)
+        handles.append(Line2D([], [], color=color, lw=0.9, label=label))
     ax.legend(handles=handles, loc="best", fontsize=8)
     ax.set_aspect("equal")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{scenario.get('name', 'scenario')}: route {s_cum[-1]:.0f} m")
+    ax.set_title(title or f"{scenario.get('name', 'scenario')}: route {s_cum[-1]:.0f} m")
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out)
