@@ -38,6 +38,7 @@ add_library(dse_core STATIC
   cpp/src/planner.cpp
   cpp/src/demonstration.cpp
   cpp/src/closed_loop.cpp
+  cpp/src/reward_model.cpp
 )
 target_include_directories(dse_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::nlohmann_json
@@ -48,9 +49,48 @@ target_compile_options(dse_core PRIVATE -Wall -Wextra -Wpedantic)
 target_compile_options(dse_core PUBLIC $<$<CONFIG:Release>:-O3>)
 target_compile_definitions(dse_core PUBLIC DSE_VERSION="${PROJECT_VERSION}")
 
-# --- the executable ---
+# --- reward model files: JSON models, and TorchScript encoders through libtorch ---
+# libtorch comes from the torch wheel of the Python that builds us (torch.utils.cmake_prefix_path);
+# only dse_reward links it, never dse_core or the Python extension.
+option(DSE_WITH_TORCH "Load TorchScript encoders in dse-plan / dse-infer (libtorch)" ON)
+if(DSE_WITH_TORCH)
+  if(NOT Torch_DIR)
+    if(NOT Python_EXECUTABLE)
+      find_package(Python COMPONENTS Interpreter REQUIRED)
+    endif()
+    execute_process(
+      COMMAND ${Python_EXECUTABLE} -c "import torch.utils; print(torch.utils.cmake_prefix_path)"
+      OUTPUT_VARIABLE DSE_TORCH_PREFIX OUTPUT_STRIP_TRAILING_WHITESPACE
+      RESULT_VARIABLE DSE_TORCH_RC ERROR_QUIET)
+    if(DSE_TORCH_RC EQUAL 0)
+      list(APPEND CMAKE_PREFIX_PATH ${DSE_TORCH_PREFIX})
+    endif()
+  endif()
+  find_package(Torch CONFIG)
+  if(NOT Torch_FOUND)
+    message(FATAL_ERROR "DSE_WITH_TORCH: libtorch not found (install torch==2.13.0 into the "
+                        "Python that builds dse, or configure with -DDSE_WITH_TORCH=OFF)")
+  endif()
+  get_filename_component(DSE_TORCH_LIB_DIR "${TORCH_LIBRARY}" DIRECTORY)
+endif()
+add_library(dse_reward STATIC cpp/src/reward_loader.cpp)
+target_link_libraries(dse_reward PUBLIC dse_core)
+target_compile_options(dse_reward PRIVATE -Wall -Wextra -Wpedantic)
+if(DSE_WITH_TORCH)
+  target_sources(dse_reward PRIVATE cpp/src/torchscript_runtime.cpp)
+  target_compile_definitions(dse_reward PRIVATE DSE_WITH_TORCH)
+  target_link_libraries(dse_reward PRIVATE ${TORCH_LIBRARIES})
+endif()
+
+# --- the executables ---
 add_executable(dse-plan cpp/apps/dse_plan.cpp)
-target_link_libraries(dse-plan PRIVATE dse_core CLI11::CLI11)
+target_link_libraries(dse-plan PRIVATE dse_reward CLI11::CLI11)
+add_executable(dse-infer cpp/apps/dse_infer.cpp)
+target_link_libraries(dse-infer PRIVATE dse_reward CLI11::CLI11)
+if(DSE_WITH_TORCH)
+  # Installed into the venv's bin: find libtorch in the venv's torch wheel.
+  set_target_properties(dse-plan dse-infer PROPERTIES INSTALL_RPATH "${DSE_TORCH_LIB_DIR}")
+endif()
 
 # --- the Python extension ---
 if(DSE_BUILD_PYTHON)
@@ -72,10 +112,10 @@ if(DSE_BUILD_PYTHON)
   target_link_libraries(_core PRIVATE dse_core)
   install(TARGETS _core DESTINATION dse)
   if(DEFINED SKBUILD_SCRIPTS_DIR)
-    install(TARGETS dse-plan DESTINATION ${SKBUILD_SCRIPTS_DIR})
+    install(TARGETS dse-plan dse-infer DESTINATION ${SKBUILD_SCRIPTS_DIR})
   endif()
 else()
-  install(TARGETS dse-plan DESTINATION bin)
+  install(TARGETS dse-plan dse-infer DESTINATION bin)
 endif()
 
 # --- tests ---
@@ -88,10 +128,12 @@ if(DSE_BUILD_TESTS)
   foreach(source ${DSE_TEST_SOURCES})
     get_filename_component(name ${source} NAME_WE)
     add_executable(${name} ${source})
-    target_link_libraries(${name} PRIVATE dse_core GTest::gtest GTest::gmock GTest::gtest_main)
+    target_link_libraries(${name} PRIVATE dse_reward GTest::gtest GTest::gmock GTest::gtest_main)
     target_compile_definitions(${name} PRIVATE
       DSE_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
-      DSE_PLAN_EXE="$<TARGET_FILE:dse-plan>")
+      DSE_PLAN_EXE="$<TARGET_FILE:dse-plan>"
+      DSE_INFER_EXE="$<TARGET_FILE:dse-infer>"
+      DSE_WITH_TORCH_BUILD=$<BOOL:${DSE_WITH_TORCH}>)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
   endforeach()
 endif()

@@ -1,5 +1,6 @@
-// dse-plan: drive a scenario closed loop (receding horizon, 10 Hz) with a linear reward theta,
-// writing the driven trajectory, per-cycle timing and the resolved configuration.
+// dse-plan: drive a scenario closed loop (receding horizon, 10 Hz) with a linear reward theta or
+// a learned reward model (--reward: an exported encoder or JSON model, docs/reward-models.md),
+// writing the driven trajectory, per-cycle timing and weights, and the resolved configuration.
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -13,6 +14,7 @@
 
 #include "dse/closed_loop.hpp"
 #include "dse/planner.hpp"
+#include "dse/reward_loader.hpp"
 #include "dse/scenario.hpp"
 
 namespace {
@@ -76,13 +78,19 @@ Eigen::VectorXd load_theta(const std::string& path) {
 
 int main(int argc, char** argv) {
   CLI::App app{"dse-plan: drive a scenario closed loop with the sampling MPC planner"};
-  std::string scenario_path, theta_path, out_dir = "dse-plan-out";
-  int cycles = 100, policies = 16384, threads = 2;
+  std::string scenario_path, theta_path, reward_path, out_dir = "dse-plan-out";
+  int cycles = 100, policies = 16384, threads = 2, inference_threads = 1;
   uint64_t seed = 0;
   double deadline_ms = 0.0, horizon_s = 5.0, dt_s = 0.1;
   app.add_option("scenario", scenario_path, "scenario JSON (docs/scenario-format.md)")->required();
   app.add_option("--theta", theta_path,
                  "JSON with 15 weights ([..] or {\"name\": w}); default: the built-in tuning");
+  app.add_option("--reward", reward_path,
+                 "learned reward: an encoder exported by `dse export` (TorchScript) or a JSON "
+                 "model; --theta is then the fallback weights");
+  app.add_option("--inference-threads", inference_threads,
+                 "libtorch intra-op threads of the encoder (it shares the cores with the planner)")
+      ->check(CLI::Range(1, 64));
   app.add_option("--cycles", cycles, "maximum number of 10 Hz cycles")->check(CLI::PositiveNumber);
   app.add_option("--out", out_dir, "output directory");
   app.add_option("--policies", policies, "policies per cycle (a power of two)");
@@ -110,26 +118,69 @@ int main(int argc, char** argv) {
     dse::ClosedLoopParams loop;
     loop.cycles = cycles;
 
+    // The reward: a fixed theta, or a learned model with theta as its fallback.
+    std::unique_ptr<dse::RewardModel> model;
+    std::vector<std::string> warnings;
+    if (reward_path.empty()) {
+      model = std::make_unique<dse::LinearReward>(theta);
+    } else {
+      dse::RewardLoadOptions load;
+      load.fallback = theta;
+      load.inference_threads = inference_threads;
+      model = dse::load_reward_model(reward_path, load);
+      model->check_planner(planner.num_policies());
+      const auto& info = model->info();
+      const auto& trained = info.trained_scenarios;
+      if (!trained.empty() &&
+          std::find(trained.begin(), trained.end(), scenario.name) == trained.end()) {
+        warnings.push_back("the model was not trained on scenario \"" + scenario.name +
+                           "\" (trained on " + std::to_string(trained.size()) +
+                           " other scenario(s)); it is used anyway");
+      }
+      if (info.trained_policies > 0 && info.trained_policies != planner.num_policies()) {
+        warnings.push_back(
+            "the model was trained on policy sets of " + std::to_string(info.trained_policies) +
+            " policies, the planner samples " + std::to_string(planner.num_policies()));
+      }
+      for (const auto& w : warnings) std::cerr << "dse-plan: warning: " << w << "\n";
+    }
+    dse::OnlineReward reward(std::move(model), theta);
+    const auto& info = reward.model().info();
+
     std::filesystem::create_directories(out_dir);
-    json config = {{"scenario", std::filesystem::absolute(scenario_path).string()},
-                   {"scenario_name", scenario.name},
-                   {"theta", std::vector<double>(theta.data(), theta.data() + theta.size())},
-                   {"feature_names", dse::feature_names()},
-                   {"cycles", cycles},
-                   {"cycle_s", loop.cycle_s},
-                   {"policies", planner.num_policies()},
-                   {"branching", params.tree.branching},
-                   {"horizon_s", horizon_s},
-                   {"dt_s", dt_s},
-                   {"seed", seed},
-                   {"threads", threads},
-                   {"deadline_ms", deadline_ms},
-                   {"dse_version", DSE_VERSION}};
+    json config = {
+        {"scenario", std::filesystem::absolute(scenario_path).string()},
+        {"scenario_name", scenario.name},
+        {"theta", std::vector<double>(theta.data(), theta.data() + theta.size())},
+        {"feature_names", dse::feature_names()},
+        {"cycles", cycles},
+        {"cycle_s", loop.cycle_s},
+        {"policies", planner.num_policies()},
+        {"branching", params.tree.branching},
+        {"horizon_s", horizon_s},
+        {"dt_s", dt_s},
+        {"seed", seed},
+        {"threads", threads},
+        {"deadline_ms", deadline_ms},
+        {"reward",
+         {{"path", reward_path.empty() ? "" : std::filesystem::absolute(reward_path).string()},
+          {"model", info.model},
+          {"method", info.method},
+          {"run_id", info.run_id},
+          {"history", info.history},
+          {"subset", info.subset},
+          {"inference_threads", inference_threads},
+          {"fallback_theta", std::vector<double>(theta.data(), theta.data() + theta.size())},
+          {"warnings", warnings}}},
+        {"dse_version", DSE_VERSION}};
     std::ofstream(out_dir + "/config.json") << config.dump(2) << "\n";
 
     std::ofstream csv(out_dir + "/trajectory.csv");
     csv << "cycle,t,x,y,yaw,v,a,steer,status,optimal_index,value,num_valid,fallback_brake,"
-           "map_rebuilt,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms\n";
+           "map_rebuilt,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms,situation,"
+           "reward_status,inference_ms";
+    for (const auto& name : dse::feature_names()) csv << ",theta_" << name;
+    csv << "\n";
     csv << std::setprecision(10);
     int last_percent = -1;
     // A live bar on a terminal; a line per 10 % in logs.
@@ -141,7 +192,14 @@ int main(int argc, char** argv) {
           << r.optimal_index << ',' << r.value << ',' << r.num_valid << ',' << int(r.fallback_brake)
           << ',' << int(r.map_rebuilt) << ',' << r.route_s_m << ',' << r.lateral_m << ','
           << r.timing.map_ms << ',' << r.timing.rollout_ms << ',' << r.timing.select_ms << ','
-          << r.timing.total_ms << '\n';
+          << r.timing.total_ms << ',' << r.situation << ',' << dse::to_string(r.reward_status)
+          << ',' << r.inference_ms;
+      for (double w : r.theta) csv << ',' << w;
+      csv << '\n';
+      if (r.reward_status != dse::RewardStatus::kOk && reward.failures() <= 5) {
+        std::cerr << "\ndse-plan: reward model failed at cycle " << r.cycle
+                  << ", keeping the last good theta: " << reward.last_error() << "\n";
+      }
       csv.flush();  // a killed run keeps every finished cycle
       const int percent = 100 * (r.cycle + 1) / cycles;
       if (percent != last_percent && (tty || percent % 10 == 0)) {
@@ -152,13 +210,14 @@ int main(int argc, char** argv) {
                   << dse::to_string(r.status) << (tty ? "    " : "\n") << std::flush;
       }
     };
-    const auto log = dse::drive_closed_loop(planner, scenario.ego, theta, loop, on_cycle);
+    const auto log = dse::drive_closed_loop(planner, scenario.ego, reward, loop, on_cycle);
     std::cerr << "\n";
 
-    std::vector<double> total, map;
+    std::vector<double> total, map, inference;
     int ok = 0, fallback = 0;
     for (const auto& r : log) {
       total.push_back(r.timing.total_ms);
+      inference.push_back(r.inference_ms);
       if (r.map_rebuilt) map.push_back(r.timing.map_ms);
       ok += r.status == dse::PlanStatus::kOk;
       fallback += r.fallback_brake;
@@ -176,7 +235,14 @@ int main(int argc, char** argv) {
                     {"cycle_ms_median", percentile(total, 0.5)},
                     {"cycle_ms_p99", percentile(total, 0.99)},
                     {"map_builds", map.size()},
-                    {"map_build_ms_median", percentile(map, 0.5)}};
+                    {"map_build_ms_median", percentile(map, 0.5)},
+                    {"inference_ms_median", percentile(inference, 0.5)},
+                    {"inference_ms_p99", percentile(inference, 0.99)},
+                    {"reward_model", info.model},
+                    {"reward_inferences", reward.inferences()},
+                    {"reward_failures", reward.failures()},
+                    {"reward_last_error", reward.last_error()},
+                    {"warnings", warnings}};
     std::ofstream(out_dir + "/summary.json") << summary.dump(2) << "\n";
     std::cout << summary.dump(2) << std::endl;
     return 0;

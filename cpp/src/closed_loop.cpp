@@ -25,20 +25,54 @@ void ClosedLoopParams::validate(double dt_s) const {
 std::vector<CycleRecord> drive_closed_loop(
     Planner& planner, const VehicleState& start, const Eigen::Ref<const Eigen::VectorXd>& theta,
     const ClosedLoopParams& params, const std::function<void(const CycleRecord&)>& on_cycle) {
+  OnlineReward reward(std::make_unique<LinearReward>(theta), theta);
+  return drive_closed_loop(planner, start, reward, params, on_cycle);
+}
+
+namespace {
+
+// Route arc length of `state` near the previous one (a local projection, no global search).
+double route_position(const Route& route, const VehicleState& state, double s_prev) {
+  if (!std::isfinite(state.x) || !std::isfinite(state.y)) return s_prev;
+  const Point2 p{state.x, state.y};
+  return s_prev < 0.0 ? route.project(p).s
+                      : route.centerline().project(p, s_prev - 5.0, s_prev + 30.0).s;
+}
+
+}  // namespace
+
+std::vector<CycleRecord> drive_closed_loop(
+    Planner& planner, const VehicleState& start, OnlineReward& reward,
+    const ClosedLoopParams& params, const std::function<void(const CycleRecord&)>& on_cycle) {
   const double dt = planner.params().tree.dt_s;
   params.validate(dt);
   const int exec_steps = static_cast<int>(std::lround(params.cycle_s / dt));
   if (exec_steps > planner.num_steps()) {
     throw std::invalid_argument("drive_closed_loop(): cycle_s must not exceed the horizon");
   }
+  reward.model().check_planner(planner.num_policies());
   const VehicleParams& vp = planner.params().vehicle;
+  const std::vector<Segment>& segments = planner.scenario().segments;
   std::vector<CycleRecord> log;
   log.reserve(params.cycles);
   std::vector<float> states(static_cast<size_t>(planner.num_steps() + 1) * kStateDim);
   VehicleState state = start;
+  double s_now = route_position(planner.route(), state, -1.0);
+  RewardContext ctx{situation_at(segments, s_now)};
+  Eigen::VectorXd theta = reward.start(ctx);
+  RewardStatus theta_status = reward.status();
   for (int cycle = 0; cycle < params.cycles; ++cycle) {
     const double t = params.start_time_s + cycle * params.cycle_s;
-    const PolicySet& set = planner.plan(state, theta, t);
+    const PolicySet* planned = &planner.plan(state, theta, t);
+    bool inferred = false;
+    if (cycle == 0 && reward.model().bootstraps()) {
+      // The first cycle has no predecessor: its weights come from its own set.
+      theta = reward.next(*planned, ctx);
+      theta_status = reward.status();
+      planned = &planner.revalue(theta);
+      inferred = true;
+    }
+    const PolicySet& set = *planned;
     CycleRecord rec;
     rec.cycle = cycle;
     rec.time_s = t;
@@ -50,6 +84,9 @@ std::vector<CycleRecord> drive_closed_loop(
     rec.route_s_m = set.route_s_m;
     rec.lateral_m = set.lateral_m;
     rec.timing = set.timing;
+    rec.situation = ctx.situation;
+    rec.reward_status = theta_status;
+    for (int i = 0; i < kNumFeatures; ++i) rec.theta[i] = theta[i];
     if (set.optimal_index >= 0) rec.value = set.value[set.optimal_index];
     if (set.status == PlanStatus::kOk || set.status == PlanStatus::kDeadline) {
       planner.policy_states({set.optimal_index}, states.data());
@@ -67,6 +104,20 @@ std::vector<CycleRecord> drive_closed_loop(
         state = {st.x, st.y, st.yaw, st.v, st.accel, state.steer};
       }
     }
+    // The next cycle's weights from this cycle's set (the bootstrapped first cycle already
+    // holds them: theta_1 = theta_0).
+    s_now = route_position(planner.route(), state,
+                           std::isfinite(set.route_s_m) && set.status != PlanStatus::kOffMap &&
+                                   set.status != PlanStatus::kInvalidInput
+                               ? set.route_s_m
+                               : -1.0);
+    ctx.situation = situation_at(segments, s_now);
+    if (!inferred) {
+      theta = reward.next(set, ctx);
+      theta_status = reward.status();
+    }
+    rec.inference_ms = reward.inference_ms();  // this cycle's inference (bootstrap or next)
+    rec.timing.total_ms += rec.inference_ms;
     log.push_back(rec);
     if (on_cycle) on_cycle(rec);
     const bool finite = std::isfinite(state.x) && std::isfinite(state.y);

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "dse/planner.hpp"
+#include "dse/reward_model.hpp"
 
 namespace dse {
 
@@ -30,6 +31,10 @@ struct CycleRecord {
   double route_s_m{0.0};
   double lateral_m{0.0};
   PlanTiming timing;
+  std::array<double, kNumFeatures> theta{};       ///< the weights this cycle planned with
+  RewardStatus reward_status{RewardStatus::kOk};  ///< of the inference that produced `theta`
+  double inference_ms{0.0};  ///< the reward model's inference after this cycle (next theta)
+  int situation{1};          ///< the scenario segment's label at the cycle's position
 };
 
 /// Drives from `start` under fixed weights `theta` until `cycles` cycles or the route end. When a
@@ -39,6 +44,15 @@ struct CycleRecord {
 /// `on_cycle`, if set, is called after each cycle (progress reporting); it must not throw.
 std::vector<CycleRecord> drive_closed_loop(
     Planner& planner, const VehicleState& start, const Eigen::Ref<const Eigen::VectorXd>& theta,
+    const ClosedLoopParams& params,
+    const std::function<void(const CycleRecord&)>& on_cycle = nullptr);
+
+/// As above with a learned reward (the paper's Sec. V-C): plan with theta_k, execute, then the
+/// model infers theta_{k+1} from cycle k's policy set (OnlineReward: a failed inference keeps
+/// the last good theta and the drive goes on). A bootstrapping model (the encoder) re-values
+/// the first cycle with the weights inferred from its own set.
+std::vector<CycleRecord> drive_closed_loop(
+    Planner& planner, const VehicleState& start, OnlineReward& reward,
     const ClosedLoopParams& params,
     const std::function<void(const CycleRecord&)>& on_cycle = nullptr);
 

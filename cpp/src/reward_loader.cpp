@@ -1,0 +1,49 @@
+#include "dse/reward_loader.hpp"
+
+#include <fstream>
+#include <stdexcept>
+
+#include "dse/features.hpp"
+
+namespace dse {
+
+namespace {
+
+bool is_zip(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument("reward model " + path + ": cannot read the file");
+  char magic[4] = {0, 0, 0, 0};
+  in.read(magic, 4);
+  return in.gcount() == 4 && magic[0] == 'P' && magic[1] == 'K' && magic[2] == 3 && magic[3] == 4;
+}
+
+}  // namespace
+
+std::unique_ptr<RewardModel> load_reward_model(const std::string& path,
+                                               const RewardLoadOptions& options) {
+  if (!is_zip(path)) return load_json_reward_model(path);
+  if (!torchscript_available()) {
+    throw std::invalid_argument("reward model " + path +
+                                ": a TorchScript encoder, but this build has no libtorch "
+                                "(configure with DSE_WITH_TORCH=ON)");
+  }
+  Eigen::VectorXd fallback = options.fallback;
+  if (fallback.size() == 0) {
+    const auto d = default_theta();
+    fallback = Eigen::Map<const Eigen::VectorXd>(d.data(), kNumFeatures);
+  }
+  RewardModelInfo info;
+  auto runtime = load_torchscript_runtime(path, options.inference_threads, &info);
+  return std::make_unique<EncoderReward>(std::move(runtime), fallback, info);
+}
+
+#ifndef DSE_WITH_TORCH
+bool torchscript_available() { return false; }
+
+std::unique_ptr<EncoderRuntime> load_torchscript_runtime(const std::string& path, int,
+                                                         RewardModelInfo*) {
+  throw std::invalid_argument("reward model " + path + ": this build has no libtorch");
+}
+#endif
+
+}  // namespace dse
