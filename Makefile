@@ -11,7 +11,7 @@ BUILD := build/py
 DEMO_OUT ?= runs/demo
 JOBS ?= $(shell nproc)
 
-.PHONY: all deps venv install test ctest pytest demo lint format stubs benchmark clean
+.PHONY: all deps venv install test ctest pytest demo real lint format stubs benchmark clean
 
 all: install
 
@@ -55,6 +55,13 @@ test: lint ctest pytest
 
 demo: install
 	$(VENV)/bin/dse demo --out $(DEMO_OUT)
+
+# Real driving (issue 6): import ../shared/data/ngsim-commonroad, one buffer over every imported
+# vehicle, train + evaluate every method, the real-data report section -> runs/real/report.md.
+REAL_DATA ?= ../shared/data/ngsim-commonroad
+REAL_OUT ?= runs/real
+real: install
+	$(VENV)/bin/dse real --data $(REAL_DATA) --out $(REAL_OUT)
 
 lint: $(VENV)/.stamp
 	$(VENV)/bin/ruff check python tests/python benchmarks

@@ -1,6 +1,7 @@
 """CommonRoad import and buffer-build throughput on the real NGSIM files: scenarios (files) per
 second and tracks per second of ``dse.commonroad.import_commonroad``, then cycles per second of
-``dse.playback.build_buffer`` on a few imported drives at a small policy count.
+``dse.playback.build_multi_buffer`` (one buffer over the longest imported drives, each in its own
+scenario) at a small policy count.
 
 Usage: python benchmarks/import_throughput.py [--data ../shared/data/ngsim-commonroad]
            [--folders lankershim-2 peachtree us101 with-traffic-lights] [--files-per-folder 3]
@@ -18,9 +19,7 @@ import time
 from pathlib import Path
 
 from dse.commonroad import ImportConfig, import_commonroad
-from dse.driver import Odometry
-from dse.playback import PlaybackConfig, build_buffer
-from dse.scenarios import read_scenario
+from dse.playback import PlaybackConfig, SelectionConfig, build_multi_buffer, find_drive_sources
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parents[1] / "shared" / "data" / "ngsim-commonroad"
@@ -66,7 +65,7 @@ def main() -> None:
             f["files_per_s"] = round(f["files"] / f["seconds"], 3) if f["seconds"] else 0.0
             f["seconds"] = round(f["seconds"], 3)
 
-        # Playback: the longest drives first, one buffer per drive (one scenario each).
+        # Playback: the longest drives first, all of them into ONE multi-scenario buffer.
         tracks = sorted(
             (t for r in summary.results for t in r.tracks), key=lambda t: -t["samples"]
         )[: args.drives]
@@ -76,22 +75,16 @@ def main() -> None:
             min_future_s=args.horizon_s,
             cycle_stride=args.stride,
         )
-        cycles, filtered, seconds = 0, 0, 0.0
-        for k, track in enumerate(tracks):
-            scenario = read_scenario(track["scenario"])
-            odo = Odometry.from_csv(track["odometry"])
-            res = build_buffer(
-                track["scenario"],
-                scenario,
-                [odo],
-                out / "buffers" / str(k),
-                config,
-                workers=args.workers,
-                progress=False,
-            )
-            cycles += res["cycles"]
-            filtered += res["filtered"]
-            seconds += res["seconds"]
+        sources = find_drive_sources([t["scenario"] for t in tracks])
+        res = build_multi_buffer(
+            sources,
+            out / "buffer",
+            config,
+            SelectionConfig(min_track_s=args.horizon_s),
+            workers=args.workers,
+            progress=False,
+        )
+        cycles, filtered, seconds = res["cycles"], res["filtered"], res["seconds"]
     print(
         json.dumps(
             {
