@@ -124,6 +124,7 @@ if(DSE_BUILD_TESTS)
   find_package(GTest REQUIRED)
   include(GoogleTest)
   # One GoogleTest executable per tests/cpp/<x>_test.cpp, mirroring cpp/include/dse/<x>.hpp.
+  set(DSE_TEST_ENCODERS ${CMAKE_CURRENT_BINARY_DIR}/test_encoders)
   file(GLOB DSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/*_test.cpp)
   foreach(source ${DSE_TEST_SOURCES})
     get_filename_component(name ${source} NAME_WE)
@@ -133,7 +134,21 @@ if(DSE_BUILD_TESTS)
       DSE_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
       DSE_PLAN_EXE="$<TARGET_FILE:dse-plan>"
       DSE_INFER_EXE="$<TARGET_FILE:dse-infer>"
+      DSE_TEST_ENCODER_DIR="${DSE_TEST_ENCODERS}"
       DSE_WITH_TORCH_BUILD=$<BOOL:${DSE_WITH_TORCH}>)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
   endforeach()
+  # TorchScript archives for the reward-model tests, written by the Python (and torch) that
+  # builds us.
+  if(DSE_WITH_TORCH)
+    add_custom_command(
+      OUTPUT ${DSE_TEST_ENCODERS}/good.pt
+      COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/make_test_encoders.py
+              ${DSE_TEST_ENCODERS}
+      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/make_test_encoders.py
+      COMMENT "TorchScript test encoders")
+    add_custom_target(dse_test_encoders ALL DEPENDS ${DSE_TEST_ENCODERS}/good.pt)
+    add_dependencies(reward_model_test dse_test_encoders)
+    add_dependencies(dse_plan_test dse_test_encoders)
+  endif()
 endif()

@@ -205,5 +205,60 @@ TEST_F(DsePlan, BadOptionsFail) {
   EXPECT_THAT(no_scenario.err, HasSubstr("scenario"));
 }
 
+std::string test_encoder(const std::string& name) {
+  return std::string(DSE_TEST_ENCODER_DIR) + "/" + name + ".pt";
+}
+
+TEST_F(DsePlan, ALearnedEncoderDrivesAndLogsItsWeightsAndTiming) {
+  if (!DSE_WITH_TORCH_BUILD) GTEST_SKIP() << "this build has no libtorch";
+  const Result r = run_straight("--reward '" + test_encoder("good") + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const fs::path out = dir_ / "out";
+  std::ifstream csv(out / "trajectory.csv");
+  std::string header, row;
+  ASSERT_TRUE(std::getline(csv, header));
+  EXPECT_THAT(header, HasSubstr(",situation,reward_status,inference_ms,theta_lon_acceleration,"));
+  EXPECT_THAT(header, HasSubstr(",theta_min_progress"));
+  int rows = 0;
+  while (std::getline(csv, row)) {
+    EXPECT_THAT(row, HasSubstr(",ok,"));
+    ++rows;
+  }
+  EXPECT_EQ(rows, 3);
+  const json summary = json::parse(read_text(out / "summary.json"));
+  EXPECT_EQ(summary.at("reward_model"), "encoder");
+  EXPECT_EQ(summary.at("reward_failures"), 0);
+  EXPECT_EQ(summary.at("reward_inferences"), 3);  // the bootstrap of cycle 0, then cycles 1, 2
+  EXPECT_GT(summary.at("inference_ms_median").get<double>(), 0.0);
+  // The test encoder was trained on "straight" at 64 policies: both are reported, not fatal.
+  EXPECT_THAT(summary.at("warnings").dump(), HasSubstr("not trained on scenario"));
+  EXPECT_THAT(r.err, HasSubstr("warning: the model was trained on policy sets of 64"));
+  const json config = json::parse(read_text(out / "config.json"));
+  EXPECT_EQ(config.at("reward").at("run_id"), "test-encoder");
+  EXPECT_EQ(config.at("reward").at("history"), 2);
+}
+
+TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
+  std::vector<std::pair<std::string, std::string>> cases = {
+      {(dir_ / "missing.pt").string(), "cannot read the file"},
+      {write("junk.json", "not json"), "malformed JSON"},
+      {write("negative.json", R"({"kind": "dse-reward-model", "schema_version": 1,
+          "model": "linear", "method": "piirl", "run_id": "r", "feature_names": )" +
+                                  json(feature_names()).dump() +
+                                  R"(, "theta": [1, 1, 1, -2, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]})"),
+       "theta[3] (lat_acceleration) must be finite and >= 0, got -2"},
+  };
+  if (DSE_WITH_TORCH_BUILD) {
+    cases.push_back({test_encoder("truncated"), "not a readable TorchScript archive"});
+    cases.push_back({test_encoder("wrong_shape"), "encoder output has 14 values"});
+  }
+  for (const auto& [path, message] : cases) {
+    const Result r = run_straight("--reward '" + path + "'");
+    EXPECT_EQ(r.exit_code, 2) << path;
+    EXPECT_THAT(r.err,
+                AllOf(HasSubstr("dse-plan: error: reward model " + path), HasSubstr(message)));
+  }
+}
+
 }  // namespace
 }  // namespace dse

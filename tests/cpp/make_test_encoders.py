@@ -1,0 +1,105 @@
+"""Writes the TorchScript archives the C++ reward-model tests load (run by CMake at build time
+with the Python that builds dse). Each is a tiny hand-written network with a closed-form output,
+so the C++ test can check the values, plus deliberately broken files:
+
+good.pt        theta_j = 1 + mean over valid policies of f[:, j] + 0.5 * mean of a[:, 0]  (B, 15)
+wrong_shape.pt returns (B, 14)
+nan.pt         returns NaN everywhere when any feature exceeds 1000, else as good.pt
+raises.pt      raises when any feature exceeds 1000
+no_meta.pt     good.pt without dse_meta.json
+not_encoder.pt good.pt whose metadata says "linear"
+old_schema.pt  good.pt with schema_version 0
+truncated.pt   the first half of good.pt
+"""
+
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import torch
+from torch import nn
+
+FEATURES = (
+    "lon_acceleration lon_jerk lon_velocity lat_acceleration lat_jerk centerline direction "
+    "proximity curbs lat_overshooting lane_change_delay state_class maneuver_space "
+    "end_direction min_progress"
+).split()
+SUBSET = 8
+
+
+def good(f: torch.Tensor, a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    m = v.to(f.dtype).unsqueeze(-1)
+    n = m.sum(1).clamp(min=1.0)
+    return 1.0 + (f * m).sum(1) / n + 0.5 * ((a[..., :1] * m).sum(1) / n)
+
+
+class Good(nn.Module):
+    def forward(self, f: torch.Tensor, a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return good(f, a, v)
+
+
+class WrongShape(nn.Module):
+    def forward(self, f: torch.Tensor, a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return good(f, a, v)[:, :14]
+
+
+class NaN(nn.Module):
+    def forward(self, f: torch.Tensor, a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        out = good(f, a, v)
+        if bool((f > 1000.0).any()):
+            out = out * float("nan")
+        return out
+
+
+class Raises(nn.Module):
+    def forward(self, f: torch.Tensor, a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        if bool((f > 1000.0).any()):
+            raise RuntimeError("feature out of range")
+        return good(f, a, v)
+
+
+def meta(**overrides: object) -> str:
+    doc = {
+        "kind": "dse-reward-model",
+        "schema_version": 1,
+        "model": "encoder",
+        "method": "pidirl",
+        "run_id": "test-encoder",
+        "feature_names": FEATURES,
+        "trained_on": {"buffer": "", "scenarios": ["straight"], "policies": 64},
+        "dse_version": "test",
+        "encoder": {
+            "architecture": "conv",
+            "subset": SUBSET,
+            "subset_rule": "stride",
+            "history": 2,
+        },
+    }
+    doc.update(overrides)
+    return json.dumps(doc)
+
+
+def main(out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch.jit.script is deprecated upstream
+        classes = {"good": Good, "wrong_shape": WrongShape, "nan": NaN, "raises": Raises}
+        modules = {k: torch.jit.script(c()) for k, c in classes.items()}
+    extra = {"dse_meta.json": meta()}
+    for name, module in modules.items():
+        torch.jit.save(module, str(out / f"{name}.pt"), _extra_files=extra)
+    torch.jit.save(modules["good"], str(out / "no_meta.pt"))
+    for name, doc in (
+        ("not_encoder", meta(model="linear")),
+        ("old_schema", meta(schema_version=0)),
+    ):
+        torch.jit.save(
+            modules["good"], str(out / f"{name}.pt"), _extra_files={"dse_meta.json": doc}
+        )
+    data = (out / "good.pt").read_bytes()
+    (out / "truncated.pt").write_bytes(data[: len(data) // 2])
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]))
