@@ -807,3 +807,50 @@ def main_closed_loop(roots: list[Path], config: ClosedLoopConfig) -> int:
             )
         print(f"wrote {Path(root) / CLOSED_LOOP_DIR / 'summary.json'}")
     return 0
+
+
+def demo_closed_loop(
+    out: Path,
+    runs: Path,
+    scenario: Path,
+    drive_csv: Path | None,
+    policies: int,
+    cycles: int,
+    threads: int = 2,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The end of ``dse demo``: export the trained PIDIRL encoder to ``out/encoder.pt``, drive
+    the course closed loop with it (``dse-plan --reward``, ``out/plan_pidirl/``, picture
+    ``out/course_pidirl.png`` beside the human's drive ``drive_csv``), then the closed-loop
+    evaluation of every run in ``runs`` (``runs/closed_loop/``). Returns a summary."""
+    from dse.demo import dse_plan_executable, read_trajectory
+    from dse.export import ExportConfig, export_run
+    from dse.scenarios import plot_course, read_scenario
+
+    encoder = Path(export_run(runs / "pidirl", out / "encoder.pt", ExportConfig())["path"])
+    plan = out / "plan_pidirl"
+    config = ClosedLoopConfig(policies=policies, threads=threads, seed=seed)
+    print(f"dse demo: driving {scenario} closed loop with {encoder}", file=sys.stderr)
+    run_dse_plan(dse_plan_executable(), scenario, plan, cycles, policies, config, encoder)
+    traj = read_trajectory(plan / "trajectory.csv")
+    human = None
+    if drive_csv is not None and drive_csv.exists():
+        from dse.driver import Odometry
+
+        human = Odometry.from_csv(drive_csv)
+    plot_course(
+        read_scenario(scenario),
+        out / "course_pidirl.png",
+        odometry=human,
+        paths={"pidirl (dse-plan --reward)": (_XY(traj["x"], traj["y"]), COLORS["pidirl"])},
+        title=f"the course driven closed loop with the PIDIRL encoder ({len(traj['t'])} cycles)",
+    )
+    print("dse demo: closed-loop evaluation of every method on the test segments", file=sys.stderr)
+    evaluation = evaluate_closed_loop(runs, config)
+    return {
+        "encoder": str(encoder),
+        "plan": json.loads((plan / "summary.json").read_text()),
+        "picture": str(out / "course_pidirl.png"),
+        "closed_loop": str(runs / CLOSED_LOOP_DIR / "summary.json"),
+        "table": {name: entry["all"] for name, entry in evaluation["methods"].items()},
+    }

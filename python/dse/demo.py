@@ -5,7 +5,11 @@
    the feature map at a few cycles, the driven path over the course);
 2. drive it three times with the human driver model (different noise seeds), play the drives
    back into the planning-cycle buffer and print ``dse buffer info``, with a picture of a
-   buffered cycle (policy set, human demonstration and its projection).
+   buffered cycle (policy set, human demonstration and its projection);
+3. train every inverse-RL method, evaluate it, export the PIDIRL encoder (``encoder.pt``), drive
+   the course closed loop with it in C++ (``dse-plan --reward``, ``plan_pidirl/``), run the
+   closed-loop evaluation of every method on the test segments (``runs/closed_loop/``) and
+   write the report.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ class DemoConfig:
     buffer_policies: int = 1024  # policies per buffered cycle
     workers: int = 0  # buffer build processes; 0 = all cores
     train_epochs: int = 5  # per method; 0 skips training, evaluation and the report
+    closed_loop: bool = True  # export PIDIRL, drive with it in C++, closed-loop evaluation
+    reward_cycles: int = 4000  # cycles of the encoder's drive of the course (stops at its end)
 
     def __post_init__(self) -> None:
         if self.cycles < 1:
@@ -66,6 +72,8 @@ class DemoConfig:
             raise ValueError(f"DemoConfig.workers must be >= 0, got {self.workers}")
         if self.train_epochs < 0:
             raise ValueError(f"DemoConfig.train_epochs must be >= 0, got {self.train_epochs}")
+        if self.reward_cycles < 1:
+            raise ValueError(f"DemoConfig.reward_cycles must be >= 1, got {self.reward_cycles}")
 
     @classmethod
     def from_args(cls, args: Any) -> DemoConfig:
@@ -232,6 +240,19 @@ def _train_and_report(config: DemoConfig) -> Path:
         )
         train(config.out / "buffer", train_config, run, resume=(run / "model.pt").exists())
         evaluate_run(run)
+    if config.closed_loop:
+        from dse.closed_loop_eval import demo_closed_loop
+
+        demo_closed_loop(
+            config.out,
+            runs,
+            scenario=config.out / "scenario.json",
+            drive_csv=config.out / "drive0.csv",
+            policies=config.buffer_policies,
+            cycles=config.reward_cycles,
+            threads=config.threads,
+            seed=config.seed,
+        )
     report = write_report(runs)
     print(f"dse demo: report {report}", file=sys.stderr)
     return report

@@ -1,0 +1,143 @@
+"""Cycle latency of the real-time loop with a learned reward: ``dse-plan --reward ENCODER.pt``
+on the default course for P = 4,096 and 16,384 policies, N cycles, R repeats, against the
+baseline (``dse-plan`` without ``--reward``, the fixed hand-tuned theta) in the same run.
+
+Prints the median and the 99th percentile of the full cycle (``trajectory.csv`` ``total_ms``:
+map + sampling / rollout / features + selection + the encoder's inference for the next cycle)
+and of the inference alone (``inference_ms``), pooled over the repeats, and the ratio of the
+full cycle to the baseline's. Targets on the 2-core dev machine: inference <= 10 ms and the full
+cycle at P = 16,384 <= 50 ms at the 99th percentile.
+
+Usage: python benchmarks/cycle_latency.py [--model ENCODER.pt] [--cycles 200] [--repeats 3]
+       [--policies 4096 16384] [--threads 2] [--inference-threads 1]
+Without --model it trains a tiny PIDIRL encoder first (the default course, 20 s of calm driving
+at 1,024 policies, one epoch, K = 256; the weights do not change the latency) and exports it.
+Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def tiny_encoder(root: Path, method: str) -> Path:
+    from dse.driver import DriverStyle, drive
+    from dse.export import export_run
+    from dse.irl.train import TrainConfig, train
+    from dse.playback import PlaybackConfig, build_buffer
+    from dse.scenarios import default_course, write_scenario
+
+    scenario = default_course()
+    path = root / "course.json"
+    write_scenario(scenario, path)
+    drives = [drive(scenario, DriverStyle.calm(), seed=0, max_time_s=20.0)]
+    buffer = root / "buffer"
+    build_buffer(path, scenario, drives, buffer, PlaybackConfig(policies=1024), progress=False)
+    config = TrainConfig(method=method, epochs=1, test_split=None, progress=False)
+    train(buffer, config, root / "run")
+    return Path(export_run(root / "run", root / "encoder.pt")["path"])
+
+
+def run(
+    exe: Path,
+    scenario: Path,
+    out: Path,
+    policies: int,
+    args: argparse.Namespace,
+    model: Path | None,
+) -> dict[str, np.ndarray]:
+    from dse.demo import read_trajectory
+
+    cmd = [str(exe), str(scenario), "--out", str(out), "--cycles", str(args.cycles)]
+    cmd += ["--policies", str(policies), "--threads", str(args.threads)]
+    if model is not None:
+        cmd += ["--reward", str(model), "--inference-threads", str(args.inference_threads)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        sys.exit(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr.strip()[-1000:]}")
+    traj = read_trajectory(out / "trajectory.csv")
+    # The first cycle builds the feature map and loads the model: reported, not pooled.
+    return {k: traj[k][1:] for k in ("total_ms", "inference_ms") if k in traj}
+
+
+def stats(x: np.ndarray) -> tuple[float, float]:
+    return float(np.median(x)), float(np.quantile(x, 0.99))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", type=Path, default=None, help="exported encoder (.pt)")
+    parser.add_argument("--method", default="pidirl", choices=["pidirl", "pidirl-set"])
+    parser.add_argument("--cycles", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--policies", type=int, nargs="+", default=[4096, 16384])
+    parser.add_argument("--threads", type=int, default=2, help="planner threads")
+    parser.add_argument("--inference-threads", type=int, default=1, help="libtorch threads")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args()
+
+    from dse.demo import dse_plan_executable
+    from dse.scenarios import default_course, write_scenario
+
+    exe = dse_plan_executable()
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        model = args.model or tiny_encoder(root, args.method)
+        scenario = root / "course_bench.json"
+        write_scenario(default_course(), scenario)
+        print(f"model {model}, {args.cycles} cycles x {args.repeats} repeats, dse-plan {exe}")
+        header = (
+            f"{'P':>6} | {'baseline med / p99 ms':>21} | {'reward med / p99 ms':>19} | "
+            f"{'inference med / p99 ms':>22} | ratio (median)"
+        )
+        print(header)
+        print("-" * len(header))
+        for p in args.policies:
+            base, full, inference = [], [], []
+            for r in range(args.repeats):
+                b = run(exe, scenario, root / f"base_{p}_{r}", p, args, None)
+                f = run(exe, scenario, root / f"reward_{p}_{r}", p, args, model)
+                base.append(b["total_ms"])
+                full.append(f["total_ms"])
+                inference.append(f["inference_ms"])
+            bm, bp = stats(np.concatenate(base))
+            fm, fp = stats(np.concatenate(full))
+            im, ip = stats(np.concatenate(inference))
+            row = {
+                "policies": p,
+                "baseline_ms_median": bm,
+                "baseline_ms_p99": bp,
+                "cycle_ms_median": fm,
+                "cycle_ms_p99": fp,
+                "inference_ms_median": im,
+                "inference_ms_p99": ip,
+                "ratio_median": fm / bm,
+                "inference_target_met": ip <= 10.0,
+                "cycle_target_met": p != 16384 or fp <= 50.0,
+            }
+            results.append(row)
+            print(
+                f"{p:>6} | {bm:>9.2f} / {bp:>9.2f} | {fm:>8.2f} / {fp:>8.2f} | "
+                f"{im:>10.2f} / {ip:>9.2f} | {fm / bm:.2f}"
+            )
+    print("targets: inference p99 <= 10 ms, full cycle p99 at P = 16384 <= 50 ms:")
+    for row in results:
+        verdict = "met" if row["inference_target_met"] else "MISSED"
+        line = f"  P = {row['policies']}: inference {verdict}"
+        if row["policies"] == 16384:
+            line += f", cycle {'met' if row['cycle_target_met'] else 'MISSED'}"
+        print(line)
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
