@@ -266,7 +266,7 @@ void MixtureReward::reset() { beta_ = psi_; }
 
 void MixtureReward::initial_theta(const RewardContext&, Eigen::Ref<Eigen::VectorXd> theta) {
   beta_ = psi_;
-  theta = theta_c_.transpose() * beta_;
+  theta.noalias() = theta_c_.transpose() * beta_;
 }
 
 void MixtureReward::infer(const PolicySet& set, const RewardContext&,
@@ -305,7 +305,7 @@ void MixtureReward::infer(const PolicySet& set, const RewardContext&,
     beta_ = (beta_.array() - top).exp();
     beta_ /= beta_.sum();
   }
-  theta = theta_c_.transpose() * beta_;
+  theta.noalias() = theta_c_.transpose() * beta_;
 }
 
 // --- encoder ---

@@ -10,38 +10,11 @@
 #include <new>
 #include <random>
 
+#include "alloc_counter.hpp"
 #include "test_scenarios.hpp"
-
-// Counts operator new calls while `g_count_allocations` is set (planner.hpp promises a cycle
-// without allocation once the planner is constructed).
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-void* operator new(std::size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  if (void* p = std::malloc(size ? size : 1)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return operator new(size); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace dse {
 namespace {
-
-// Allocations (operator new) made by f().
-template <class F>
-long allocations_of(F&& f) {
-  g_allocations = 0;
-  g_count_allocations = true;
-  f();
-  g_count_allocations = false;
-  return g_allocations.load();
-}
 
 using ::testing::AllOf;
 using ::testing::HasSubstr;
@@ -415,7 +388,8 @@ TEST(Planner, ACycleThatReusesTheWindowDoesNotAllocate) {
   Planner planner(sc, small_params(1024, 2));
   const Eigen::VectorXd theta = test::theta_default();
   ASSERT_EQ(planner.plan(sc.ego, theta, 0.0).status, PlanStatus::kOk);
-  const long n = allocations_of([&] { planner.plan(test::state_at(11.0, 0.0, 10.0), theta, 0.1); });
+  const long n =
+      test::allocations_of([&] { planner.plan(test::state_at(11.0, 0.0, 10.0), theta, 0.1); });
   ASSERT_FALSE(planner.last().map_rebuilt);
   EXPECT_EQ(planner.last().status, PlanStatus::kOk);
   EXPECT_EQ(n, 0);

@@ -13,6 +13,7 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 
+#include "alloc_counter.hpp"
 #include "dse/closed_loop.hpp"
 #include "dse/reward_loader.hpp"
 #include "test_scenarios.hpp"
@@ -302,6 +303,34 @@ TEST(OnlineReward, AFailureBeforeAnyGoodThetaUsesTheConfiguredFallback) {
   EXPECT_TRUE(reward.next(make_set(2), {}).isApprox(fallback));
   EXPECT_EQ(reward.status(), RewardStatus::kFallback);
   EXPECT_THAT(reward.last_error(), HasSubstr("no network"));
+}
+
+TEST(OnlineReward, InferenceAllocatesNothingPerCycleOutsideTheNetworkRuntime) {
+  json doc = meta("linear");
+  RowMatrixXd theta_c(3, kNumFeatures);
+  for (int c = 0; c < 3; ++c) theta_c.row(c) = vec(weights(c + 1.0)).transpose();
+  std::vector<std::unique_ptr<RewardModel>> models;
+  models.push_back(std::make_unique<LinearReward>(vec(weights(1.0))));
+  models.push_back(std::make_unique<SituationReward>(RowMatrixXd::Ones(4, kNumFeatures)));
+  models.push_back(std::make_unique<MixtureReward>(theta_c, Eigen::Vector3d(0.2, 0.3, 0.5)));
+  auto runtime = std::make_unique<FakeRuntime>();
+  runtime->fn = [](const float*, const float*, const uint8_t*, int, std::vector<float>& out) {
+    out.assign(kNumFeatures, 2.0f);  // within the reserved capacity
+  };
+  models.push_back(
+      std::make_unique<EncoderReward>(std::move(runtime), fallback_theta(), encoder_info(16, 3)));
+  const PolicySet set = make_set(256);
+  for (auto& model : models) {
+    const std::string name = model->info().model;
+    OnlineReward reward(std::move(model), fallback_theta());
+    reward.start({});
+    reward.next(set, {});  // warm-up
+    const long n = test::allocations_of([&] {
+      for (int k = 0; k < 5; ++k) reward.next(set, RewardContext{k % 4 + 1});
+    });
+    EXPECT_EQ(n, 0) << name;
+    EXPECT_EQ(reward.failures(), 0) << name << ": " << reward.last_error();
+  }
 }
 
 // --- the closed loop ---
