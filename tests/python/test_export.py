@@ -160,6 +160,21 @@ def test_export_refuses_bad_output_and_keeps_the_old_file(course, tmp_path, caps
         ExportConfig(verify_cycles=0)
 
 
+def test_export_without_the_buffer_checks_on_synthetic_cycles(course, tmp_path) -> None:
+    import shutil
+
+    run = tmp_path / "pidirl"
+    shutil.copytree(course[2]["pidirl"], run)
+    payload = torch.load(run / "model.pt", weights_only=True)
+    payload["buffer"] = str(tmp_path / "gone")
+    torch.save(payload, run / "model.pt")
+    result = export_run(run)
+    assert result["path"] == str(run / "reward_model.pt")
+    assert result["verified_on"] == "synthetic" and result["max_relative_difference"] <= RTOL
+    meta = load_exported(run / "reward_model.pt")[1]
+    assert meta["trained_on"] == {"buffer": str(tmp_path / "gone"), "scenarios": [], "policies": 0}
+
+
 def _parity_cycles(buffer: Path, method: str) -> torch.Tensor:
     """8 consecutive train cycles of the drive, as a drive of their own, with situation labels
     switching through every value (0: none) and one cycle without any valid policy."""
