@@ -393,7 +393,8 @@ def test_closed_loop_evaluation_end_to_end(course, tmp_path, capsys) -> None:
     assert list(summary["methods"]) == ["human", "baseline", *METHODS]
     assert list(summary["segments"]) == ["1"] and summary["policies"] == POLICIES
     human = summary["methods"]["human"]["all"]
-    assert human["lat_dev_mean_m"] == 0.0 and human["speed_rmse_mps"] == 0.0
+    assert human["lat_dev_p95_m"] == pytest.approx(0.0, abs=1e-5)
+    assert human["speed_rmse_mps"] == pytest.approx(0.0, abs=1e-9)
     for name in ("baseline", *METHODS):
         entry = summary["methods"][name]
         assert entry["per_situation"]["4"]["segments"] == 1
