@@ -423,21 +423,33 @@ void OnlineReward::accept_or_fall_back(bool ok, const std::string& error) {
   if (!has_good_) theta_ = fallback_;  // else: the last good theta stays
 }
 
+namespace {
+
+// Runs f(); false with the message when it throws anything.
+template <class F>
+bool guarded(F&& f, std::string* error) {
+  try {
+    f();
+    return true;
+  } catch (const std::exception& e) {
+    *error = e.what();
+  } catch (...) {
+    *error = "unknown exception";
+  }
+  return false;
+}
+
+}  // namespace
+
 const Eigen::VectorXd& OnlineReward::start(const RewardContext& first) {
   has_good_ = false;
   std::string error;
-  bool ok = true;
-  try {
-    model_->reset();
-    candidate_.resize(kNumFeatures);
-    model_->initial_theta(first, candidate_);
-  } catch (const std::exception& e) {
-    ok = false;
-    error = e.what();
-  } catch (...) {
-    ok = false;
-    error = "unknown exception";
-  }
+  const bool ok = guarded(
+      [&] {
+        model_->reset();
+        model_->initial_theta(first, candidate_);
+      },
+      &error);
   accept_or_fall_back(ok, error);
   if (ok && status_ == RewardStatus::kOk && model_->bootstraps()) {
     has_good_ = false;  // the encoder's first theta is only the configured fallback
@@ -448,17 +460,7 @@ const Eigen::VectorXd& OnlineReward::start(const RewardContext& first) {
 const Eigen::VectorXd& OnlineReward::next(const PolicySet& set, const RewardContext& next) {
   const auto t0 = std::chrono::steady_clock::now();
   std::string error;
-  bool ok = true;
-  try {
-    candidate_.resize(kNumFeatures);
-    model_->infer(set, next, candidate_);
-  } catch (const std::exception& e) {
-    ok = false;
-    error = e.what();
-  } catch (...) {
-    ok = false;
-    error = "unknown exception";
-  }
+  const bool ok = guarded([&] { model_->infer(set, next, candidate_); }, &error);
   ++inferences_;
   accept_or_fall_back(ok, error);
   inference_ms_ =
