@@ -105,7 +105,8 @@ def create_or_check_manifest(
     full = {"format": BUFFER_FORMAT, "schema_version": BUFFER_SCHEMA_VERSION, **manifest}
     if path.exists():
         existing = read_manifest(root)
-        for key in ("planner", "demonstration", "playback", "policies", "steps", "scenarios"):
+        keys = ("planner", "demonstration", "playback", "policies", "steps", "scenarios", "expert")
+        for key in keys:
             have = existing.get(key)
             if defaults and key in defaults and isinstance(have, dict):
                 have = {**defaults[key], **have}

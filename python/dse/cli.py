@@ -77,6 +77,9 @@ def _buffer_build(args: argparse.Namespace) -> int:
         policies=args.policies,
         seed=args.seed,
         predictor=args.predictor,
+        demonstrations=args.expert_demonstrations,
+        demonstration_beta=args.expert_beta,
+        demonstration_seed=args.expert_seed,
         **{k: v for k, v in options.items() if v is not None},
         **({"min_future_s": args.horizon_s} if args.horizon_s is not None else {}),
     )
@@ -353,6 +356,16 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument(
         "--predictor", choices=["constant_velocity", "oracle"], default="constant_velocity"
     )
+    build.add_argument(
+        "--expert-demonstrations",
+        choices=["projected", "optimal", "boltzmann"],
+        default="projected",
+        help="projected: the drive's future projected into the set (default; human drives); "
+        "optimal / boltzmann: drives of `dse drive --expert`, the demonstration is the expert's "
+        "argmax / Boltzmann draw under theta* from the cycle's own set",
+    )
+    build.add_argument("--expert-beta", type=float, default=1.0, help="boltzmann: inverse temp.")
+    build.add_argument("--expert-seed", type=int, default=0, help="boltzmann: seed of the draws")
     build.add_argument(
         "--min-track-s", type=float, default=None, help="--imported: shortest drive (horizon)"
     )

@@ -76,16 +76,18 @@ def expert_metrics(
     theta_raw: torch.Tensor | None = None,
 ) -> dict[str, np.ndarray]:
     """Per cycle: the optimal policy under the hidden theta*(situation) (raw features), the
-    expected value difference ``EVD = V*(pi*_E) - V*(pi*_method) >= 0`` under theta*,
+    expected value difference ``EVD = V*(pi*_E) - V*(pi*_method) >= 0`` under theta* (the
+    buffer manifest's ``expert.theta_star`` where it has one, else ``hidden_theta()``),
     ``match``: the method's optimal policy lies within ``threshold_m`` of the expert's recorded
     trajectory (the buffer's d(zeta, pi), zeta being the expert's drive), ``agree``: it is
     theta*'s choice, and with ``theta_raw`` (n, 15) ``theta_cos``, the cosine similarity of the
     method's weights to theta* (raw features; the scale of theta is not identifiable)."""
-    from dse.expert import hidden_theta
+    from dse.expert import hidden_theta, theta_for, theta_star_from_manifest
 
-    truth = hidden_theta()
-    default = np.asarray(truth.get(4, next(iter(truth.values()))))
-    th = np.stack([np.asarray(truth.get(int(s), default)) for s in data.situation.numpy()])
+    # The truth the buffer's demonstrations were chosen with (its manifest), else the one the
+    # expert drives under by default.
+    truth = theta_star_from_manifest(Buffer(data.buffer).manifest) or hidden_theta()
+    th = np.stack([theta_for(truth, int(s)) for s in data.situation.numpy()])
     theta_star = torch.from_numpy(th.astype(np.float32))
     expert_opt = torch.cat(
         [

@@ -33,6 +33,27 @@ def hidden_theta() -> dict[int, np.ndarray]:
     }
 
 
+def theta_for(theta_star: dict[int, np.ndarray], situation: int) -> np.ndarray:
+    """theta*(situation) (15,): the situation's weights, the baseline theta0 outside 1..4 (what
+    the expert drives with there; one rule for the drive, the buffer and the evaluation)."""
+    th = theta_star.get(int(situation))
+    return np.asarray(th if th is not None else _core.default_theta(), dtype=np.float64)
+
+
+def theta_star_to_json(theta_star: dict[int, np.ndarray]) -> dict[str, list[float]]:
+    """theta* as a buffer manifest stores it: ``{"1": [15 floats], ...}``."""
+    return {str(int(k)): [float(x) for x in v] for k, v in sorted(theta_star.items())}
+
+
+def theta_star_from_manifest(manifest: dict[str, Any]) -> dict[int, np.ndarray] | None:
+    """The theta* a buffer of expert demonstrations was built with (``manifest["expert"]``),
+    or None for a buffer without one."""
+    expert = manifest.get("expert")
+    if not isinstance(expert, dict) or not isinstance(expert.get("theta_star"), dict):
+        return None
+    return {int(k): np.asarray(v, dtype=np.float64) for k, v in expert["theta_star"].items()}
+
+
 def _situation_at(segments: list[dict[str, Any]], s: float) -> tuple[int, int]:
     for seg in segments:
         if seg["s_start_m"] <= s < seg["s_end_m"]:
@@ -72,7 +93,7 @@ def drive_expert(
     for k in range(max_cycles):
         t = k * cycle_s
         seg_id, situation = _situation_at(segments, s_prev)
-        theta = theta_star.get(situation, np.asarray(_core.default_theta()))
+        theta = theta_for(theta_star, situation)
         ps = planner.plan(state, theta, t)
         rows.append([t, *state[:5], ps.route_s_m, seg_id, situation])
         s_prev = ps.route_s_m

@@ -25,6 +25,7 @@ import numpy as np
 from dse import _core
 from dse.buffer import ShardWriter, create_or_check_manifest
 from dse.driver import Odometry
+from dse.expert import theta_for, theta_star_from_manifest, theta_star_to_json
 
 SPLIT_TEST_EVERY = 3  # per situation, every third course segment is a test segment
 PREDICTORS = {
@@ -33,7 +34,18 @@ PREDICTORS = {
 }
 #: PlaybackConfig fields added after buffer schema 1 was first written, with the value that
 #: older buffers were built with (their manifests lack the field; resuming them still works).
-PLAYBACK_ADDED_FIELDS: dict[str, Any] = {"predictor": "constant_velocity"}
+PLAYBACK_ADDED_FIELDS: dict[str, Any] = {
+    "predictor": "constant_velocity",
+    "demonstrations": "projected",
+    "demonstration_beta": 1.0,
+    "demonstration_seed": 0,
+}
+#: How a cycle's demonstration index is chosen (``PlaybackConfig.demonstrations``):
+#: "projected": the recorded 5 s future projected into the set (the closest valid policy; the
+#: only choice for human drives); "optimal": the expert planner's own choice from the set, the
+#: argmax of ``-theta*(situation) . f`` over the valid policies; "boltzmann": a seeded draw from
+#: ``p(pi | theta*) ∝ exp(beta * -theta* . f)``, the max-ent model's own assumption.
+DEMONSTRATIONS = ("projected", "optimal", "boltzmann")
 #: Segment ids of a multi-scenario buffer: drive_id * SEGMENT_ID_STRIDE + the scenario's own id.
 SEGMENT_ID_STRIDE = 1000
 
@@ -54,8 +66,22 @@ class PlaybackConfig:
     weight_yaw: float = 1.0
     #: Future of the other road users: "constant_velocity" (default) or "oracle" (recorded).
     predictor: str = "constant_velocity"
+    #: One of DEMONSTRATIONS. "optimal" / "boltzmann" need an expert drive (its hidden theta*
+    #: lands in the manifest under "expert"): the demonstration is then the expert's choice from
+    #: the very set it is stored with, not a projection of its replanned future.
+    demonstrations: str = "projected"
+    demonstration_beta: float = 1.0  #: "boltzmann": inverse temperature on raw -theta* . f
+    demonstration_seed: int = 0  #: "boltzmann": seed of the draws (one stream per cycle)
 
     def __post_init__(self) -> None:
+        if self.demonstrations not in DEMONSTRATIONS:
+            raise ValueError(
+                f"PlaybackConfig.demonstrations must be one of {list(DEMONSTRATIONS)}, "
+                f"got {self.demonstrations!r}"
+            )
+        beta = self.demonstration_beta
+        if not (isinstance(beta, (int, float)) and math.isfinite(beta) and beta > 0):
+            raise ValueError(f"PlaybackConfig.demonstration_beta must be positive, got {beta!r}")
         if self.predictor not in PREDICTORS:
             raise ValueError(
                 f"PlaybackConfig.predictor must be one of {sorted(PREDICTORS)}, "
@@ -187,9 +213,16 @@ def run_unit(
     config: PlaybackConfig,
     threads: int = 1,
     attrs: dict[str, Any] | None = None,
+    theta_star: dict[int, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Plays back one unit into its shard (resuming a partial shard). Returns counts.
-    ``attrs``: extra shard attributes (a multi-scenario buffer records the scenario here)."""
+    ``attrs``: extra shard attributes (a multi-scenario buffer records the scenario here).
+    ``theta_star``: the expert's hidden weights per situation, needed (only) by
+    ``config.demonstrations`` "optimal" and "boltzmann" (see :func:`expert_demonstration`)."""
+    if config.demonstrations != "projected" and theta_star is None:
+        raise ValueError(
+            f"run_unit(): demonstrations={config.demonstrations!r} needs the expert's theta_star"
+        )
     writer = ShardWriter(
         Path(buffer_dir),
         unit.drive_id,
@@ -230,6 +263,19 @@ def run_unit(
             demo_index, demo_distance = res.index, res.min_distance
             features, actions, valid = ps.features, ps.actions, ps.valid
             status, optimal = int(ps.status), ps.optimal_index
+            if theta_star is not None and config.demonstrations != "projected":
+                # The expert's own choice from this very set; d(zeta, pi) stays the distance to
+                # its recorded drive (ED and the match rate measure against what it drove).
+                seed = (config.demonstration_seed, unit.drive_id, unit.segment_id, i)
+                demo_index = expert_demonstration(
+                    features,
+                    valid,
+                    theta_for(theta_star, unit.situation),
+                    config.demonstrations,
+                    config.demonstration_beta,
+                    np.random.default_rng(seed),
+                )
+                demo_distance = float(distance[demo_index]) if demo_index >= 0 else math.inf
         except ValueError:
             # The recorded state is off the map: keep the cycle, flagged, so counts stay honest.
             features = np.zeros((config.policies, 15), np.float32)
@@ -238,7 +284,10 @@ def run_unit(
             distance = np.full(config.policies, np.inf, np.float32)
             demo_index, demo_distance = -1, math.inf
             status, optimal = int(_core.PlanStatus.OFF_MAP), -1
-        filtered = demo_index < 0 or not demo_distance <= config.filter_distance_m
+        if config.demonstrations == "projected":
+            filtered = demo_index < 0 or not demo_distance <= config.filter_distance_m
+        else:  # an exact choice from the set: only a cycle without a valid policy lacks one
+            filtered = demo_index < 0
         t_steps = t[i] + config.dt_s * np.arange(steps + 1)
         inside = t_steps <= zeta[-1, 0] + 1e-9
         human = np.full((steps + 1, 2), np.nan, np.float32)
@@ -269,6 +318,34 @@ def run_unit(
         written += 1
     writer.finish()
     return {"cycles": written, "skipped": len(unit.samples) - written, "filtered": filtered_count}
+
+
+def expert_demonstration(
+    features: np.ndarray,
+    valid: np.ndarray,
+    theta: np.ndarray,
+    mode: str,
+    beta: float = 1.0,
+    rng: np.random.Generator | None = None,
+) -> int:
+    """The expert's demonstration index in one policy set: ``features`` (P, 15) raw, ``valid``
+    (P,) bool, ``theta`` (15,) its hidden weights. ``mode`` "optimal": the argmax of
+    ``-theta . f`` over the valid policies (the planner's own rule, Eq. 1 at zero temperature;
+    ties to the lowest index); "boltzmann": a draw from ``softmax(beta * -theta . f)`` over them
+    (Eq. 1, the max-ent model's assumption) with ``rng``. -1 when no policy is valid."""
+    ok = np.flatnonzero(np.asarray(valid, dtype=bool))
+    if len(ok) == 0:
+        return -1
+    value = -(np.asarray(features, dtype=np.float64)[ok] @ np.asarray(theta, dtype=np.float64))
+    if mode == "optimal":
+        return int(ok[int(np.argmax(value))])
+    if mode != "boltzmann":
+        raise ValueError(
+            f"expert_demonstration(): mode must be 'optimal' or 'boltzmann', got {mode!r}"
+        )
+    logits = beta * value
+    p = np.exp(logits - logits.max())
+    return int((rng or np.random.default_rng()).choice(ok, p=p / p.sum()))
 
 
 def _run_unit_star(args: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
@@ -333,24 +410,48 @@ def build_buffer(
     config: PlaybackConfig,
     workers: int | None = None,
     progress: bool = True,
+    theta_star: dict[int, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Plays back all drives into the buffer at ``out`` with ``workers`` processes (default: all
-    cores). Idempotent: complete shards are skipped, partial ones resumed."""
+    cores). Idempotent: complete shards are skipped, partial ones resumed.
+
+    With ``config.demonstrations`` "optimal" / "boltzmann" the drives are expert drives
+    (``dse drive --expert``) and every demonstration is the expert's choice from the cycle's own
+    set under ``theta_star`` (default :func:`dse.expert.hidden_theta`), which the manifest
+    records under ``"expert"`` (``dse evaluate --expert`` scores against it)."""
     workers = workers or os.cpu_count() or 1
     out = Path(out)
+    extra: dict[str, Any] = {}
+    if config.demonstrations != "projected":
+        if theta_star is None:
+            from dse.expert import hidden_theta
+
+            theta_star = hidden_theta()
+        extra["expert"] = {
+            "demonstrations": config.demonstrations,
+            "theta_star": theta_star_to_json(theta_star),
+        }
+    elif theta_star is not None:
+        raise ValueError(
+            "build_buffer(): theta_star is only used with demonstrations 'optimal' or 'boltzmann'"
+        )
     manifest = create_or_check_manifest(
         out,
         _manifest(
             config,
             scenario=str(Path(scenario_path).resolve()),
             scenario_name=scenario.get("name", ""),
+            **extra,
         ),
         defaults={"playback": PLAYBACK_ADDED_FIELDS},
     )
+    # A resumed build uses the truth its first part was built with (the manifest check above
+    # refuses another one).
+    truth = theta_star_from_manifest(manifest)
     units = plan_units(scenario, drives, config)
     threads = max(1, (os.cpu_count() or 1) // workers)
     jobs = [
-        (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads)
+        (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads, None, truth)
         for k, u in enumerate(units)
     ]
     result = _run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
@@ -463,6 +564,11 @@ def build_multi_buffer(
     with another selection is refused."""
     from dse.scenarios import read_scenario
 
+    if config.demonstrations != "projected":
+        raise ValueError(
+            "build_multi_buffer(): recorded drives have no hidden theta*; demonstrations must be "
+            f"'projected', got {config.demonstrations!r}"
+        )
     selection = selection or SelectionConfig()
     workers = workers or os.cpu_count() or 1
     out = Path(out)

@@ -415,10 +415,9 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
             f"{config.match_threshold_m:g} m (d(ζ, π)) of the expert's recorded trajectory; "
             "argmax agreement: it is the very policy θ* would choose; EVD = V*(π*_θ*) − "
             "V*(π*_method) ≥ 0 under θ* (raw features); cos: cosine similarity of the weights "
-            "to θ*(situation), mean over cycles (the scale of θ is not identifiable). The "
-            "demonstration is the expert's recorded future projected into this buffer's set, "
-            "not the policy the expert drew from its own set, so even a perfect learner need "
-            "not reach θ* exactly.\n"
+            "to θ*(situation), mean over cycles (raw features). "
+            + _expert_demo_note(buf.manifest)
+            + "\n"
         )
         L.append("| method | match rate | argmax agreement | EVD mean | EVD median | cos(θ, θ*) |")
         L.append("|---|---|---|---|---|---|")
@@ -448,6 +447,31 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     L += report_section(root, md_path.parent)  # only when ROOT/closed_loop/ exists
     md_path.write_text("\n".join(L) + "\n")
     return md_path
+
+
+def _expert_demo_note(manifest: dict[str, Any]) -> str:
+    """What the demonstrations of an expert buffer are (``PlaybackConfig.demonstrations``)."""
+    mode = manifest.get("playback", {}).get("demonstrations", "projected")
+    if mode == "optimal":
+        return (
+            "Demonstrations: the expert's own argmax under θ* in each buffered set "
+            "(`--expert-demonstrations optimal`), so argmax agreement can reach 100 %; the "
+            "scale of θ is not identifiable from argmax choices."
+        )
+    if mode == "boltzmann":
+        beta = manifest.get("playback", {}).get("demonstration_beta", 1.0)
+        return (
+            "Demonstrations: seeded draws from p(π | θ*) ∝ exp(β · −θ*·f) in each buffered set "
+            f"(`--expert-demonstrations boltzmann`, β = {beta:g}), the max-ent model's own "
+            "assumption, so θ* itself maximises the expected likelihood and a learner that "
+            "recovers it reaches 100 % argmax agreement. The match rate compares with the "
+            "expert's recorded drive, itself a sequence of Boltzmann draws: it stays low for all."
+        )
+    return (
+        "Demonstrations: the expert's recorded future projected into this buffer's set, not a "
+        "choice from the set itself, so even a perfect learner need not reach θ* (build the "
+        "buffer with `--expert-demonstrations boltzmann` or `optimal` for that)."
+    )
 
 
 def _paper_table(ev: dict[str, dict[str, Any]]) -> str:
