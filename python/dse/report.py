@@ -139,9 +139,14 @@ def _plot_curves(evals: dict[str, dict[str, Any]], runs: dict[str, Path], path: 
     plt.close(fig)
 
 
-def _plot_histograms(
-    evals: dict[str, dict[str, Any]], situations: Sequence[int], path: Path
+def plot_histograms(
+    evals: dict[str, dict[str, Any]],
+    situations: Sequence[int],
+    path: Path,
+    names: dict[int, str] = SITUATIONS,
 ) -> float:
+    """Histograms of d(zeta, pi*) per situation (one panel each) for every method, with their
+    Gaussian fits; returns the bin width."""
     allv = np.concatenate([e["arrays"]["optimal_distance"] for e in evals.values()])
     edges, width = bin_edges(allv)
     fig, axes = plt.subplots(
@@ -160,7 +165,7 @@ def _plot_histograms(
                 g = np.linspace(edges[0], edges[-1], 400)
                 pdf = np.exp(-0.5 * ((g - mu) / sd) ** 2) / (sd * math.sqrt(2 * math.pi))
                 ax.plot(g, pdf * len(x) * width, color=color, label=f"{name} μ={mu:.2f}")
-        ax.set_title(f"situation {sit}: {SITUATIONS.get(sit, '')}", fontsize=9)
+        ax.set_title(f"situation {sit}: {names.get(sit, '')}", fontsize=9)
         ax.set_xlabel("d(ζ, π*) (m)")
         ax.legend(fontsize=6)
     axes[0][0].set_ylabel("cycles")
@@ -275,7 +280,7 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     info = buf.info()
     situations = sorted({int(s) for e in ordered.values() for s in e["per_situation"]})
     _plot_curves(ordered, runs, fig_dir / "ed_curves.png")
-    width = _plot_histograms(with_base, situations, fig_dir / "optimal_distance_hist.png")
+    width = plot_histograms(with_base, situations, fig_dir / "optimal_distance_hist.png")
     _plot_segment_bars(with_base, fig_dir / "optimal_distance_segments.png")
     segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})
     for s in segments:

@@ -25,7 +25,7 @@ from dse.buffer import Buffer
 from dse.evaluate import EVAL_DIR, EvaluateConfig, evaluate_baseline, evaluate_run, load_evaluation
 from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
-from dse.report import COLORS, ORDER, bin_edges, find_runs
+from dse.report import COLORS, ORDER, find_runs, plot_histograms
 
 CREDITS = (
     "Data: NGSIM trajectories (US Department of Transportation, public domain); maps from NGSIM "
@@ -69,37 +69,6 @@ def _plot_curves(runs: dict[str, Path], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def _plot_histograms(
-    evals: dict[str, dict[str, Any]], situations: list[int], names: dict[int, str], path: Path
-) -> float:
-    allv = np.concatenate([e["arrays"]["optimal_distance"] for e in evals.values()])
-    edges, width = bin_edges(allv)
-    fig, axes = plt.subplots(
-        1, len(situations), figsize=(4.2 * len(situations), 3.6), squeeze=False
-    )
-    for ax, sit in zip(axes[0], situations, strict=True):
-        for name, ev in evals.items():
-            c = ev["arrays"]
-            x = c["optimal_distance"][c["situation"] == sit]
-            if len(x) == 0:
-                continue
-            color = COLORS.get(name)
-            ax.hist(x, bins=edges, histtype="step", color=color, alpha=0.5, lw=0.7)
-            mu, sd = float(x.mean()), float(x.std())
-            if sd > 0:
-                g = np.linspace(edges[0], edges[-1], 400)
-                pdf = np.exp(-0.5 * ((g - mu) / sd) ** 2) / (sd * math.sqrt(2 * math.pi))
-                ax.plot(g, pdf * len(x) * width, color=color, label=f"{name} μ={mu:.2f}")
-        ax.set_title(f"situation {sit}: {names.get(sit, '')}", fontsize=9)
-        ax.set_xlabel("d(ζ, π*) (m)")
-        ax.legend(fontsize=6)
-    axes[0][0].set_ylabel("cycles")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return width
 
 
 def _plot_weight_means(
@@ -304,7 +273,7 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             f"{_fmt(c.get('test_ed_first'))} → {_fmt(c.get('test_ed_last'))} | "
             f"{_fmt(c.get('test_reduction_pct'), 0)} % | {_fmt(e['optimal_distance']['mean'])} |"
         )
-    width = _plot_histograms(with_base, situations, names, fig_dir / "real_optimal_hist.png")
+    width = plot_histograms(with_base, situations, fig_dir / "real_optimal_hist.png", names)
     L.append(f"\n{h}# Optimal-policy distance per situation\n")
     L.append(
         "π* = argmax −θ·f over the valid policies of the buffered set; mean d(ζ, π*) in m on the "
