@@ -17,7 +17,7 @@ import torch
 
 from dse.irl.data import action_scale, load_cycles
 from dse.irl.maths import FeatureScale
-from dse.irl.train import METHODS, TrainConfig, build_model, run_epoch
+from dse.irl.train import METHODS, TrainConfig, build_model, make_optimizer, run_epoch
 
 
 def small_buffer(root: Path) -> Path:
@@ -40,7 +40,7 @@ def measure(buffer: Path, method: str, threads: int, batch_size: int) -> dict[st
     data = load_cycles(buffer, "train", subset=config.subset if config.deep else None)
     scale = FeatureScale.from_features(data.features, data.valid)
     model = build_model(config, scale, action_scale(data) if config.deep else None)
-    optimizer = torch.optim.Adam(model.parameters(), lr=float(config.lr or 1e-3))
+    optimizer = make_optimizer(model, float(config.lr or 1e-3))
     t0 = time.perf_counter()
     run_epoch(model, optimizer, data, config.batch_size, seed=0)
     train_s = time.perf_counter() - t0

@@ -156,3 +156,29 @@ def test_encoders_compile_to_torchscript_with_equal_outputs() -> None:
         scripted = torch.jit.script(model)
         with torch.no_grad():
             torch.testing.assert_close(scripted(*args), model(*args))
+
+
+def test_encoders_fast_paths_equal_their_dense_definitions() -> None:
+    """PairMean is AvgPool1d(2); the set encoder's packed pooling (phi on valid policies only)
+    equals the dense masked mean + max over all K policies, whatever invalid rows hold."""
+    from dse.irl.pidirl import PairMean, SetEncoder
+
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn((4, 32, 64), generator=gen)
+    assert torch.equal(PairMean()(x), torch.nn.AvgPool1d(2)(x))
+    net = SetEncoder()
+    v = torch.rand((5, 64), generator=gen) < 0.5
+    v[2] = False  # a cycle without any valid policy
+    inp = torch.randn((5, 64, 24), generator=gen)
+    inp[..., -1] = v.float()
+    h = net.phi(inp)
+    m = v.unsqueeze(-1)
+    mean = torch.where(m, h, 0.0).sum(1) / m.sum(1).clamp(min=1)
+    mx = torch.where(m, h, -1e4).amax(1)
+    mx = torch.where(m.any(1), mx, 0.0)
+    dense = net.rho(torch.cat([mean, mx], dim=-1))
+    torch.testing.assert_close(net(inp), dense, rtol=1e-5, atol=1e-6)
+    garbage = inp.clone()
+    garbage[~v] = torch.randn(int((~v).sum()), 24, generator=gen)
+    garbage[..., -1] = v.float()
+    torch.testing.assert_close(net(garbage), net(inp))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -110,33 +111,43 @@ class PILIRL(RewardModel):
     @torch.no_grad()
     def online_beta(self, data: CycleData) -> torch.Tensor:
         """Online cluster mixture beta (n, N) of every cycle, in drive order (module docstring):
-        from the optimal policy of the previous cycle under the reward used there."""
+        from the optimal policy of the previous cycle under the reward used there.
+
+        The recursion is sequential (cycle k's mixture picks the policy that is cycle k+1's
+        evidence), so the batched torch work is done per chunk (each cluster's values and
+        log-probabilities of every policy) and only the small per-cycle step runs in numpy:
+        the mixed reward's value ``-f . sum_c beta_c theta_c`` is ``sum_c beta_c value_c``."""
         n = len(data)
-        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
-        log_psi = self.psi.clamp(min=1e-12).log()
-        betas = torch.empty((n, self.clusters))
-        evidence: torch.Tensor | None = None  # log p(pi*_{k-1} | theta_c) (N,)
+        log_psi = self.psi.clamp(min=1e-12).log().numpy().astype(np.float64)
+        psi = self.psi.numpy().astype(np.float64)
+        betas = np.empty((n, self.clusters))
+        prev = data.prev.numpy()
+        evidence: np.ndarray | None = None  # log p(pi*_{k-1} | theta_c) (N,)
         for lo in range(0, n, EVAL_CHUNK):
             hi = min(lo + EVAL_CHUNK, n)
-            logits = self.cluster_logits(data.features[lo:hi], data.valid[lo:hi])  # (c, N, P)
-            lse = torch.logsumexp(logits, dim=2)  # (c, N); -inf without a valid policy
-            has_valid = data.valid[lo:hi].any(1)
+            valid = data.valid[lo:hi]
+            logits = self.cluster_logits(data.features[lo:hi], valid)  # (c, N, P)
+            lp = (logits - torch.logsumexp(logits, dim=2, keepdim=True)).numpy()
+            # Values -theta_c . f, invalid policies far below any valid one (finite, so that
+            # the mixture of the clusters' values needs no mask per cycle).
+            value = logits.masked_fill(~valid.unsqueeze(1), -1e30).numpy()
+            ok = valid.any(1).numpy()
             for i in range(hi - lo):
                 k = lo + i
-                if data.prev[k] < 0 or evidence is None:
-                    beta = self.psi
+                if prev[k] < 0 or evidence is None:
+                    beta = psi
                 else:
-                    beta = torch.softmax(log_psi + evidence, dim=0)
+                    z = log_psi + evidence
+                    e = np.exp(z - z.max())
+                    beta = e / e.sum()
                 betas[k] = beta
-                if not bool(has_valid[i]):
+                if not ok[i]:
                     evidence = None
                     continue
                 # The planner's choice under the mixed reward sum_c beta_c theta_c.
-                theta_raw = (beta.unsqueeze(1) * theta_c).sum(0) / self.feature_scale
-                value = -(data.features[k] @ theta_raw)
-                opt = int(value.masked_fill(~data.valid[k], float("-inf")).argmax())
-                evidence = logits[i, :, opt] - lse[i]
-        return betas
+                mixed = beta.astype(np.float32) @ value[i]
+                evidence = lp[i, :, int(np.argmax(mixed))].astype(np.float64)
+        return torch.from_numpy(betas.astype(np.float32))
 
     @torch.no_grad()
     def infer_log_theta(self, data: CycleData, history: int | None = None) -> torch.Tensor:
