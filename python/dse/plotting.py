@@ -119,7 +119,8 @@ def plot_policy_set(
     ax.set_title(
         title
         or f"policy set at t = {policy_set.time_s:.1f} s: {policy_set.num_valid} of "
-        f"{policy_set.num_policies} valid ({policy_set.status.name})"
+        f"{policy_set.num_policies} valid ({policy_set.status.name})",
+        fontsize=10,
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

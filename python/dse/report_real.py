@@ -367,12 +367,25 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
     if t:
         L.append(f"\n{h}# Run time\n")
         build = run_summary.get("buffer", {})
-        L.append(
-            f"Import {t.get('import_s', math.nan):.0f} s, buffer build "
-            f"{t.get('buffer_s', math.nan):.0f} s ({build.get('cycles', 0)} cycles, "
+        imported_s = float(run_summary.get("import", {}).get("seconds") or math.nan)
+        import_s = float(t.get("import_s", math.nan))
+        # A rerun reuses finished stages: say so rather than report their near-zero times.
+        import_txt = (
+            f"reused from an earlier run (it took {imported_s:.0f} s)"
+            if import_s < 0.5 * imported_s
+            else f"{import_s:.0f} s"
+        )
+        buffer_txt = (
+            f"reused from an earlier run ({len(buf)} cycles)"
+            if not build.get("cycles")
+            else f"{t.get('buffer_s', math.nan):.0f} s ({build.get('cycles', 0)} cycles, "
             f"{build.get('cycles_per_s', math.nan):.1f} cycles/s with {build.get('workers')} "
-            f"workers), training and evaluation of {len(evals)} methods "
-            f"{t.get('train_evaluate_s', math.nan):.0f} s.\n"
+            "workers)"
+        )
+        L.append(
+            f"Import {import_txt}, buffer build {buffer_txt}, training and evaluation of "
+            f"{len(evals)} methods {t.get('train_evaluate_s', math.nan):.0f} s (stages already "
+            "finished in an earlier run are reused).\n"
         )
     return "\n".join(L) + "\n"
 

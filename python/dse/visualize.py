@@ -66,7 +66,7 @@ def plot_buffer_cycle(
     source = buf.shard_attrs(position).get("source")
     title = (
         (f"{label}: " if label else "")
-        + (f"{source}, " if source else "")
+        + (f"{source}\n" if source else "")
         + f"cycle {position}: situation {int(cyc['situation'][0])}, t = {time_s:.1f} s, "
         f"d(ζ, π^D) = {cyc['demo_distance'][0]:.2f} m"
     )
