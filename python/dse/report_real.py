@@ -384,8 +384,13 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
         )
         L.append(
             f"Import {import_txt}, buffer build {buffer_txt}, training and evaluation of "
-            f"{len(evals)} methods {t.get('train_evaluate_s', math.nan):.0f} s (stages already "
-            "finished in an earlier run are reused).\n"
+            f"{len(evals)} methods {t.get('train_evaluate_s', math.nan):.0f} s"
+            + (
+                " (a finished training run is reused too)"
+                if "reused" in import_txt + buffer_txt
+                else ""
+            )
+            + ".\n"
         )
     return "\n".join(L) + "\n"
 
