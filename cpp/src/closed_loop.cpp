@@ -64,8 +64,12 @@ std::vector<CycleRecord> drive_closed_loop(
   for (int cycle = 0; cycle < params.cycles; ++cycle) {
     const double t = params.start_time_s + cycle * params.cycle_s;
     const PolicySet* planned = &planner.plan(state, theta, t);
+    // Invalid input or off the map: no policy set to learn from (its arrays are stale), so the
+    // weights stay as they are.
+    const bool has_set =
+        planned->status != PlanStatus::kInvalidInput && planned->status != PlanStatus::kOffMap;
     bool inferred = false;
-    if (cycle == 0 && reward.model().bootstraps()) {
+    if (cycle == 0 && has_set && reward.model().bootstraps()) {
       // The first cycle has no predecessor: its weights come from its own set.
       theta = reward.next(*planned, ctx);
       theta_status = reward.status();
@@ -112,11 +116,12 @@ std::vector<CycleRecord> drive_closed_loop(
                                ? set.route_s_m
                                : -1.0);
     ctx.situation = situation_at(segments, s_now);
-    if (!inferred) {
+    if (!inferred && has_set) {
       theta = reward.next(set, ctx);
       theta_status = reward.status();
     }
-    rec.inference_ms = reward.inference_ms();  // this cycle's inference (bootstrap or next)
+    // This cycle's inference (the bootstrap or the next theta), if any.
+    rec.inference_ms = inferred || has_set ? reward.inference_ms() : 0.0;
     rec.timing.total_ms += rec.inference_ms;
     log.push_back(rec);
     if (on_cycle) on_cycle(rec);

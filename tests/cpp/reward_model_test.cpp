@@ -382,6 +382,32 @@ TEST(ClosedLoopReward, TheEncoderBootstrapsTheFirstCycleAndTheDriveSurvivesFailu
   }
 }
 
+TEST(ClosedLoopReward, CyclesWithoutAPolicySetInferNothing) {
+  const Scenario sc = Scenario::load(test::data_path("straight.json"));
+  Planner planner(sc, small_params());
+  auto runtime = std::make_unique<FakeRuntime>();
+  int calls = 0;
+  runtime->fn = [&](const float*, const float*, const uint8_t*, int, std::vector<float>& out) {
+    ++calls;
+    out.assign(kNumFeatures, 1.0f);
+  };
+  OnlineReward reward(std::make_unique<EncoderReward>(std::move(runtime), test::theta_default(),
+                                                      encoder_info(64, 1)),
+                      test::theta_default());
+  ClosedLoopParams params;
+  params.cycles = 4;
+  // 40 m beside the road: off the map every cycle, braking; the stale arrays are never used.
+  const auto log = drive_closed_loop(planner, test::state_at(50.0, 40.0, 2.0), reward, params);
+  ASSERT_EQ(log.size(), 4u);
+  EXPECT_EQ(calls, 0);
+  for (const auto& r : log) {
+    EXPECT_EQ(r.status, PlanStatus::kOffMap);
+    EXPECT_TRUE(r.fallback_brake);
+    EXPECT_EQ(r.inference_ms, 0.0);
+    EXPECT_DOUBLE_EQ(r.theta[0], test::theta_default()[0]);
+  }
+}
+
 TEST(ClosedLoopReward, AFixedThetaDrivesLikeALinearModel) {
   const Scenario sc = Scenario::load(test::data_path("straight.json"));
   Planner a(sc, small_params()), b(sc, small_params());

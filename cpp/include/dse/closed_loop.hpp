@@ -50,7 +50,8 @@ std::vector<CycleRecord> drive_closed_loop(
 /// As above with a learned reward (the paper's Sec. V-C): plan with theta_k, execute, then the
 /// model infers theta_{k+1} from cycle k's policy set (OnlineReward: a failed inference keeps
 /// the last good theta and the drive goes on). A bootstrapping model (the encoder) re-values
-/// the first cycle with the weights inferred from its own set.
+/// the first cycle with the weights inferred from its own set. A cycle without a policy set
+/// (invalid input, off the map) infers nothing: the weights stay.
 std::vector<CycleRecord> drive_closed_loop(
     Planner& planner, const VehicleState& start, OnlineReward& reward,
     const ClosedLoopParams& params,
