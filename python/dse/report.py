@@ -120,10 +120,16 @@ def _mean_sit(ev: dict[str, Any] | None, sit: int) -> float | None:
     return None if s is None else float(s["optimal_distance"]["mean"])
 
 
-def _plot_curves(evals: dict[str, dict[str, Any]], runs: dict[str, Path], path: Path) -> None:
+def plot_ed_curves(
+    runs: dict[str, Path],
+    path: Path,
+    title: str = "ED over epochs (solid: test, dashed: train)",
+    legend_size: float | None = None,
+) -> None:
+    """Train (dashed) and test (solid) ED per epoch of every run, from its metrics.json."""
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name in evals:
-        rows = json.loads((runs[name] / "metrics.json").read_text())
+    for name, run in runs.items():
+        rows = json.loads((run / "metrics.json").read_text())
         ep = [r["epoch"] for r in rows]
         c = COLORS.get(name)
         ax.plot(ep, [r["train_ed"] for r in rows], "--", color=c, alpha=0.7)
@@ -131,8 +137,8 @@ def _plot_curves(evals: dict[str, dict[str, Any]], runs: dict[str, Path], path: 
             ax.plot(ep, [r["test_ed"] for r in rows], "-", color=c, label=name)
     ax.set_xlabel("epoch")
     ax.set_ylabel("expected distance ED (m)")
-    ax.set_title("ED over epochs (solid: test, dashed: train)")
-    ax.legend()
+    ax.set_title(title)
+    ax.legend(fontsize=legend_size)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -279,7 +285,7 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     names = list(buf.manifest.get("feature_names", [str(i) for i in range(15)]))
     info = buf.info()
     situations = sorted({int(s) for e in ordered.values() for s in e["per_situation"]})
-    _plot_curves(ordered, runs, fig_dir / "ed_curves.png")
+    plot_ed_curves({n: runs[n] for n in ordered}, fig_dir / "ed_curves.png")
     width = plot_histograms(with_base, situations, fig_dir / "optimal_distance_hist.png")
     _plot_segment_bars(with_base, fig_dir / "optimal_distance_segments.png")
     segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})

@@ -25,7 +25,7 @@ from dse.buffer import Buffer
 from dse.evaluate import EVAL_DIR, EvaluateConfig, evaluate_baseline, evaluate_run, load_evaluation
 from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
-from dse.report import COLORS, ORDER, find_runs, plot_histograms
+from dse.report import ORDER, find_runs, plot_ed_curves, plot_histograms
 
 CREDITS = (
     "Data: NGSIM trajectories (US Department of Transportation, public domain); maps from NGSIM "
@@ -51,24 +51,6 @@ def _evaluations(real_dir: Path) -> tuple[dict[str, dict[str, Any]], dict[str, P
         runs[str(ev["method"])] = run
     order = sorted(evals, key=lambda n: (*ORDER, n).index(n))
     return {n: evals[n] for n in order}, runs
-
-
-def _plot_curves(runs: dict[str, Path], path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, run in runs.items():
-        rows = json.loads((run / "metrics.json").read_text())
-        ep = [r["epoch"] for r in rows]
-        ax.plot(ep, [r["train_ed"] for r in rows], "--", color=COLORS.get(name), alpha=0.7)
-        if "test_ed" in rows[0]:
-            ax.plot(ep, [r["test_ed"] for r in rows], "-", color=COLORS.get(name), label=name)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("expected distance ED (m)")
-    ax.set_title("real drives: ED over epochs (solid: held-out files, dashed: train)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _plot_weight_means(
@@ -244,7 +226,12 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             f"{test_targets.get(sit, 0)} |"
         )
 
-    _plot_curves(runs, fig_dir / "real_ed_curves.png")
+    plot_ed_curves(
+        runs,
+        fig_dir / "real_ed_curves.png",
+        "real drives: ED over epochs (solid: held-out files, dashed: train)",
+        legend_size=8,
+    )
     L.append(f"\n{h}# ED reduction and distance to the human\n")
     L.append(
         "ED = Σ p(π|θ) d(ζ, π) over the valid policies, mean over the cycles with a "
