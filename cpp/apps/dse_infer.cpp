@@ -27,9 +27,11 @@ void bad_input(const std::string& where, const std::string& what) {
 void read_cycle(const json& c, int k, dse::PolicySet& set) {
   const std::string where = "[" + std::to_string(k) + "]";
   if (!c.is_object()) bad_input(where, "must be an object");
-  const json& f = c.contains("features") ? c.at("features") : json();
-  const json& a = c.contains("actions") ? c.at("actions") : json();
-  const json& v = c.contains("valid") ? c.at("valid") : json();
+  // References into the document (a ternary with a temporary would copy every array).
+  static const json kNone;
+  const json& f = c.contains("features") ? c.at("features") : kNone;
+  const json& a = c.contains("actions") ? c.at("actions") : kNone;
+  const json& v = c.contains("valid") ? c.at("valid") : kNone;
   if (!f.is_array() || !a.is_array() || !v.is_array() || f.empty() || f.size() != a.size() ||
       f.size() != v.size()) {
     bad_input(where, "features, actions and valid must be non-empty lists of equal length");
