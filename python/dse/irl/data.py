@@ -20,7 +20,8 @@ import torch
 from dse.buffer import SPLITS, Buffer
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
 
-READ_CHUNK = 64  # cycles per Buffer.read call: bounds the transient memory of a load
+READ_CHUNK = 256  # cycles per Buffer.read call: bounds the transient memory of a load (P = 1024:
+# 26 MB); smaller calls cost zarr overhead (64 cycles: 1.6 s for the demo train features, 256: 1.2)
 
 
 def subset_indices(policies: int, subset: int) -> np.ndarray:
@@ -148,10 +149,10 @@ def load_cycles(
         enc_f = torch.empty((n, len(sub), NUM_FEATURES), dtype=torch.float32)
         enc_a = torch.empty((n, len(sub), NUM_ACTIONS), dtype=torch.float32)
         enc_v = torch.empty((n, len(sub)), dtype=torch.bool)
-    per_cycle: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("demo_index", "filtered", "situation", "segment_id", "drive_id")
-    }
-    per_cycle["optimal_index"] = []
+    # The per-cycle labels the buffer's index already holds are taken from it; only the rest is
+    # read from the shards (every per-cycle field read costs one zarr call per 8-cycle chunk).
+    indexed = ("situation", "segment_id", "drive_id", "filtered")
+    per_cycle: dict[str, list[np.ndarray]] = {k: [] for k in ("demo_index", "optimal_index")}
     fields = ["features", "valid", "distance", *per_cycle]
     if sub is not None:
         fields.append("actions")
@@ -171,11 +172,12 @@ def load_cycles(
         for bad, what in ((bad_f, "features"), (bad_d, "distances")):
             if bad.any():
                 k, pol = np.argwhere(bad)[0]
+                at = int(positions[lo + k])
                 raise ValueError(
                     f"load_cycles(): buffer {buf.root}, split {split!r}: non-finite {what} at a "
-                    f"valid policy (cycle position {int(positions[lo + k])}, drive "
-                    f"{int(block['drive_id'][k])}, segment {int(block['segment_id'][k])}, "
-                    f"t={time_s[lo + k]:.2f} s, policy {int(pol)}); rebuild the buffer"
+                    f"valid policy (cycle position {at}, drive {int(buf.index['drive_id'][at])}, "
+                    f"segment {int(buf.index['segment_id'][at])}, t={time_s[lo + k]:.2f} s, "
+                    f"policy {int(pol)}); rebuild the buffer"
                 )
         f = np.where(v[..., None], f, 0.0).astype(np.float32)
         features[lo:hi] = torch.from_numpy(f)
@@ -189,6 +191,7 @@ def load_cycles(
         for k in per_cycle:
             per_cycle[k].append(block[k])
     meta = {k: np.concatenate(v) for k, v in per_cycle.items()}
+    meta.update({k: buf.index[k][positions] for k in indexed})
     demo = meta["demo_index"].astype(np.int64)
     has_demo = (demo >= 0) & ~meta["filtered"].astype(bool)
     demo_safe = np.where(has_demo, demo, 0)
