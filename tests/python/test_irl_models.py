@@ -107,6 +107,34 @@ def test_pilirl_online_inference_follows_the_previous_optimal_policy() -> None:
     torch.testing.assert_close(log_theta[1].exp(), (beta[:, None] * theta_c).sum(0))
 
 
+def test_pilirl_scores_are_those_of_the_mixtures_by_definition() -> None:
+    """The fused evaluation pass (one set of cluster log-probabilities for every metric) against
+    the definitions: ED and NLL under sum_c beta_c p(pi | theta_c), online and posterior beta."""
+    rng = np.random.default_rng(5)
+    data, _, _ = _data(3, [_true_theta(rng), _true_theta(rng)], cycles=300)
+    model = PILIRL(FeatureScale.from_features(data.features, data.valid), clusters=3, seed=2)
+    with torch.no_grad():
+        model.psi.copy_(torch.tensor([0.6, 0.3, 0.1]))
+    s = model.score(data)
+    p_c = torch.softmax(model.cluster_logits(data.features, data.valid).double(), dim=-1)
+    demo = data.demo_index.view(-1, 1, 1).expand(-1, 3, 1)
+    posterior = model.posterior(data)
+    for suffix, beta in (("", model.online_beta(data)), ("_posterior", posterior)):
+        mix = (beta.double().unsqueeze(2) * p_c).sum(1)  # (n, P)
+        ed = (mix * data.distance).sum(1)
+        nll = -(beta.double() * p_c.gather(2, demo).squeeze(2)).sum(1).log()
+        torch.testing.assert_close(s[f"ed{suffix}"].double(), ed, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(s[f"nll{suffix}"].double(), nll, rtol=1e-5, atol=1e-5)
+    theta = s["theta_raw"]
+    value = torch.where(data.valid, -(data.features * theta.unsqueeze(1)).sum(-1), -torch.inf)
+    best = value.max(1, keepdim=True).values
+    chosen = value.gather(1, s["optimal"].view(-1, 1))
+    torch.testing.assert_close(chosen, best, rtol=1e-5, atol=1e-5)  # argmax up to float ties
+    torch.testing.assert_close(
+        s["optimal_distance"], data.distance.gather(1, s["optimal"].view(-1, 1)).squeeze(1)
+    )
+
+
 def test_pidirl_history_is_the_mean_of_the_last_predictions() -> None:
     data, _, _ = _data(5, [np.ones(15)], cycles=12, policies=64, subset=32)
     data.prev[6] = -1  # a gap: cycle 6 starts a new chain

@@ -25,6 +25,9 @@ class RewardModel(nn.Module):
     PIDIRL history), ``infer_log_theta``."""
 
     method: ClassVar[str] = ""
+    # Method-specific per-cycle metrics :meth:`score` adds, logged every epoch (mean over the
+    # target cycles, as ``{split}_{name}``).
+    score_extras: ClassVar[tuple[str, ...]] = ()
     feature_scale: torch.Tensor
 
     def __init__(self, feature_scale: FeatureScale):
@@ -63,10 +66,6 @@ class RewardModel(nn.Module):
         ]
         return torch.cat(out)
 
-    def extra_metrics(self, data: CycleData, prefix: str) -> dict[str, float]:
-        """Method-specific metrics logged every epoch (none by default)."""
-        return {}
-
     @torch.no_grad()
     def score(self, data: CycleData, history: int | None = None) -> dict[str, torch.Tensor]:
         """Online per-cycle metrics (see :func:`score_cycles`) plus ``theta_raw`` (n, 15), the
@@ -88,11 +87,11 @@ def score_cycles(theta_raw: torch.Tensor, data: CycleData) -> dict[str, torch.Te
     for lo in range(0, n, EVAL_CHUNK):
         hi = min(lo + EVAL_CHUNK, n)
         f, v, d = data.features[lo:hi], data.valid[lo:hi], data.distance[lo:hi]
-        th = theta_raw[lo:hi]
-        lp = maths.log_probs(th, f, v)
+        logits = maths.masked_logits(theta_raw[lo:hi], f, v)  # once for all four metrics
+        lp = torch.log_softmax(logits, dim=-1)  # maths.log_probs
         p = lp.exp().nan_to_num(0.0)
         ed[lo:hi] = (p * d).sum(-1)
         nll[lo:hi] = -lp.gather(1, data.demo_index[lo:hi].view(-1, 1)).squeeze(1)
-        opt[lo:hi] = maths.optimal_index(th, f, v)
+        opt[lo:hi] = logits.argmax(-1)  # maths.optimal_index
     opt_d = data.distance.gather(1, opt.view(-1, 1)).squeeze(1)
     return {"ed": ed, "nll": nll, "optimal": opt, "optimal_distance": opt_d}

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from dse.irl.base import EVAL_CHUNK, LOG_THETA_CLAMP, RewardModel, score_cycles
+from dse.irl.base import EVAL_CHUNK, LOG_THETA_CLAMP, RewardModel
 from dse.irl.data import CycleData
 from dse.irl.maths import NUM_FEATURES, FeatureScale
 
@@ -35,6 +35,7 @@ class PILIRL(RewardModel):
     than PIIRL, so that the clusters can separate)."""
 
     method: ClassVar[str] = "pilirl"
+    score_extras: ClassVar[tuple[str, ...]] = ("ed_posterior", "nll_posterior")
     psi: torch.Tensor
 
     def __init__(
@@ -109,25 +110,36 @@ class PILIRL(RewardModel):
         return theta.log().expand(len(idx), -1)
 
     @torch.no_grad()
-    def online_beta(self, data: CycleData) -> torch.Tensor:
-        """Online cluster mixture beta (n, N) of every cycle, in drive order (module docstring):
-        from the optimal policy of the previous cycle under the reward used there.
+    def online_pass(self, data: CycleData, scores: bool = True) -> dict[str, torch.Tensor]:
+        """The online cluster mixture of every cycle, in drive order (module docstring): beta
+        (n, N) from the optimal policy of the previous cycle under the reward used there, and
+        ``optimal`` (n,) that policy (index 0 where no policy is valid).
 
         The recursion is sequential (cycle k's mixture picks the policy that is cycle k+1's
         evidence), so the batched torch work is done per chunk (each cluster's values and
         log-probabilities of every policy) and only the small per-cycle step runs in numpy:
-        the mixed reward's value ``-f . sum_c beta_c theta_c`` is ``sum_c beta_c value_c``."""
-        n = len(data)
-        log_psi = self.psi.clamp(min=1e-12).log().numpy().astype(np.float64)
+        the mixed reward's value ``-f . sum_c beta_c theta_c`` is ``sum_c beta_c value_c``.
+
+        ``scores``: also, from the same per-chunk cluster log-probabilities (one pass over the
+        data for the whole evaluation), per-cycle ``ed`` / ``nll`` under ``sum_c beta_c p(pi |
+        theta_c)`` with the online beta, and ``ed_posterior`` / ``nll_posterior`` with the
+        training-time posterior beta of the demonstration itself (E-step, Eq. 3)."""
+        n, clusters = len(data), self.clusters
+        log_psi_t = self.psi.clamp(min=1e-12).log()
+        log_psi = log_psi_t.numpy().astype(np.float64)
         psi = self.psi.numpy().astype(np.float64)
-        betas = np.empty((n, self.clusters))
+        betas = np.empty((n, clusters))
+        optimal = np.zeros(n, dtype=np.int64)
+        names = ("ed", "nll", "ed_posterior", "nll_posterior") if scores else ()
+        out = {k: torch.empty(n) for k in names}
         prev = data.prev.numpy()
         evidence: np.ndarray | None = None  # log p(pi*_{k-1} | theta_c) (N,)
         for lo in range(0, n, EVAL_CHUNK):
             hi = min(lo + EVAL_CHUNK, n)
             valid = data.valid[lo:hi]
             logits = self.cluster_logits(data.features[lo:hi], valid)  # (c, N, P)
-            lp = (logits - torch.logsumexp(logits, dim=2, keepdim=True)).numpy()
+            lp_t = torch.log_softmax(logits, dim=2)
+            lp = lp_t.numpy()
             # Values -theta_c . f, invalid policies far below any valid one (finite, so that
             # the mixture of the clusters' values needs no mask per cycle).
             value = logits.masked_fill(~valid.unsqueeze(1), -1e30).numpy()
@@ -145,52 +157,54 @@ class PILIRL(RewardModel):
                     evidence = None
                     continue
                 # The planner's choice under the mixed reward sum_c beta_c theta_c.
-                mixed = beta.astype(np.float32) @ value[i]
-                evidence = lp[i, :, int(np.argmax(mixed))].astype(np.float64)
-        return torch.from_numpy(betas.astype(np.float32))
+                optimal[k] = int(np.argmax(beta.astype(np.float32) @ value[i]))
+                evidence = lp[i, :, optimal[k]].astype(np.float64)
+            if not scores:
+                continue
+            # ED of each cluster's own distribution (c, N), and log p(pi^D | theta_c) (c, N):
+            # a mixture's ED and NLL are then small (c, N) reductions.
+            cluster_ed = (lp_t.exp().nan_to_num(0.0) * data.distance[lo:hi].unsqueeze(1)).sum(2)
+            demo = data.demo_index[lo:hi].view(-1, 1, 1).expand(-1, clusters, 1)
+            demo_lp = lp_t.gather(2, demo).squeeze(2)
+            online = torch.from_numpy(betas[lo:hi].astype(np.float32))
+            posterior = torch.softmax(demo_lp + log_psi_t, dim=1)
+            for suffix, beta_t in (("", online), ("_posterior", posterior)):
+                out[f"ed{suffix}"][lo:hi] = (beta_t * cluster_ed).sum(1)
+                mix = torch.logsumexp(demo_lp + beta_t.clamp(min=1e-12).log(), dim=1)
+                out[f"nll{suffix}"][lo:hi] = -mix
+        out["beta"] = torch.from_numpy(betas.astype(np.float32))
+        out["optimal"] = torch.from_numpy(optimal)
+        return out
+
+    def online_beta(self, data: CycleData) -> torch.Tensor:
+        """Online cluster mixture beta (n, N) of every cycle (:meth:`online_pass`)."""
+        return self.online_pass(data, scores=False)["beta"]
+
+    def mixed_log_theta(self, beta: torch.Tensor) -> torch.Tensor:
+        """The planner's linear reward ``log sum_c beta_c theta_c`` (n, 15), normalised."""
+        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
+        return (beta @ theta_c).log()
 
     @torch.no_grad()
     def infer_log_theta(self, data: CycleData, history: int | None = None) -> torch.Tensor:
-        """The linear reward the planner gets, ``log sum_c beta_c theta_c`` (n, 15), with the
-        online beta."""
-        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
-        return (self.online_beta(data) @ theta_c).log()
+        """The linear reward the planner gets (:meth:`mixed_log_theta`) with the online beta."""
+        return self.mixed_log_theta(self.online_beta(data))
 
     @torch.no_grad()
     def score(self, data: CycleData, history: int | None = None) -> dict[str, torch.Tensor]:
         """As the base class, but ED and NLL under the latent model's own policy distribution
         ``p(pi) = sum_c beta_c p(pi | theta_c)`` with the online beta; the optimal policy and the
-        weights are those of the planner's mixed linear reward."""
-        beta = self.online_beta(data)
-        theta_c = self.log_theta.clamp(-LOG_THETA_CLAMP, LOG_THETA_CLAMP).exp()
-        theta = self.theta_raw((beta @ theta_c).log())
-        out = {**score_cycles(theta, data), "theta_raw": theta}
-        log_beta = beta.clamp(min=1e-12).log()
-        for lo in range(0, len(data), EVAL_CHUNK):
-            hi = min(lo + EVAL_CHUNK, len(data))
-            lp = torch.log_softmax(self.cluster_logits(data.features[lo:hi], data.valid[lo:hi]), 2)
-            mix = torch.logsumexp(lp + log_beta[lo:hi].unsqueeze(2), dim=1)  # (c, P)
-            out["ed"][lo:hi] = (mix.exp().nan_to_num(0.0) * data.distance[lo:hi]).sum(1)
-            out["nll"][lo:hi] = -mix.gather(1, data.demo_index[lo:hi].view(-1, 1)).squeeze(1)
-        return out
-
-    @torch.no_grad()
-    def extra_metrics(self, data: CycleData, prefix: str) -> dict[str, float]:
-        """ED and NLL under the training-time posterior mixture ``sum_c beta_c(pi^D) p(pi|theta_c)``
-        (beta from the demonstration itself): what the clustering achieves when the cluster is
-        known, against which the online rule is measured (``{prefix}_ed_posterior``, ...)."""
-        beta = self.e_step(data)[0]
-        t = data.target_indices
-        ed, nll = torch.empty(len(t)), torch.empty(len(t))
-        for lo in range(0, len(t), EVAL_CHUNK):
-            idx = t[lo : lo + EVAL_CHUNK]
-            lp = torch.log_softmax(self.cluster_logits(data.features[idx], data.valid[idx]), 2)
-            mix = torch.logsumexp(lp + beta[idx].clamp(min=1e-12).log().unsqueeze(2), dim=1)
-            ed[lo : lo + len(idx)] = (mix.exp().nan_to_num(0.0) * data.distance[idx]).sum(1)
-            nll[lo : lo + len(idx)] = -mix.gather(1, data.demo_index[idx].view(-1, 1)).squeeze(1)
+        weights are those of the planner's mixed linear reward. Adds ``ed_posterior`` and
+        ``nll_posterior`` (:attr:`score_extras`): the same under the training-time posterior
+        mixture (beta from the demonstration itself), what the clustering achieves when the
+        cluster is known, against which the online rule is measured."""
+        s = self.online_pass(data)
+        opt = s["optimal"]
         return {
-            f"{prefix}_ed_posterior": float(ed.mean()),
-            f"{prefix}_nll_posterior": float(nll.mean()),
+            **{k: s[k] for k in ("ed", "nll", *self.score_extras)},
+            "optimal": opt,
+            "optimal_distance": data.distance.gather(1, opt.view(-1, 1)).squeeze(1),
+            "theta_raw": self.theta_raw(self.mixed_log_theta(s["beta"])),
         }
 
     @torch.no_grad()

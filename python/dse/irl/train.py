@@ -216,15 +216,12 @@ def _write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:
 
 
 def evaluate_split(model: RewardModel, data: CycleData, prefix: str) -> dict[str, float]:
-    """Mean ED (m) and NLL (nats) of the model's online weights over the target cycles."""
+    """Mean ED (m) and NLL (nats) of the model's online weights over the target cycles, and of
+    the method's own ``score_extras``."""
     model.eval()
     s = model.score(data)
     t = data.target
-    return {
-        f"{prefix}_ed": float(s["ed"][t].mean()),
-        f"{prefix}_nll": float(s["nll"][t].mean()),
-        **model.extra_metrics(data, prefix),
-    }
+    return {f"{prefix}_{k}": float(s[k][t].mean()) for k in ("ed", "nll", *model.score_extras)}
 
 
 def run_epoch(
