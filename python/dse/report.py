@@ -33,6 +33,23 @@ from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
 
 PAPER_ED_REDUCTION = {"pidirl": 78.0, "pilirl": 74.0, "piirl": 60.0}
+# Rows of the paper comparison: ED reductions (label, method), and mean d(zeta, pi*) of method a
+# relative to method b in a situation (label, the paper's figure, a, b, situation).
+PAPER_ED_ROWS = (
+    ("PIDIRL", "pidirl"),
+    ("PIDIRL set encoder", "pidirl-set"),
+    ("PILIRL", "pilirl"),
+    ("PIIRL", "piirl"),
+)
+PAPER_DISTANCE_ROWS = (
+    ("PIDIRL vs PILIRL, sit. 1 sharp turn", "−21 %", "pidirl", "pilirl", 1),
+    ("PIDIRL vs PILIRL, sit. 2 light stop/start/turn", "−21 %", "pidirl", "pilirl", 2),
+    ("PIDIRL vs PILIRL, sit. 3 light stop/start", "comparable", "pidirl", "pilirl", 3),
+    ("PIDIRL vs situation PIIRL, sit. 3", "−13 %", "pidirl", "piirl-situation", 3),
+    ("PIDIRL vs PIIRL, sit. 4 lane following", "higher (> 0)", "pidirl", "piirl", 4),
+    ("PIDIRL vs PILIRL, sit. 4", "higher (> 0)", "pidirl", "pilirl", 4),
+    ("set encoder vs PIDIRL, sit. 4", "— (future work)", "pidirl-set", "pidirl", 4),
+)
 PAPER_TEST_CYCLES = {1: 187, 2: 232, 3: 217, 4: 224}
 PAPER_BIN_M = 0.0025  # the paper's histogram: 200 bins of 0.0025
 NUM_BINS = 200
@@ -104,6 +121,14 @@ def _reduction(curve: dict[str, float], split: str) -> str:
     r0 = _fmt(curve.get(f"{split}_reduction_pct"), 0)
     r1 = _fmt(curve.get(f"{split}_reduction_from_epoch1_pct"), 0)
     return f"{r0} % ({r1} %)"
+
+
+def distance_cell(group: dict[str, Any] | None) -> str:
+    """``mean ± std`` of a per-segment / per-situation group's optimal-policy distance (m)."""
+    if group is None:
+        return "n/a"
+    d = group["optimal_distance"]
+    return f"{d['mean']:.3f} ± {d['std']:.3f}"
 
 
 def _rel(a: float | None, b: float | None) -> float | None:
@@ -376,14 +401,7 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     L.append("|" + "---|" * (3 + len(with_base)))
     for s in segments:
         seg = next(e["per_segment"][str(s)] for e in ordered.values() if str(s) in e["per_segment"])
-        cells = []
-        for e in with_base.values():
-            ps = e["per_segment"].get(str(s))
-            cells.append(
-                "n/a"
-                if ps is None
-                else f"{ps['optimal_distance']['mean']:.3f} ± {ps['optimal_distance']['std']:.3f}"
-            )
+        cells = [distance_cell(e["per_segment"].get(str(s))) for e in with_base.values()]
         L.append(
             f"| {s} | {seg['situation']} | {seg['optimal_distance']['cycles']} | "
             + " | ".join(cells)
@@ -511,52 +529,17 @@ def _paper_table(ev: dict[str, dict[str, Any]]) -> str:
     }
     rows = [
         (
-            "ED reduction, PIDIRL (train)",
-            f"{PAPER_ED_REDUCTION['pidirl']:.0f} %",
-            _fmt(red("pidirl"), 0) + " %",
-        ),
-        ("ED reduction, PIDIRL set encoder (train)", "—", _fmt(red("pidirl-set"), 0) + " %"),
-        (
-            "ED reduction, PILIRL (train)",
-            f"{PAPER_ED_REDUCTION['pilirl']:.0f} %",
-            _fmt(red("pilirl"), 0) + " %",
-        ),
-        (
-            "ED reduction, PIIRL (train)",
-            f"{PAPER_ED_REDUCTION['piirl']:.0f} %",
-            _fmt(red("piirl"), 0) + " %",
-        ),
-        (
-            "mean d(ζ,π*) PIDIRL vs PILIRL, sit. 1 sharp turn",
-            "−21 %",
-            _pct(rel("pidirl", "pilirl", 1)),
-        ),
-        (
-            "mean d(ζ,π*) PIDIRL vs PILIRL, sit. 2 light stop/start/turn",
-            "−21 %",
-            _pct(rel("pidirl", "pilirl", 2)),
-        ),
-        (
-            "mean d(ζ,π*) PIDIRL vs PILIRL, sit. 3 light stop/start",
-            "comparable",
-            _pct(rel("pidirl", "pilirl", 3)),
-        ),
-        (
-            "mean d(ζ,π*) PIDIRL vs situation PIIRL, sit. 3",
-            "−13 %",
-            _pct(rel("pidirl", "piirl-situation", 3)),
-        ),
-        (
-            "mean d(ζ,π*) PIDIRL vs PIIRL, sit. 4 lane following",
-            "higher (> 0)",
-            _pct(rel("pidirl", "piirl", 4)),
-        ),
-        ("mean d(ζ,π*) PIDIRL vs PILIRL, sit. 4", "higher (> 0)", _pct(rel("pidirl", "pilirl", 4))),
-        (
-            "mean d(ζ,π*) set encoder vs PIDIRL, sit. 4",
-            "— (future work)",
-            _pct(rel("pidirl-set", "pidirl", 4)),
-        ),
+            f"ED reduction, {label} (train)",
+            f"{PAPER_ED_REDUCTION[m]:.0f} %" if m in PAPER_ED_REDUCTION else "—",
+            _fmt(red(m), 0) + " %",
+        )
+        for label, m in PAPER_ED_ROWS
+    ]
+    rows += [
+        (f"mean d(ζ,π*) {label}", paper, _pct(rel(a, b, sit)))
+        for label, paper, a, b, sit in PAPER_DISTANCE_ROWS
+    ]
+    rows += [
         (
             "std log10 θ of PIDIRL, sit. 1 / 2 / 3 / 4",
             "grows with complexity",

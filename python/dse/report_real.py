@@ -25,7 +25,7 @@ from dse.buffer import Buffer
 from dse.evaluate import EVAL_DIR, EvaluateConfig, evaluate_baseline, evaluate_run, load_evaluation
 from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
-from dse.report import ORDER, find_runs, plot_ed_curves, plot_histograms
+from dse.report import ORDER, distance_cell, find_runs, plot_ed_curves, plot_histograms
 
 CREDITS = (
     "Data: NGSIM trajectories (US Department of Transportation, public domain); maps from NGSIM "
@@ -270,14 +270,7 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
     L.append("| situation | cycles | " + " | ".join(with_base) + " |")
     L.append("|" + "---|" * (2 + len(with_base)))
     for sit in situations:
-        cells = []
-        for e in with_base.values():
-            ps = e["per_situation"].get(str(sit))
-            cells.append(
-                "n/a"
-                if ps is None
-                else f"{ps['optimal_distance']['mean']:.3f} ± {ps['optimal_distance']['std']:.3f}"
-            )
+        cells = [distance_cell(e["per_situation"].get(str(sit))) for e in with_base.values()]
         L.append(
             f"| {sit} {names.get(sit, '')} | {test_targets.get(sit, 0)} | "
             + " | ".join(cells)

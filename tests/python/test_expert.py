@@ -19,13 +19,7 @@ from dse.irl.train import fit
 from dse.playback import PlaybackConfig, build_buffer
 from dse.scenarios import default_course, write_scenario
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_hidden_theta_differs_per_situation():

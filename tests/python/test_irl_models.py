@@ -13,13 +13,7 @@ from dse.irl.data import subset_indices
 from dse.irl.synthetic import synthetic_cycles
 from dse.irl.train import fit
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _cos(a: np.ndarray, b: np.ndarray) -> float:
