@@ -81,20 +81,19 @@ def test_em_raises_the_likelihood_on_a_two_style_mixture() -> None:
     np.testing.assert_allclose(float(model.psi.sum()), 1.0, rtol=1e-5)
 
 
-def _two_style_pilirl(seed: int, cycles: int, psi: list[float]):
-    """Cycles of two styles and an untrained PILIRL with the given priors."""
-    rng = np.random.default_rng(seed)
+def _two_style_pilirl(theta_seed: int, model_seed: int, cycles: int, psi: list[float]):
+    """Cycles of two random styles and an untrained PILIRL with the priors ``psi``."""
+    rng = np.random.default_rng(theta_seed)
     data, _, _ = _data(3, [_true_theta(rng), _true_theta(rng)], cycles=cycles)
-    model = PILIRL(
-        FeatureScale.from_features(data.features, data.valid), clusters=len(psi), seed=seed - 3
-    )
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model = PILIRL(scale, clusters=len(psi), seed=model_seed)
     with torch.no_grad():
         model.psi.copy_(torch.tensor(psi))
     return data, model
 
 
 def test_pilirl_online_inference_follows_the_previous_optimal_policy() -> None:
-    data, model = _two_style_pilirl(4, 60, [0.5, 0.3, 0.2])
+    data, model = _two_style_pilirl(4, 1, 60, [0.5, 0.3, 0.2])
     log_theta = model.infer_log_theta(data)
     assert log_theta.shape == (60, 15) and torch.isfinite(log_theta).all()
     theta_c = model.log_theta.detach().exp()
@@ -112,7 +111,7 @@ def test_pilirl_online_inference_follows_the_previous_optimal_policy() -> None:
 def test_pilirl_scores_are_those_of_the_mixtures_by_definition() -> None:
     """The fused evaluation pass (one set of cluster log-probabilities for every metric) against
     the definitions: ED and NLL under sum_c beta_c p(pi | theta_c), online and posterior beta."""
-    data, model = _two_style_pilirl(5, 300, [0.6, 0.3, 0.1])
+    data, model = _two_style_pilirl(5, 2, 300, [0.6, 0.3, 0.1])
     s = model.score(data)
     p_c = torch.softmax(model.cluster_logits(data.features, data.valid).double(), dim=-1)
     demo = data.demo_index.view(-1, 1, 1).expand(-1, 3, 1)
