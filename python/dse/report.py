@@ -233,23 +233,32 @@ def _plot_segment_bars(evals: dict[str, dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def _plot_weights(
-    evals: dict[str, dict[str, Any]], segment: int, names: Sequence[str], path: Path
+def plot_weights_per_cycle(
+    evals: dict[str, dict[str, Any]],
+    methods: Sequence[str],
+    where: tuple[str, int],
+    names: Sequence[str],
+    path: Path,
+    xlabel: str,
+    title: str,
 ) -> None:
-    methods = [m for m in evals if m != "baseline"]
+    """log10 θ per cycle (the paper's Fig. 3h-k), one row per method, of the evaluated cycles
+    whose array ``where[0]`` (``segment_id``, ``drive_id``) equals ``where[1]``, in the arrays'
+    (drive, time) order; one colour scale (2-98 % quantiles over all methods)."""
     fig, axes = plt.subplots(
         len(methods), 1, figsize=(8, 1.9 * len(methods) + 0.6), squeeze=False, sharex=True
     )
-    logs = [np.log10(evals[m]["arrays"]["theta_raw"]) for m in methods]
+    logs = [np.log10(np.maximum(evals[m]["arrays"]["theta_raw"], 1e-12)) for m in methods]
     finite = np.concatenate([x[np.isfinite(x)] for x in logs]) if logs else np.zeros(1)
     lo, hi = np.quantile(finite, [0.02, 0.98]) if len(finite) else (0.0, 1.0)
     image = None
+    key, value = where
     for ax, m, lg in zip(axes[:, 0], methods, logs, strict=True):
         c = evals[m]["arrays"]
-        sel = c["segment_id"] == segment
-        t = c["time_s"][sel]
-        if sel.sum() == 0:
+        sel = np.flatnonzero(c[key] == value)
+        if len(sel) == 0:
             continue
+        t = c["time_s"][sel] - c["time_s"][sel][0]
         image = ax.imshow(
             lg[sel].T,
             aspect="auto",
@@ -257,12 +266,12 @@ def _plot_weights(
             vmin=lo,
             vmax=hi,
             cmap="viridis",
-            extent=(float(t[0] - t[0]), float(t[-1] - t[0] + 0.1), 14.5, -0.5),
+            extent=(0.0, float(t[-1]) + 0.1, 14.5, -0.5),
         )
         ax.set_yticks(range(len(names)), names, fontsize=5)
         ax.set_ylabel(m, fontsize=8)
-    axes[-1, 0].set_xlabel("time in segment (s); cycles in order, filtered ones left out")
-    fig.suptitle(f"log10 θ (raw features) per cycle, test segment {segment}", fontsize=10)
+    axes[-1, 0].set_xlabel(xlabel)
+    fig.suptitle(title, fontsize=10)
     if image is not None:
         fig.colorbar(image, ax=axes[:, 0].tolist(), label="log10 θ")
     fig.savefig(path, dpi=110)
@@ -315,7 +324,15 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     _plot_segment_bars(with_base, fig_dir / "optimal_distance_segments.png")
     segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})
     for s in segments:
-        _plot_weights(ordered, s, names, fig_dir / f"weights_segment_{s}.png")
+        plot_weights_per_cycle(
+            ordered,
+            [m for m in ordered if m != "baseline"],
+            ("segment_id", s),
+            names,
+            fig_dir / f"weights_segment_{s}.png",
+            "time in segment (s); cycles in order, filtered ones left out",
+            f"log10 θ (raw features) per cycle, test segment {s}",
+        )
 
     L: list[str] = []
     L.append("# dse inverse-RL report\n")

@@ -25,7 +25,14 @@ from dse.buffer import Buffer
 from dse.evaluate import EVAL_DIR, EvaluateConfig, evaluate_baseline, evaluate_run, load_evaluation
 from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
-from dse.report import ORDER, distance_cell, find_runs, plot_ed_curves, plot_histograms
+from dse.report import (
+    ORDER,
+    distance_cell,
+    find_runs,
+    plot_ed_curves,
+    plot_histograms,
+    plot_weights_per_cycle,
+)
 
 CREDITS = (
     "Data: NGSIM trajectories (US Department of Transportation, public domain); maps from NGSIM "
@@ -92,44 +99,6 @@ def _plot_weight_means(
         fig.colorbar(image, ax=axes[0].tolist(), label="mean log10 θ (raw features)")
     legend = ", ".join(f"{s} {names.get(s, '')}" for s in situations)
     fig.suptitle(f"reward weights on the held-out cycles by situation ({legend})", fontsize=9)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _plot_weights_drive(
-    evals: dict[str, dict[str, Any]], drive: int, features: list[str], path: Path
-) -> None:
-    """log10 θ per cycle of one held-out drive, per method (the paper's Fig. 3h-k)."""
-    methods = list(evals)
-    fig, axes = plt.subplots(
-        len(methods), 1, figsize=(8, 1.9 * len(methods) + 0.6), squeeze=False, sharex=True
-    )
-    logs = [np.log10(np.maximum(evals[m]["arrays"]["theta_raw"], 1e-12)) for m in methods]
-    finite = np.concatenate([x[np.isfinite(x)] for x in logs])
-    lo, hi = np.quantile(finite, [0.02, 0.98]) if len(finite) else (0.0, 1.0)
-    image = None
-    for ax, m, lg in zip(axes[:, 0], methods, logs, strict=True):
-        c = evals[m]["arrays"]
-        sel = np.flatnonzero(c["drive_id"] == drive)
-        if len(sel) == 0:
-            continue
-        sel = sel[np.argsort(c["time_s"][sel])]
-        t = c["time_s"][sel] - c["time_s"][sel][0]
-        image = ax.imshow(
-            lg[sel].T,
-            aspect="auto",
-            interpolation="nearest",
-            vmin=lo,
-            vmax=hi,
-            cmap="viridis",
-            extent=(0.0, float(t[-1]) + 0.1, 14.5, -0.5),
-        )
-        ax.set_yticks(range(len(features)), features, fontsize=5)
-        ax.set_ylabel(m, fontsize=8)
-    axes[-1, 0].set_xlabel("time in the drive (s); filtered cycles left out")
-    fig.suptitle(f"log10 θ per cycle, held-out drive {drive}", fontsize=10)
-    if image is not None:
-        fig.colorbar(image, ax=axes[:, 0].tolist(), label="log10 θ")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -289,7 +258,15 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
     if len(drives):
         ids, counts = np.unique(drives, return_counts=True)
         longest = int(ids[np.argmax(counts)])
-        _plot_weights_drive(evals, longest, features, fig_dir / "real_weights_drive.png")
+        plot_weights_per_cycle(
+            evals,
+            list(evals),
+            ("drive_id", longest),
+            features,
+            fig_dir / "real_weights_drive.png",
+            "time in the drive (s); filtered cycles left out",
+            f"log10 θ per cycle, held-out drive {longest}",
+        )
         attrs = [d for d in buf.manifest.get("scenarios", []) if int(d["drive_id"]) == longest]
         what = attrs[0]["name"] if attrs else str(longest)
         L.append(f"Weights per cycle along the held-out drive with most cycles ({what}):\n")

@@ -3,6 +3,9 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -14,6 +17,14 @@ namespace dse::test {
 
 inline std::string data_path(const std::string& name) {
   return std::string(DSE_TEST_DATA_DIR) + "/" + name;
+}
+
+/// The whole file at `path` ("" if it cannot be read).
+inline std::string read_text(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  return buffer.str();
 }
 
 /// A straight road along +x (y = 0), one route lane with id 1. Nothing else unless added.
