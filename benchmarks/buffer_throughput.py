@@ -12,9 +12,10 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from dse.driver import DriverStyle, drive
-from dse.playback import PlaybackConfig, build_buffer
-from dse.scenarios import default_course, write_scenario
+from dse.data.scenario import write_scenario
+from dse.sim.course import default_course
+from dse.sim.driver import DriverStyle, drive
+from dse.sim.playback import PlaybackConfig, build_buffer
 
 
 def main() -> None:

@@ -28,11 +28,12 @@ import numpy as np
 
 
 def tiny_encoder(root: Path, method: str) -> Path:
-    from dse.driver import DriverStyle, drive
-    from dse.export import export_run
+    from dse.data.scenario import write_scenario
+    from dse.irl.export import export_run
     from dse.irl.train import TrainConfig, train
-    from dse.playback import PlaybackConfig, build_buffer
-    from dse.scenarios import default_course, write_scenario
+    from dse.sim.course import default_course
+    from dse.sim.driver import DriverStyle, drive
+    from dse.sim.playback import PlaybackConfig, build_buffer
 
     scenario = default_course()
     path = root / "course.json"
@@ -53,7 +54,7 @@ def run(
     args: argparse.Namespace,
     model: Path | None,
 ) -> dict[str, np.ndarray]:
-    from dse.demo import read_trajectory
+    from dse.data.trajectory import read_trajectory
 
     cmd = [str(exe), str(scenario), "--out", str(out), "--cycles", str(args.cycles)]
     cmd += ["--policies", str(policies), "--threads", str(args.threads)]
@@ -83,8 +84,9 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
 
-    from dse.demo import dse_plan_executable
-    from dse.scenarios import default_course, write_scenario
+    from dse.data.scenario import write_scenario
+    from dse.sim.course import default_course
+    from dse.util.executables import dse_plan_executable
 
     exe = dse_plan_executable()
     results = []

@@ -19,13 +19,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dse.driver import Odometry
-from dse.evaluate import EvaluateConfig, evaluate_baseline, evaluate_run
-from dse.expert import drive_expert
-from dse.irl.train import METHODS, TrainConfig, train
-from dse.playback import PlaybackConfig, build_buffer
-from dse.report import ReportConfig, write_report
-from dse.scenarios import default_course, write_scenario
+from dse.data.odometry import Odometry
+from dse.data.scenario import write_scenario
+from dse.eval.open_loop import EvaluateConfig, evaluate_baseline, evaluate_run
+from dse.irl.registry import METHODS
+from dse.irl.train import TrainConfig, train
+from dse.report.synthetic import ReportConfig, write_report
+from dse.sim.course import default_course
+from dse.sim.expert import drive_expert
+from dse.sim.playback import PlaybackConfig, build_buffer
 
 
 def expert_block(summary: dict[str, Any]) -> dict[str, float]:

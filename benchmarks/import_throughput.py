@@ -1,7 +1,7 @@
 """CommonRoad import and buffer-build throughput on the real NGSIM files: scenarios (files) per
-second and tracks per second of ``dse.commonroad.import_commonroad``, then cycles per second of
-``dse.playback.build_multi_buffer`` (one buffer over the longest imported drives, each in its own
-scenario) at a small policy count.
+second and tracks per second of ``dse.importers.commonroad.import_commonroad``, then cycles per
+second of ``dse.sim.multi_playback.build_multi_buffer`` (one buffer over the longest imported
+drives, each in its own scenario) at a small policy count.
 
 Usage: python benchmarks/import_throughput.py [--data ../shared/data/ngsim-commonroad]
            [--folders lankershim-2 peachtree us101 with-traffic-lights] [--files-per-folder 3]
@@ -18,8 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from dse.commonroad import ImportConfig, import_commonroad
-from dse.playback import PlaybackConfig, SelectionConfig, build_multi_buffer, find_drive_sources
+from dse.importers.commonroad import ImportConfig, import_commonroad
+from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
+from dse.sim.playback import PlaybackConfig
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parents[1] / "shared" / "data" / "ngsim-commonroad"

@@ -28,7 +28,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from dse.irl.train import METHODS, TrainConfig, train
+from dse.irl.registry import METHODS
+from dse.irl.train import TrainConfig, train
 
 TARGET_S = 30 * 60.0
 

@@ -17,13 +17,15 @@ import torch
 
 from dse.irl.data import action_scale, load_cycles
 from dse.irl.maths import FeatureScale
-from dse.irl.train import METHODS, TrainConfig, build_model, make_optimizer, run_epoch
+from dse.irl.registry import METHODS
+from dse.irl.train import TrainConfig, build_model, make_optimizer, run_epoch
 
 
 def small_buffer(root: Path) -> Path:
-    from dse.driver import DriverStyle, drive
-    from dse.playback import PlaybackConfig, build_buffer
-    from dse.scenarios import default_course, write_scenario
+    from dse.data.scenario import write_scenario
+    from dse.sim.course import default_course
+    from dse.sim.driver import DriverStyle, drive
+    from dse.sim.playback import PlaybackConfig, build_buffer
 
     scenario = default_course()
     path = root / "course.json"

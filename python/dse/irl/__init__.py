@@ -25,8 +25,8 @@ from dse.irl.maths import (
 from dse.irl.pidirl import PIDIRL, ConvEncoder, PIDIRLSet, SetEncoder
 from dse.irl.piirl import PIIRL, PIIRLSituation
 from dse.irl.pilirl import PILIRL
+from dse.irl.registry import METHODS
 from dse.irl.train import (
-    METHODS,
     MODEL_SCHEMA_VERSION,
     TrainConfig,
     TrainResult,

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
-from dse.buffer import SPLITS, Buffer
+from dse.data.buffer import SPLITS, Buffer
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
 
 READ_CHUNK = 256  # cycles per Buffer.read call: bounds the transient memory of a load (P = 1024:
@@ -158,8 +159,6 @@ def load_cycles(
         fields.append("actions")
     chunks = range(0, n, READ_CHUNK)
     if progress:
-        from tqdm import tqdm
-
         chunks = tqdm(chunks, desc=f"load {split}", unit="chunk", leave=False)
     for lo in chunks:
         hi = min(lo + READ_CHUNK, n)

@@ -18,7 +18,6 @@ import csv
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -26,20 +25,23 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm import tqdm
 
-from dse.buffer import SPLITS, Buffer
-from dse.config import write_config
+from dse import _core
+from dse.data.buffer import SPLITS, Buffer
 from dse.irl.base import RewardModel
 from dse.irl.data import CycleData, action_scale, load_cycles
 from dse.irl.maths import NUM_ACTIONS, FeatureScale
 from dse.irl.pidirl import PIDIRL, PIDIRLSet
 from dse.irl.piirl import PIIRL, PIIRLSituation
 from dse.irl.pilirl import PILIRL
+from dse.irl.registry import METHODS
+from dse.util.config import write_config
+from dse.util.io import atomic_open, atomic_path, atomic_write_json
 
 MODEL_SCHEMA_VERSION = 1
 MODEL_KIND = "dse-irl-model"
 CHECKPOINT_KIND = "dse-irl-checkpoint"
-METHODS = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
 DEFAULT_LR = {"piirl": 0.05, "piirl-situation": 0.05, "pilirl": 0.05, "pidirl": 1e-3}
 DEFAULT_LR["pidirl-set"] = DEFAULT_LR["pidirl"]
 DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
@@ -122,9 +124,8 @@ def build_model(
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _check_schema(payload: Any, path: Path, kind: str) -> dict[str, Any]:
@@ -204,15 +205,11 @@ def _write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    tmp = run_dir / "metrics.csv.tmp"
-    with open(tmp, "w", newline="") as fh:
+    with atomic_open(run_dir / "metrics.csv") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, run_dir / "metrics.csv")
-    tmp = run_dir / "metrics.json.tmp"
-    tmp.write_text(json.dumps(rows, indent=1) + "\n")
-    os.replace(tmp, run_dir / "metrics.json")
+    atomic_write_json(run_dir / "metrics.json", rows, indent=1)
 
 
 def evaluate_split(model: RewardModel, data: CycleData, prefix: str) -> dict[str, float]:
@@ -235,7 +232,6 @@ def run_epoch(
 ) -> tuple[dict[str, float], float]:
     """One epoch: ``model.begin_epoch`` (PILIRL's E-step), then mini-batch steps over the target
     cycles in an order shuffled by ``seed``. Returns (the epoch's extra metrics, mean loss)."""
-    from tqdm import tqdm
 
     model.train()
     extra = model.begin_epoch(data)
@@ -307,7 +303,6 @@ def train(
     train / test ED and NLL, a checkpoint and the metrics files. ``resume`` continues from the
     newest checkpoint (the config must match but for ``epochs`` and display options); without
     it a folder that already holds checkpoints is refused."""
-    from tqdm import tqdm
 
     started = time.perf_counter()
     config = config.resolved()
@@ -447,7 +442,6 @@ def save_model(
     model: RewardModel, config: TrainConfig, path: Path, buffer: str | Path, epoch: int
 ) -> Path:
     """Writes the model file: schema version, method, config, state dict and the scales."""
-    from dse import _core
 
     payload: dict[str, Any] = {
         "kind": MODEL_KIND,

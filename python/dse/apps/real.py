@@ -1,0 +1,308 @@
+"""``dse real``: the real-driving pipeline on CommonRoad recordings (NGSIM), one command.
+
+1. import the CommonRoad files (:func:`dse.importers.commonroad.import_commonroad`: one scenario
+   JSON and one odometry CSV per recorded vehicle, kinematic situation labels, split by file);
+2. play every imported drive back into ONE multi-scenario buffer
+   (:func:`dse.sim.playback.build_multi_buffer`);
+3. train every inverse-RL method on the training files' cycles (:func:`dse.irl.train.train`);
+4. evaluate each on the held-out files (:func:`dse.eval.open_loop.evaluate_run`);
+5. write the report's real-data section (:func:`dse.report.real.write_real_report`).
+
+Layout of ``OUT`` (every stage resumes: a finished stage is reused, a killed one goes on)::
+
+    OUT/config.json          the resolved RealConfig
+    OUT/import/              dse import commonroad output (summary.json, import_config.json)
+    OUT/buffer/              the multi-scenario buffer (build_config.json beside the manifest)
+    OUT/runs/<method>/       one training run per method, with evaluation/
+    OUT/real_summary.json    stage timings and counts
+    OUT/report.md            the real-data section (plots in OUT/report_files/)
+
+Defaults are sized for a 2-core machine (about 10 minutes, see docs/commonroad-import.md):
+512 policies per cycle, a 3 s horizon, every 5th sample, at most 400 cycles per recording and
+8 epochs per method; each is an option.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from dse.eval.open_loop import evaluate_run
+from dse.importers.commonroad import LABEL_NAMES, ImportConfig, import_commonroad
+from dse.irl.registry import METHODS
+from dse.irl.train import TrainConfig, train
+from dse.report.real import write_real_report
+from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
+from dse.sim.playback import PlaybackConfig
+from dse.util.config import load_config, to_jsonable, write_config
+
+__all__ = [
+    "DEFAULT_DATA",
+    "DEFAULT_FOLDERS",
+    "RealConfig",
+    "config_from_args",
+    "run_real",
+]
+
+DEFAULT_DATA = Path("../shared/data/ngsim-commonroad")
+#: Lankershim-2 and Peachtree for the urban situations, US-101 for lane following (issue 6).
+#: Lankershim-1 (median track 1.6 s) adds almost nothing; with-traffic-lights/ repeats files.
+DEFAULT_FOLDERS = ("lankershim-2", "peachtree", "us101")
+
+
+@dataclass(frozen=True)
+class RealConfig:
+    """What ``dse real`` runs. Loadable from TOML (``--config``), overridable by flags."""
+
+    data: Path = DEFAULT_DATA  #: Folder of CommonRoad files (or of folders of them).
+    out: Path = Path("runs/real")
+    #: Sub-folders of ``data`` to import; empty: ``data`` itself (every file below it).
+    folders: tuple[str, ...] = DEFAULT_FOLDERS
+    policies: int = 512  #: Policies per buffered cycle (a power of two).
+    #: Planning horizon and situation window (s). 3 s, not the paper's 5 s: the NGSIM tracks
+    #: last 3-17 s, and at 5 s most demonstrations lie > 1 m from every sampled policy (filtered).
+    horizon_s: float = 3.0
+    min_track_s: float = 4.0  #: Shorter recorded tracks are skipped (import and buffer).
+    cycle_stride: int = 5  #: Plan at every k-th 10 Hz sample.
+    max_cycles_per_file: int = 400  #: Cap per recording (whole drives kept); 0: no cap.
+    predictor: str = "constant_velocity"  #: Other road users' future: or "oracle".
+    epochs: int = 8  #: Per method (EM iterations for pilirl).
+    methods: tuple[str, ...] = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
+    subset: int = 256  #: pidirl: K input policies (<= policies).
+    workers: int = 0  #: Buffer build processes; 0: all cores.
+    threads: int = 2  #: torch threads for training and evaluation.
+    pictures: int = 4  #: Real test cycles drawn in the report.
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.policies < 16 or self.policies & (self.policies - 1):
+            raise ValueError(
+                f"RealConfig.policies must be a power of two >= 16, got {self.policies}"
+            )
+        for name in ("horizon_s", "min_track_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise ValueError(f"RealConfig.{name} must be positive, got {value!r}")
+        if self.min_track_s < self.horizon_s:
+            raise ValueError(
+                f"RealConfig.min_track_s must be >= horizon_s ({self.horizon_s}): a shorter "
+                f"track has no cycle with a full horizon of future, got {self.min_track_s}"
+            )
+        for name in ("cycle_stride", "epochs", "subset", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"RealConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("max_cycles_per_file", "workers", "pictures"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"RealConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.subset > self.policies:
+            raise ValueError(
+                f"RealConfig.subset must be <= policies ({self.policies}), got {self.subset}"
+            )
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"RealConfig.methods must be among {list(METHODS)}, got {bad}")
+        if self.predictor not in ("constant_velocity", "oracle"):
+            raise ValueError(
+                "RealConfig.predictor must be 'constant_velocity' or 'oracle', "
+                f"got {self.predictor!r}"
+            )
+
+    def source_paths(self) -> list[Path]:
+        """The folders (or files) to import; raises FileNotFoundError naming a missing one."""
+        data = Path(self.data)
+        if not data.exists():
+            raise FileNotFoundError(
+                f"dse real: {data} does not exist (the NGSIM CommonRoad files live in "
+                "../shared/data/ngsim-commonroad; pass --data)"
+            )
+        paths = [data / f for f in self.folders] if self.folders else [data]
+        missing = [str(p) for p in paths if not p.exists()]
+        if missing:
+            raise FileNotFoundError(f"dse real: {missing} do not exist")
+        return paths
+
+
+def _log(message: str) -> None:
+    print(f"dse real: {message}", file=sys.stderr, flush=True)
+
+
+def _import(config: RealConfig) -> dict[str, Any]:
+    """Imports the files, or reuses ``OUT/import`` when it was made with the same options."""
+
+    out = Path(config.out) / "import"
+    import_config = ImportConfig(min_track_s=config.min_track_s, label_horizon_s=config.horizon_s)
+    files = [str(p) for p in config.source_paths()]
+    wanted = {"config": to_jsonable(import_config), "command": "import commonroad", "files": files}
+    cfg_path, summary_path = out / "import_config.json", out / "summary.json"
+    if cfg_path.exists() and summary_path.exists():
+        if json.loads(cfg_path.read_text()) == wanted:
+            _log(f"import: reusing {out}")
+            return dict(json.loads(summary_path.read_text()))
+    write_config(
+        import_config, out, name="import_config.json", command="import commonroad", files=files
+    )
+    summary = import_commonroad(
+        files,
+        out,
+        import_config,
+        progress=config.progress,
+        report=lambda skip: tqdm.write(skip.message, file=sys.stderr),
+    )
+    return summary.to_dict()
+
+
+def _build(config: RealConfig) -> dict[str, Any]:
+    out = Path(config.out)
+    playback = PlaybackConfig(
+        policies=config.policies,
+        horizon_s=config.horizon_s,
+        min_future_s=config.horizon_s,
+        cycle_stride=config.cycle_stride,
+        seed=config.seed,
+        predictor=config.predictor,
+    )
+    selection = SelectionConfig(
+        min_track_s=config.min_track_s,
+        max_cycles_per_group=config.max_cycles_per_file,
+        seed=config.seed,
+    )
+    summary = build_multi_buffer(
+        find_drive_sources([out / "import"]),
+        out / "buffer",
+        playback,
+        selection,
+        workers=config.workers or None,
+        progress=config.progress,
+        report=lambda message: tqdm.write(message, file=sys.stderr),
+        situation_names=LABEL_NAMES,
+    )
+    write_config(
+        playback,
+        out / "buffer",
+        name="build_config.json",
+        command="buffer build --imported",
+        imported=[str(out / "import")],
+        selection=selection,
+        summary={k: v for k, v in summary.items() if k != "skipped"},
+    )
+    return summary
+
+
+def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
+    out = Path(config.out)
+    results: dict[str, Any] = {}
+    for method in config.methods:
+        run = out / "runs" / method
+        t0 = time.perf_counter()
+        train_config = TrainConfig(
+            method=method,
+            epochs=config.epochs,
+            seed=config.seed,
+            threads=config.threads,
+            subset=config.subset,
+            progress=config.progress,
+        )
+        _log(f"training {method} ({config.epochs} epochs)")
+        result = train(out / "buffer", train_config, run, resume=True)
+        t1 = time.perf_counter()
+        summary = evaluate_run(run)
+        t2 = time.perf_counter()
+        results[method] = {
+            "train_s": round(t1 - t0, 2),
+            "evaluate_s": round(t2 - t1, 2),
+            "test_ed": summary["ed"]["mean"],
+            "test_optimal_distance": summary["optimal_distance"]["mean"],
+            "last_epoch": result.metrics[-1],
+        }
+        _log(
+            f"{method}: test ED {summary['ed']['mean']:.3f} m, optimal-policy distance "
+            f"{summary['optimal_distance']['mean']:.3f} m"
+        )
+    return results
+
+
+def run_real(config: RealConfig) -> dict[str, Any]:
+    """Runs the whole pipeline (see the module docstring); returns ``OUT/real_summary.json``."""
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config.source_paths()
+    write_config(config, out, command="real")
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+
+    t0 = time.perf_counter()
+    _log(f"importing {config.source_paths()} into {out / 'import'}")
+    imported = _import(config)
+    timings["import_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    _log(f"playing the imported drives back into {out / 'buffer'}")
+    build = _build(config)
+    timings["buffer_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    methods = _train_and_evaluate(config)
+    timings["train_evaluate_s"] = time.perf_counter() - t0
+
+    summary: dict[str, Any] = {
+        "import": {
+            k: imported.get(k)
+            for k in (
+                "files",
+                "imported_files",
+                "tracks",
+                "seconds",
+                "files_per_s",
+                "situations_cycles_at_horizon",
+                "skipped_counts",
+            )
+        },
+        "buffer": {k: v for k, v in build.items() if k != "skipped"},
+        "methods": methods,
+        "timings": timings,
+    }
+    (out / "real_summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n")
+    t0 = time.perf_counter()
+    report = write_real_report(out)
+    timings["report_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - start
+    summary["report"] = str(report)
+    (out / "real_summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n")
+    _log(f"done in {timings['total_s']:.0f} s; report {report}")
+    return summary
+
+
+def config_from_args(args: Any) -> RealConfig:
+    """The RealConfig of ``dse real``'s arguments (TOML file, then flags)."""
+    given = {
+        "data": getattr(args, "data", None),
+        "out": getattr(args, "out", None),
+        "folders": tuple(args.folders) if getattr(args, "folders", None) is not None else None,
+        "policies": getattr(args, "policies", None),
+        "horizon_s": getattr(args, "horizon_s", None),
+        "min_track_s": getattr(args, "min_track_s", None),
+        "cycle_stride": getattr(args, "stride", None),
+        "max_cycles_per_file": getattr(args, "max_cycles_per_file", None),
+        "predictor": getattr(args, "predictor", None),
+        "epochs": getattr(args, "epochs", None),
+        "methods": tuple(args.methods) if getattr(args, "methods", None) is not None else None,
+        "workers": getattr(args, "workers", None),
+        "progress": False if getattr(args, "no_progress", False) else None,
+    }
+    config = load_config(RealConfig, getattr(args, "config", None), **given)
+    # TOML gives lists; the dataclass holds tuples.
+    return RealConfig(
+        **{
+            **{k: getattr(config, k) for k in RealConfig.__dataclass_fields__},
+            "folders": tuple(config.folders),
+            "methods": tuple(config.methods),
+        }
+    )

@@ -1,0 +1,361 @@
+"""The planning-cycle buffer: chunked, compressed, append-only, resumable, lazily readable.
+
+Layout (a directory; Zarr format 3 stores, zstd-compressed chunks)::
+
+    BUFFER/
+      manifest.json               schema version, planner / demonstration parameters, code version
+      shards/d<drive>-s<segment>.zarr/   one drive segment: the unit of work
+        features (n, P, 15) float32     actions (n, P, 8) float32
+        valid (n, P) bool               distance (n, P) float32   d(zeta, pi), m
+        demo_index, demo_distance, filtered, situation, segment_id, drive_id, split,
+        ego_state (n, 6) float64, time_s, route_s, status, optimal_index   (n,)
+
+Why Zarr and not HDF5: every chunk is its own file and the shard's progress (`committed`) is a
+tiny JSON attribute written after the chunks it covers, so a run killed at any instant leaves a
+store whose first `committed` cycles are intact; HDF5 keeps one file with internal metadata that a
+kill in mid-write can corrupt as a whole. Zarr also reads lazily chunk by chunk and lets every
+worker write its own shard without locks, which is the same unit a distributed engine would use.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from dse.util.io import atomic_write_json
+
+__all__ = [
+    "BUFFER_FORMAT",
+    "BUFFER_SCHEMA_VERSION",
+    "CHUNK_CYCLES",
+    "FIELDS",
+    "PER_CYCLE",
+    "PER_POLICY",
+    "SITUATIONS",
+    "SPLITS",
+    "Buffer",
+    "BufferError",
+    "ShardWriter",
+    "create_or_check_manifest",
+    "read_manifest",
+    "shard_name",
+]
+
+BUFFER_SCHEMA_VERSION = 1
+BUFFER_FORMAT = "dse-buffer"
+CHUNK_CYCLES = 8  # cycles per chunk: the unit of durable progress and of lazy reads
+SPLITS = {"train": 0, "test": 1}
+SITUATIONS = {
+    1: "sharp turn",
+    2: "light: stop/start/turn",
+    3: "light: stop/start",
+    4: "lane following",
+}
+
+# Per-cycle arrays: name -> (dtype, trailing shape given P).
+PER_POLICY = {
+    "features": ("float32", (15,)),
+    "actions": ("float32", (8,)),
+    "valid": ("bool", ()),
+    "distance": ("float32", ()),
+}
+PER_CYCLE = {
+    "demo_index": ("int32", ()),
+    "demo_distance": ("float32", ()),
+    "filtered": ("bool", ()),
+    "situation": ("int8", ()),
+    "segment_id": ("int32", ()),
+    "drive_id": ("int16", ()),
+    "split": ("int8", ()),
+    "ego_state": ("float64", (6,)),
+    "time_s": ("float64", ()),
+    "route_s": ("float32", ()),
+    "status": ("int8", ()),
+    "optimal_index": ("int32", ()),
+    "human_path": ("float32", ("steps+1", 2)),  # the human's (x, y) at the step times, NaN past ζ
+}
+FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {**PER_POLICY, **PER_CYCLE}
+
+
+class BufferError(ValueError):
+    """A buffer that cannot be used: wrong schema, other parameters, damaged, or a failed write."""
+
+
+def _arr(group: zarr.Group, name: str) -> zarr.Array:
+    arr = group[name]
+    if not isinstance(arr, zarr.Array):
+        raise BufferError(f"{group.store_path}: {name} is not an array")
+    return arr
+
+
+def _int_attr(group: zarr.Group, key: str) -> int:
+    value = group.attrs.get(key, 0)
+    return int(value) if isinstance(value, (int, float)) else 0
+
+
+def shard_name(drive_id: int, segment_id: int) -> str:
+    return f"d{drive_id:02d}-s{segment_id:04d}.zarr"
+
+
+def create_or_check_manifest(
+    root: Path, manifest: dict[str, Any], defaults: dict[str, dict[str, Any]] | None = None
+) -> dict[str, Any]:
+    """Creates ``root/manifest.json``, or checks that an existing buffer was written with the same
+    schema and parameters (so that resuming appends compatible cycles).
+
+    ``defaults``: per dict-valued key (e.g. ``"playback"``), the values of entries that were added
+    after a buffer was written; an existing manifest without them counts as holding these
+    defaults (so a buffer written before the entry existed still resumes)."""
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / "manifest.json"
+    full = {"format": BUFFER_FORMAT, "schema_version": BUFFER_SCHEMA_VERSION, **manifest}
+    if path.exists():
+        existing = read_manifest(root)
+        keys = ("planner", "demonstration", "playback", "policies", "steps", "scenarios", "expert")
+        for key in keys:
+            have = existing.get(key)
+            if defaults and key in defaults and isinstance(have, dict):
+                have = {**defaults[key], **have}
+            if have != full.get(key):
+                raise BufferError(
+                    f"buffer {root} was written with other {key} "
+                    f"({existing.get(key)!r} != {full.get(key)!r}); write to a new directory"
+                )
+        return existing
+    (root / "shards").mkdir(exist_ok=True)
+    atomic_write_json(path, full)
+    return full
+
+
+def read_manifest(root: Path) -> dict[str, Any]:
+    path = Path(root) / "manifest.json"
+    if not path.exists():
+        raise BufferError(f"{root} is not a dse buffer: {path} is missing")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise BufferError(f"{path} is not valid JSON: {err}") from None
+    if manifest.get("format") != BUFFER_FORMAT:
+        raise BufferError(
+            f"{path}: format must be {BUFFER_FORMAT!r}, got {manifest.get('format')!r}"
+        )
+    version = manifest.get("schema_version")
+    if version != BUFFER_SCHEMA_VERSION:
+        raise BufferError(
+            f"{path}: buffer schema version {version} is not supported by this dse "
+            f"(expects {BUFFER_SCHEMA_VERSION}); rebuild the buffer"
+        )
+    return manifest
+
+
+class ShardWriter:
+    """Appends cycles of one drive segment. Cycles are buffered in memory and written a chunk
+    at a time; ``committed`` (a group attribute) advances only after the chunk's data is on disk.
+    Reopening a partly written shard truncates to ``committed`` and resumes there."""
+
+    def __init__(
+        self,
+        root: Path,
+        drive_id: int,
+        segment_id: int,
+        policies: int,
+        steps: int,
+        attrs: dict[str, Any],
+    ):
+        self.path = Path(root) / "shards" / shard_name(drive_id, segment_id)
+        self.policies = policies
+        self._pending: list[dict[str, np.ndarray]] = []
+        if self.path.exists():
+            self.group = zarr.open_group(str(self.path), mode="r+")
+            self.committed = _int_attr(self.group, "committed")
+            for name in FIELDS:
+                arr = _arr(self.group, name)
+                if arr.shape[0] != self.committed:
+                    # A kill between a chunk write and the commit: drop the uncommitted rows.
+                    arr.resize((self.committed, *arr.shape[1:]))
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.group = zarr.open_group(str(self.path), mode="w")
+            for name, (dtype, spec) in FIELDS.items():
+                tail = tuple(steps + 1 if d == "steps+1" else int(d) for d in spec)
+                shape: tuple[int, ...] = (0, policies, *tail) if name in PER_POLICY else (0, *tail)
+                chunks = (CHUNK_CYCLES, *shape[1:])
+                self.group.create_array(name, shape=shape, chunks=chunks, dtype=dtype)
+            self.committed = 0
+            self.group.attrs.update({**attrs, "committed": 0, "complete": False})
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.group.attrs.get("complete", False))
+
+    def append(self, cycle: dict[str, Any]) -> None:
+        """Queues one cycle (a dict with every name of FIELDS); writes when a chunk is full."""
+        self._pending.append(cycle)
+        if len(self._pending) >= CHUNK_CYCLES:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        n = len(self._pending)
+        try:
+            for name, (dtype, _) in FIELDS.items():
+                batch = np.stack([np.asarray(c[name], dtype=dtype) for c in self._pending])
+                _arr(self.group, name).append(batch)
+            self.group.attrs["committed"] = self.committed + n
+        except OSError as err:
+            disk = " (disk full)" if err.errno == errno.ENOSPC else ""
+            raise BufferError(
+                f"writing shard {self.path} failed{disk}: {err}; its first {self.committed} cycles "
+                "are intact and a rerun resumes after them"
+            ) from err
+        self.committed += n
+        self._pending.clear()
+
+    def finish(self) -> None:
+        self.flush()
+        self.group.attrs["complete"] = True
+
+
+class Buffer:
+    """Read side: the manifest, the shards, and a small in-memory index of every cycle (split,
+    situation, segment, drive, filtered). Big arrays stay on disk until asked for."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        self.manifest = read_manifest(self.root)
+        shard_dir = self.root / "shards"
+        self.shard_paths = sorted(p for p in shard_dir.glob("*.zarr")) if shard_dir.exists() else []
+        self.shards = [zarr.open_group(str(p), mode="r") for p in self.shard_paths]
+        index: dict[str, list[np.ndarray]] = {
+            k: []
+            for k in ("shard", "row", "split", "situation", "segment_id", "drive_id", "filtered")
+        }
+        for i, g in enumerate(self.shards):
+            n = _int_attr(g, "committed")
+            index["shard"].append(np.full(n, i, dtype=np.int32))
+            index["row"].append(np.arange(n, dtype=np.int32))
+            for k in ("split", "situation", "segment_id", "drive_id", "filtered"):
+                index[k].append(np.asarray(_arr(g, k)[:n]))
+        self.index = {
+            k: (np.concatenate(v) if v else np.zeros(0, dtype=np.int32)) for k, v in index.items()
+        }
+
+    @property
+    def policies(self) -> int:
+        return int(self.manifest["policies"])
+
+    @property
+    def multi_scenario(self) -> bool:
+        """True for a buffer over many scenarios (``manifest["scenarios"]``, one per drive)."""
+        return "scenarios" in self.manifest
+
+    def situation_names(self) -> dict[int, str]:
+        """Names of the situation ids: the manifest's ``situation_names`` (an imported buffer's
+        kinematic labels), else the paper's four (:data:`SITUATIONS`)."""
+        given = self.manifest.get("situation_names")
+        if isinstance(given, dict):
+            return {int(k): str(v) for k, v in given.items()}
+        return dict(SITUATIONS)
+
+    def shard_attrs(self, position: int) -> dict[str, Any]:
+        """The attributes of the shard holding cycle ``position`` (drive, segment, situation,
+        split; in a multi-scenario buffer also ``scenario``, ``source``, ``group`` and
+        ``local_segment_id``)."""
+        if not 0 <= position < len(self):
+            raise ValueError(f"cycle position must be in [0, {len(self)}), got {position}")
+        return dict(self.shards[int(self.index["shard"][position])].attrs)
+
+    def scenario_path(self, position: int) -> str:
+        """The scenario JSON cycle ``position`` was planned in: the shard's ``scenario``
+        attribute (multi-scenario buffers), else the manifest's single ``scenario``."""
+        attrs = self.shard_attrs(position)
+        path = attrs.get("scenario", self.manifest.get("scenario"))
+        if not isinstance(path, str):
+            raise BufferError(f"buffer {self.root}: no scenario recorded for cycle {position}")
+        return path
+
+    def __len__(self) -> int:
+        return len(self.index["shard"])
+
+    def select(
+        self,
+        split: str | None = None,
+        situations: Sequence[int] | None = None,
+        include_filtered: bool = False,
+    ) -> np.ndarray:
+        """Positions (into the index) of the cycles of a split / situations."""
+        mask = np.ones(len(self), dtype=bool)
+        if split is not None:
+            if split not in SPLITS:
+                raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
+            mask &= self.index["split"] == SPLITS[split]
+        if situations is not None:
+            mask &= np.isin(self.index["situation"], list(situations))
+        if not include_filtered:
+            mask &= ~self.index["filtered"].astype(bool)
+        return np.flatnonzero(mask)
+
+    def read(self, positions: np.ndarray, fields: Sequence[str]) -> dict[str, np.ndarray]:
+        """Loads ``fields`` of the cycles at ``positions`` (shard by shard, contiguous reads)."""
+        for f in fields:
+            if f not in FIELDS:
+                raise ValueError(f"unknown buffer field {f!r}, expected one of {sorted(FIELDS)}")
+        positions = np.asarray(positions, dtype=np.int64)
+        out: dict[str, np.ndarray] = {}
+        shard_of = self.index["shard"][positions]
+        row_of = self.index["row"][positions]
+        for f in fields:
+            tail = _arr(self.shards[0], f).shape[1:] if self.shards else ()
+            out[f] = np.empty((len(positions), *tail), dtype=FIELDS[f][0])
+        for s in np.unique(shard_of):
+            sel = np.flatnonzero(shard_of == s)
+            rows = row_of[sel]
+            lo, hi = int(rows.min()), int(rows.max()) + 1
+            for f in fields:
+                block = np.asarray(_arr(self.shards[s], f)[lo:hi])
+                out[f][sel] = block[rows - lo]
+        return out
+
+    def info(self) -> dict[str, Any]:
+        """Counts per split and situation, filtered demonstrations, size on disk."""
+        idx = self.index
+        names = self.situation_names()
+        per: dict[str, Any] = {}
+        for split_name, split_id in SPLITS.items():
+            m = idx["split"] == split_id
+            per[split_name] = {
+                "cycles": int(m.sum()),
+                "filtered": int((idx["filtered"].astype(bool) & m).sum()),
+                "segments": len(np.unique(idx["segment_id"][m])),
+                "by_situation": {
+                    names.get(int(s), str(s)): int(((idx["situation"] == s) & m).sum())
+                    for s in sorted(np.unique(idx["situation"]))
+                },
+            }
+        size = sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file())
+        total = len(self)
+        filtered = int(idx["filtered"].astype(bool).sum())
+        pairs = zip(self.shard_paths, self.shards, strict=True)
+        incomplete = [p.name for p, g in pairs if not g.attrs.get("complete")]
+        return {
+            "buffer": str(self.root),
+            "schema_version": self.manifest["schema_version"],
+            "policies": self.policies,
+            "cycles": total,
+            "filtered": filtered,
+            "filtered_rate": filtered / total if total else 0.0,
+            "drives": len(np.unique(idx["drive_id"])) if total else 0,
+            "scenarios": len(self.manifest["scenarios"]) if self.multi_scenario else 1,
+            "shards": len(self.shards),
+            "incomplete_shards": incomplete,
+            "splits": per,
+            "size_on_disk_mb": size / 1e6,
+            "code_version": self.manifest.get("code_version"),
+        }

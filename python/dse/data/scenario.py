@@ -1,0 +1,397 @@
+"""The dse scenario format (docs/scenario-format.md, format "dse-scenario", version 1): its
+situation ids, validation with errors naming the field path and the bad value, atomic JSON
+I/O, the route helpers every layer shares (route centreline, lane starts, stop lines along the
+route) and the traffic-light schedule (the C++ core's ``TrafficLight::state_at``, through the
+bindings). Units: metres, radians, seconds, m/s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dse import _core
+from dse.util import polyline as pl
+from dse.util.io import atomic_write_text
+
+#: A scenario document as :func:`read_scenario` returns it (docs/scenario-format.md).
+ScenarioDoc = dict[str, Any]
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "SITUATION_LANE_FOLLOWING",
+    "SITUATION_NAMES",
+    "SITUATION_SHARP_TURN",
+    "SITUATION_STRAIGHT_AT_LIGHT",
+    "SITUATION_TURN_AT_LIGHT",
+    "ScenarioDoc",
+    "light_state",
+    "light_state_at",
+    "read_scenario",
+    "route_centerline",
+    "route_lane_starts",
+    "route_points_and_lanes",
+    "route_stop_lines",
+    "traffic_light",
+    "validate_scenario",
+    "write_scenario",
+]
+
+
+FORMAT_NAME = "dse-scenario"
+FORMAT_VERSION = 1
+
+SITUATION_SHARP_TURN = 1
+SITUATION_TURN_AT_LIGHT = 2
+SITUATION_STRAIGHT_AT_LIGHT = 3
+SITUATION_LANE_FOLLOWING = 4
+SITUATION_NAMES: dict[int, str] = {
+    SITUATION_SHARP_TURN: "sharp turn",
+    SITUATION_TURN_AT_LIGHT: "stop / start / turn at a light",
+    SITUATION_STRAIGHT_AT_LIGHT: "stop / start at a light",
+    SITUATION_LANE_FOLLOWING: "lane following",
+}
+
+# --------------------------------------------------------------------------------------------
+# Route helpers (shared with the driver model)
+# --------------------------------------------------------------------------------------------
+
+
+def route_centerline(scenario: dict[str, Any]) -> np.ndarray:
+    """The route's concatenated centreline (N, 2) float64: the route lanes' centrelines in
+    order, a start point that repeats the previous lane's end dropped (as the C++ ``Route``)."""
+    return route_points_and_lanes(scenario)[0]
+
+
+def route_points_and_lanes(scenario: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Route centreline (N, 2) and the lane id of each point (N,) int64."""
+    by_id = {lane["id"]: lane for lane in scenario["lanes"]}
+    parts: list[np.ndarray] = []
+    ids: list[np.ndarray] = []
+    last: np.ndarray | None = None
+    for lid in scenario["route"]:
+        pts = np.asarray(by_id[lid]["centerline"], dtype=np.float64)
+        if last is not None and np.hypot(*(pts[0] - last)) < pl.JOIN_TOLERANCE_M:
+            pts = pts[1:]
+        parts.append(pts)
+        ids.append(np.full(len(pts), lid, dtype=np.int64))
+        last = pts[-1]
+    return np.concatenate(parts, axis=0), np.concatenate(ids)
+
+
+def route_lane_starts(scenario: dict[str, Any]) -> dict[int, float]:
+    """Route arc length (m) at which each route lane starts (like ``Route::lane_starts``)."""
+    by_id = {lane["id"]: lane for lane in scenario["lanes"]}
+    out: dict[int, float] = {}
+    s = 0.0
+    route = scenario["route"]
+    for i, lid in enumerate(route):
+        out[lid] = s
+        pts = np.asarray(by_id[lid]["centerline"], dtype=np.float64)
+        s += float(pl.arc_length(pts)[-1])
+        if i + 1 < len(route):
+            nxt = np.asarray(by_id[route[i + 1]]["centerline"][0], dtype=np.float64)
+            s += float(np.hypot(*(nxt - pts[-1])))
+    return out
+
+
+def route_stop_lines(scenario: dict[str, Any]) -> list[tuple[float, dict[str, Any]]]:
+    """Stop lines on route lanes as (route arc length in m, the stop-line dict), sorted by s."""
+    starts = route_lane_starts(scenario)
+    out = [
+        (starts[stop["lane"]] + float(stop["s_m"]), stop)
+        for stop in scenario.get("stop_lines", [])
+        if stop["lane"] in starts
+    ]
+    return sorted(out, key=lambda item: item[0])
+
+
+def traffic_light(stop_line: dict[str, Any]) -> _core.TrafficLight | None:
+    """The stop line's light as the C++ core's ``TrafficLight`` (the one home of the schedule:
+    green for ``(t + offset) mod cycle`` in [0, green), yellow in [green, green + yellow), red
+    for the rest; defaults as the C++ scenario reader), or None for a stop line without one."""
+    light = stop_line.get("light")
+    if not light:
+        return None
+    return _core.TrafficLight(
+        cycle_s=float(light["cycle_s"]),
+        offset_s=float(light.get("offset_s", 0.0)),
+        green_s=float(light["green_s"]),
+        yellow_s=float(light.get("yellow_s", 0.0)),
+    )
+
+
+def light_state_at(stop_line: dict[str, Any], time_s: float) -> int:
+    """Light state of a stop line at ``time_s``: 0 green, 1 yellow, 2 red (``TrafficLight::
+    state_at`` through the bindings); a stop line without a light is always green."""
+    light = traffic_light(stop_line)
+    return 0 if light is None else int(light.state_at(float(time_s)))
+
+
+def light_state(stop_line: dict[str, Any], time_s: float | np.ndarray) -> np.ndarray:
+    """:func:`light_state_at` of every time in ``time_s`` (scalar or array), int64 of its shape."""
+    t = np.asarray(time_s, dtype=np.float64)
+    light = traffic_light(stop_line)
+    if light is None:
+        return np.zeros(t.shape, dtype=np.int64)
+    states = [int(light.state_at(float(x))) for x in t.ravel()]
+    return np.asarray(states, dtype=np.int64).reshape(t.shape)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation and I/O
+# --------------------------------------------------------------------------------------------
+
+
+class _Checker:
+    def __init__(self, where: str) -> None:
+        self.where = where
+
+    def fail(self, path: str, what: str, value: object) -> ValueError:
+        shown = json.dumps(value) if _jsonable(value) else repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        return ValueError(f"{self.where}: {path} {what}, got {shown}")
+
+    def obj(self, value: object, path: str) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(path, "must be an object", value)
+        return value
+
+    def req(self, d: dict[str, Any], path: str, key: str) -> Any:
+        if key not in d:
+            raise ValueError(
+                f"{self.where}: {path}.{key} is missing"
+                if path
+                else f"{self.where}: {key} is missing"
+            )
+        return d[key]
+
+    def arr(self, value: object, path: str) -> list[Any]:
+        if not isinstance(value, list):
+            raise self.fail(path, "must be an array", value)
+        return value
+
+    def integer(self, value: object, path: str) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(path, "must be an integer", value)
+        return value
+
+    def number(self, value: object, path: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(path, "must be a number", value)
+        if not math.isfinite(value):
+            raise self.fail(path, "must be finite", value)
+        return float(value)
+
+    def positive(self, value: object, path: str) -> float:
+        x = self.number(value, path)
+        if not x > 0.0:
+            raise self.fail(path, "must be positive", value)
+        return x
+
+    def polyline(self, value: object, path: str) -> np.ndarray:
+        pts = self.arr(value, path)
+        if len(pts) < 2:
+            raise self.fail(path, "must hold at least 2 points", value)
+        out = np.empty((len(pts), 2))
+        for i, pt in enumerate(pts):
+            p = f"{path}[{i}]"
+            if not isinstance(pt, list) or len(pt) != 2:
+                raise self.fail(p, "must be a pair [x, y]", pt)
+            out[i, 0] = self.number(pt[0], f"{p}[0]")
+            out[i, 1] = self.number(pt[1], f"{p}[1]")
+        seg = np.hypot(*np.diff(out, axis=0).T)
+        bad = np.flatnonzero(seg <= 1e-9)
+        if len(bad):
+            i = int(bad[0])
+            raise self.fail(f"{path}[{i + 1}]", f"must differ from point {i}", pts[i + 1])
+        return out
+
+    def unique_ids(self, items: list[Any], path: str) -> list[int]:
+        ids: list[int] = []
+        seen: set[int] = set()
+        for i, item in enumerate(items):
+            d = self.obj(item, f"{path}[{i}]")
+            iid = self.integer(self.req(d, f"{path}[{i}]", "id"), f"{path}[{i}].id")
+            if iid in seen:
+                raise self.fail(f"{path}[{i}].id", "must be unique", iid)
+            seen.add(iid)
+            ids.append(iid)
+        return ids
+
+
+def _jsonable(value: object) -> bool:
+    try:
+        json.dumps(value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def validate_scenario(scenario: object, where: str = "validate_scenario()") -> None:
+    """Check a scenario dict against docs/scenario-format.md (version 1).
+
+    Raises ValueError ``"<where>: <field path> <what>, got <value>"``, e.g.
+    ``"validate_scenario(): lanes[2].width_m must be positive, got -1"``. Checks types, required
+    fields, finiteness, unique ids, polylines (>= 2 points, consecutive points distinct), links to
+    known lanes, stop lines within their lane, light timing, strictly increasing road-user times,
+    the route chain (each lane a successor of the one before), ego speed >= 0 and segments.
+    Unknown extra fields are allowed.
+    """
+    ck = _Checker(where)
+    sc = ck.obj(scenario, "scenario")
+    fmt = ck.req(sc, "", "format")
+    if fmt != FORMAT_NAME:
+        raise ck.fail("format", f'must be "{FORMAT_NAME}"', fmt)
+    version = ck.req(sc, "", "version")
+    if isinstance(version, bool) or not isinstance(version, int) or version != FORMAT_VERSION:
+        raise ck.fail("version", f"must be {FORMAT_VERSION} (this reader's version)", version)
+    if "name" in sc and not isinstance(sc["name"], str):
+        raise ck.fail("name", "must be a string", sc["name"])
+
+    lanes = ck.arr(ck.req(sc, "", "lanes"), "lanes")
+    if not lanes:
+        raise ck.fail("lanes", "must hold at least one lane", lanes)
+    lane_ids = ck.unique_ids(lanes, "lanes")
+    known = set(lane_ids)
+    lane_len: dict[int, float] = {}
+    successors: dict[int, list[int]] = {}
+    for i, lane in enumerate(lanes):
+        p = f"lanes[{i}]"
+        pts = ck.polyline(ck.req(lane, p, "centerline"), f"{p}.centerline")
+        lane_len[lane["id"]] = float(pl.arc_length(pts)[-1])
+        ck.positive(ck.req(lane, p, "width_m"), f"{p}.width_m")
+        ck.positive(ck.req(lane, p, "speed_limit_mps"), f"{p}.speed_limit_mps")
+        succ = ck.arr(lane.get("successors", []), f"{p}.successors")
+        for k, sid in enumerate(succ):
+            ck.integer(sid, f"{p}.successors[{k}]")
+            if sid not in known:
+                raise ck.fail(f"{p}.successors[{k}]", "must be a known lane id", sid)
+        successors[lane["id"]] = list(succ)
+        for side in ("left", "right"):
+            nb = lane.get(side)
+            if nb is not None:
+                ck.integer(nb, f"{p}.{side}")
+                if nb not in known:
+                    raise ck.fail(f"{p}.{side}", "must be a known lane id or null", nb)
+
+    boundaries = ck.arr(sc.get("boundaries", []), "boundaries")
+    ck.unique_ids(boundaries, "boundaries")
+    for i, b in enumerate(boundaries):
+        ck.polyline(ck.req(b, f"boundaries[{i}]", "points"), f"boundaries[{i}].points")
+
+    stops = ck.arr(sc.get("stop_lines", []), "stop_lines")
+    ck.unique_ids(stops, "stop_lines")
+    for i, stop in enumerate(stops):
+        p = f"stop_lines[{i}]"
+        lid = ck.integer(ck.req(stop, p, "lane"), f"{p}.lane")
+        if lid not in known:
+            raise ck.fail(f"{p}.lane", "must be a known lane id", lid)
+        s_m = ck.number(ck.req(stop, p, "s_m"), f"{p}.s_m")
+        if not 0.0 <= s_m <= lane_len[lid] + 1e-9:
+            raise ck.fail(f"{p}.s_m", f"must be in [0, {lane_len[lid]:.4f}] (lane {lid})", s_m)
+        light = stop.get("light")
+        if light is not None:
+            lp = f"{p}.light"
+            ck.obj(light, lp)
+            cycle = ck.positive(ck.req(light, lp, "cycle_s"), f"{lp}.cycle_s")
+            ck.number(light.get("offset_s", 0.0), f"{lp}.offset_s")
+            green = ck.number(ck.req(light, lp, "green_s"), f"{lp}.green_s")
+            if not 0.0 <= green <= cycle:
+                raise ck.fail(f"{lp}.green_s", "must be in [0, cycle_s]", green)
+            yellow = ck.number(light.get("yellow_s", 0.0), f"{lp}.yellow_s")
+            if not (yellow >= 0.0 and green + yellow <= cycle):
+                raise ck.fail(f"{lp}.yellow_s", "must be in [0, cycle_s - green_s]", yellow)
+
+    objects = ck.arr(sc.get("objects", []), "objects")
+    ck.unique_ids(objects, "objects")
+    for i, ob in enumerate(objects):
+        p = f"objects[{i}]"
+        for key in ("x", "y", "yaw"):
+            ck.number(ck.req(ob, p, key), f"{p}.{key}")
+        for key in ("length_m", "width_m"):
+            ck.positive(ck.req(ob, p, key), f"{p}.{key}")
+
+    users = ck.arr(sc.get("road_users", []), "road_users")
+    ck.unique_ids(users, "road_users")
+    for i, user in enumerate(users):
+        p = f"road_users[{i}]"
+        for key in ("length_m", "width_m"):
+            ck.positive(ck.req(user, p, key), f"{p}.{key}")
+        rows = ck.arr(ck.req(user, p, "trajectory"), f"{p}.trajectory")
+        if not rows:
+            raise ck.fail(f"{p}.trajectory", "must hold at least one row", rows)
+        t_prev = -math.inf
+        for k, row in enumerate(rows):
+            rp = f"{p}.trajectory[{k}]"
+            if not isinstance(row, list) or len(row) != 5:
+                raise ck.fail(rp, "must be a row [t, x, y, yaw, v]", row)
+            vals = [ck.number(x, f"{rp}[{j}]") for j, x in enumerate(row)]
+            if not vals[0] > t_prev:
+                raise ck.fail(f"{rp}[0]", "time must increase strictly", vals[0])
+            t_prev = vals[0]
+
+    route = ck.arr(ck.req(sc, "", "route"), "route")
+    if not route:
+        raise ck.fail("route", "must hold at least one lane id", route)
+    for i, lid in enumerate(route):
+        ck.integer(lid, f"route[{i}]")
+        if lid not in known:
+            raise ck.fail(f"route[{i}]", "must be a known lane id", lid)
+        if i > 0 and lid not in successors[route[i - 1]]:
+            raise ck.fail(f"route[{i}]", f"must be a successor of lane {route[i - 1]}", lid)
+
+    ego = ck.obj(ck.req(sc, "", "ego"), "ego")
+    for key in ("x", "y", "yaw"):
+        ck.number(ck.req(ego, "ego", key), f"ego.{key}")
+    v = ck.number(ck.req(ego, "ego", "v"), "ego.v")
+    if v < 0.0:
+        raise ck.fail("ego.v", "must be >= 0", v)
+
+    segments = ck.arr(sc.get("segments", []), "segments")
+    ck.unique_ids(segments, "segments")
+    for i, seg in enumerate(segments):
+        p = f"segments[{i}]"
+        s0 = ck.number(ck.req(seg, p, "s_start_m"), f"{p}.s_start_m")
+        s1 = ck.number(ck.req(seg, p, "s_end_m"), f"{p}.s_end_m")
+        if not s1 > s0:
+            raise ck.fail(f"{p}.s_end_m", "must exceed s_start_m", s1)
+        situation = ck.integer(ck.req(seg, p, "situation"), f"{p}.situation")
+        if situation not in SITUATION_NAMES:
+            raise ck.fail(f"{p}.situation", "must be in 1..4", situation)
+
+
+def write_scenario(scenario: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Validate `scenario` and write it as JSON to `path` (atomically: a temporary file in the
+    same folder is renamed). Returns the path."""
+    validate_scenario(scenario, where="write_scenario()")
+    text = json.dumps(scenario, separators=(",", ":"), allow_nan=False)
+    return atomic_write_text(path, text + "\n")
+
+
+def read_scenario(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read and validate a scenario JSON file; ValueError names the file, the field and the bad
+    value (``"read_scenario(course.json): lanes[0].width_m must be positive, got 0"``)."""
+    p = Path(path)
+    where = f"read_scenario({p})"
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ValueError(f"{where}: cannot read the file: {e}") from e
+    try:
+        doc: dict[str, Any] = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{where}: malformed JSON: {e}") from e
+    validate_scenario(doc, where=where)
+    return doc
+
+
+# --------------------------------------------------------------------------------------------
+# Picture

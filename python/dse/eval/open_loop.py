@@ -1,0 +1,285 @@
+"""Evaluation of trained reward models on a buffer split (``dse evaluate``), the paper's
+Section VII: expected distance, distance of each method's optimal policy to the human per test
+segment and situation, the weights predicted per cycle, and, for a buffer of expert drives,
+agreement with the hidden reward theta*.
+
+The optimal policy of a method at a cycle is the argmax of ``-theta . f`` over the valid
+policies of the *buffered* policy set (the set does not depend on theta, so no replanning is
+needed); its distance to the human is the buffer's ``d(zeta, pi)`` of that policy.
+
+Outputs in ``RUN_DIR/evaluation/``: ``summary.json`` and ``cycles.npz`` (per target cycle:
+position, segment_id, situation, drive_id, time_s, theta_raw (n, 15), ed, nll, optimal,
+optimal_distance, demo_distance; with ``expert``: expert_optimal, evd, match).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dse.data.buffer import SITUATIONS, SPLITS, Buffer
+from dse.irl.base import score_cycles
+from dse.irl.data import CycleData, load_cycles
+from dse.irl.maths import NUM_FEATURES, optimal_index
+from dse.irl.pidirl import PIDIRL
+from dse.irl.train import load_model
+from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest
+from dse.util.config import write_config
+
+__all__ = [
+    "EVAL_DIR",
+    "EvaluateConfig",
+    "ed_reduction",
+    "evaluate_baseline",
+    "evaluate_run",
+    "evaluate_scores",
+    "expert_metrics",
+    "load_evaluation",
+    "summarize",
+]
+
+EVAL_DIR = "evaluation"
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Options of ``dse evaluate``."""
+
+    split: str = "test"
+    buffer: Path | None = None  # None: the buffer the run was trained on
+    expert: bool = False  # the buffer holds expert drives under dse.sim.expert.hidden_theta()
+    match_threshold_m: float = 0.5  # an optimal policy "matches" the expert within this d(zeta,pi)
+    history: int | None = None  # pidirl: override the model's history h
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(
+                f"EvaluateConfig.split must be one of {sorted(SPLITS)}, got {self.split!r}"
+            )
+        if not (math.isfinite(self.match_threshold_m) and self.match_threshold_m > 0):
+            raise ValueError(
+                f"EvaluateConfig.match_threshold_m must be positive, got {self.match_threshold_m}"
+            )
+        if self.history is not None and self.history < 1:
+            raise ValueError(f"EvaluateConfig.history must be >= 1, got {self.history}")
+        if self.threads < 1:
+            raise ValueError(f"EvaluateConfig.threads must be >= 1, got {self.threads}")
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    return {
+        "cycles": len(x),
+        "mean": float(np.mean(x)) if len(x) else math.nan,
+        "std": float(np.std(x)) if len(x) else math.nan,
+        "median": float(np.median(x)) if len(x) else math.nan,
+    }
+
+
+def expert_metrics(
+    data: CycleData,
+    optimal: torch.Tensor,
+    threshold_m: float,
+    theta_raw: torch.Tensor | None = None,
+) -> dict[str, np.ndarray]:
+    """Per cycle: the optimal policy under the hidden theta*(situation) (raw features), the
+    expected value difference ``EVD = V*(pi*_E) - V*(pi*_method) >= 0`` under theta* (the
+    buffer manifest's ``expert.theta_star`` where it has one, else ``hidden_theta()``),
+    ``match``: the method's optimal policy lies within ``threshold_m`` of the expert's recorded
+    trajectory (the buffer's d(zeta, pi), zeta being the expert's drive), ``agree``: it is
+    theta*'s choice, and with ``theta_raw`` (n, 15) ``theta_cos``, the cosine similarity of the
+    method's weights to theta* (raw features; the scale of theta is not identifiable)."""
+
+    # The truth the buffer's demonstrations were chosen with (its manifest), else the one the
+    # expert drives under by default.
+    truth = theta_star_from_manifest(Buffer(data.buffer).manifest) or hidden_theta()
+    th = np.stack([theta_for(truth, int(s)) for s in data.situation.numpy()])
+    theta_star = torch.from_numpy(th.astype(np.float32))
+    expert_opt = torch.cat(
+        [
+            optimal_index(theta_star[lo:hi], data.features[lo:hi], data.valid[lo:hi])
+            for lo, hi in ((lo, min(lo + 256, len(data))) for lo in range(0, len(data), 256))
+        ]
+    )
+
+    def value(idx: torch.Tensor) -> torch.Tensor:
+        """V*(pi) = -theta* . f(pi) of the policies ``idx`` (n,)."""
+        f = data.features.gather(1, idx.view(-1, 1, 1).expand(-1, 1, NUM_FEATURES)).squeeze(1)
+        return -(f * theta_star).sum(1)
+
+    evd = (value(expert_opt) - value(optimal)).numpy()
+    opt_d = data.distance.gather(1, optimal.view(-1, 1)).squeeze(1).numpy()
+    out = {
+        "expert_optimal": expert_opt.numpy(),
+        "evd": evd,
+        "match": opt_d <= threshold_m,
+        "agree": (expert_opt == optimal).numpy(),
+    }
+    if theta_raw is not None:
+        out["theta_cos"] = torch.cosine_similarity(theta_raw.double(), theta_star.double()).numpy()
+    return out
+
+
+def summarize(
+    name: str,
+    cycles: dict[str, np.ndarray],
+    metrics: list[dict[str, float]] | None = None,
+) -> dict[str, Any]:
+    """The summary of per-target-cycle arrays ``cycles``: means overall, per segment and per
+    situation, the ED curve reduction (from ``metrics`` rows) and the expert block."""
+    seg, sit = cycles["segment_id"], cycles["situation"]
+    out: dict[str, Any] = {
+        "method": name,
+        "cycles": len(seg),
+        "ed": _stats(cycles["ed"]),
+        "nll": _stats(cycles["nll"]),
+        "optimal_distance": _stats(cycles["optimal_distance"]),
+        "demo_distance": _stats(cycles["demo_distance"]),
+        "per_segment": {},
+        "per_situation": {},
+    }
+    for s in np.unique(seg):
+        m = seg == s
+        out["per_segment"][str(int(s))] = {
+            "situation": int(sit[m][0]),
+            "optimal_distance": _stats(cycles["optimal_distance"][m]),
+            "ed": _stats(cycles["ed"][m]),
+            "log10_theta_std": float(np.log10(cycles["theta_raw"][m]).std(0).mean()),
+        }
+    for s in np.unique(sit):
+        m = sit == s
+        out["per_situation"][str(int(s))] = {
+            "name": SITUATIONS.get(int(s), str(s)),
+            "optimal_distance": _stats(cycles["optimal_distance"][m]),
+            "ed": _stats(cycles["ed"][m]),
+            "log10_theta_std": float(np.log10(cycles["theta_raw"][m]).std(0).mean()),
+        }
+    if "evd" in cycles:
+        out["expert"] = {
+            "match_rate": float(np.mean(cycles["match"])),
+            "argmax_agreement": float(np.mean(cycles["agree"])),
+            "evd": _stats(cycles["evd"]),
+            "theta_cos": float(np.mean(cycles["theta_cos"])),
+            "per_situation": {
+                str(int(s)): {
+                    "match_rate": float(np.mean(cycles["match"][sit == s])),
+                    "evd_mean": float(np.mean(cycles["evd"][sit == s])),
+                    "theta_cos": float(np.mean(cycles["theta_cos"][sit == s])),
+                }
+                for s in np.unique(sit)
+            },
+        }
+    if metrics:
+        out["curve"] = ed_reduction(metrics)
+    return out
+
+
+def ed_reduction(metrics: list[dict[str, float]]) -> dict[str, float]:
+    """ED reduction in % of the training curve, for train and test: from epoch 0 (the random
+    initialisation, the first point of the paper's curve) and from epoch 1, to the last epoch."""
+    out: dict[str, float] = {"epochs": float(metrics[-1]["epoch"])}
+    for split in ("train", "test"):
+        key = f"{split}_ed"
+        if key not in metrics[0]:
+            continue
+        first, last = metrics[0][key], metrics[-1][key]
+        out[f"{split}_ed_first"] = first
+        out[f"{split}_ed_last"] = last
+        out[f"{split}_reduction_pct"] = 100.0 * (first - last) / first if first > 0 else math.nan
+        if len(metrics) > 1:
+            e1 = metrics[1][key]
+            out[f"{split}_reduction_from_epoch1_pct"] = (
+                100.0 * (e1 - last) / e1 if e1 > 0 else math.nan
+            )
+    return out
+
+
+def evaluate_scores(
+    data: CycleData, s: dict[str, torch.Tensor], config: EvaluateConfig
+) -> dict[str, np.ndarray]:
+    """Per-target-cycle arrays from a model's online scores ``s`` (``RewardModel.score``)."""
+    t = data.target
+    theta_raw = s["theta_raw"]
+    rows = torch.arange(len(data))
+    demo_d = data.distance[rows, data.demo_index]
+    cycles = {
+        "position": data.position[t].numpy(),
+        "segment_id": data.segment_id[t].numpy(),
+        "situation": data.situation[t].numpy(),
+        "drive_id": data.drive_id[t].numpy(),
+        "time_s": data.time_s[t].numpy(),
+        "theta_raw": theta_raw[t].numpy(),
+        "ed": s["ed"][t].numpy(),
+        "nll": s["nll"][t].numpy(),
+        "optimal": s["optimal"][t].numpy(),
+        "optimal_distance": s["optimal_distance"][t].numpy(),
+        "demo_distance": demo_d[t].numpy(),
+    }
+    if config.expert:
+        e = expert_metrics(data, s["optimal"], config.match_threshold_m, theta_raw)
+        cycles.update({k: v[t.numpy()] for k, v in e.items()})
+    return cycles
+
+
+def evaluate_baseline(
+    buffer: str | Path, config: EvaluateConfig, data: CycleData | None = None
+) -> dict[str, Any]:
+    """The buffer's hand-tuned theta0 (the planner that recorded it) as a reference method."""
+    buf = Buffer(buffer)
+    data = data if data is not None else load_cycles(buf, config.split)
+    theta0 = torch.tensor(buf.manifest["theta0"], dtype=torch.float32).expand(len(data), -1)
+    s = {**score_cycles(theta0, data), "theta_raw": theta0}
+    cycles = evaluate_scores(data, s, config)
+    return {"summary": summarize("baseline", cycles), "arrays": cycles}
+
+
+def evaluate_run(run_dir: str | Path, config: EvaluateConfig | None = None) -> dict[str, Any]:
+    """Evaluates the model of a run folder on ``config.split``; writes and returns the summary
+    (plus the per-cycle arrays under ``"arrays"`` in the return value)."""
+    config = config or EvaluateConfig()
+    torch.set_num_threads(config.threads)
+    run = Path(run_dir)
+    model, meta = load_model(run)
+    buffer = Path(config.buffer) if config.buffer is not None else Path(meta["buffer"])
+    subset = model.subset if isinstance(model, PIDIRL) else None
+    data = load_cycles(buffer, config.split, subset=subset)
+    cycles = evaluate_scores(data, model.score(data, config.history), config)
+    metrics_path = run / "metrics.json"
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else None
+    summary = summarize(str(meta["method"]), cycles, metrics)
+    summary.update(
+        {
+            "run": str(run),
+            "buffer": str(buffer),
+            "split": config.split,
+            "epoch": int(meta.get("epoch", 0)),
+            "history": getattr(model, "history", None)
+            if config.history is None
+            else config.history,
+            "config": meta.get("config", {}),
+        }
+    )
+    out = run / EVAL_DIR
+    out.mkdir(exist_ok=True)
+    savez: Any = np.savez_compressed  # its stub types **kwds as allow_pickle
+    savez(out / "cycles.npz", **cycles)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_config(config, out, name="evaluate_config.json", command="evaluate", run=str(run))
+    return {**summary, "arrays": cycles}
+
+
+def load_evaluation(run_dir: str | Path) -> dict[str, Any]:
+    """A run's written evaluation: the summary plus ``"arrays"`` (the arrays of cycles.npz)."""
+    out = Path(run_dir) / EVAL_DIR
+    if not (out / "summary.json").exists():
+        raise FileNotFoundError(f"{run_dir} has no evaluation; run `dse evaluate {run_dir}` first")
+    summary = json.loads((out / "summary.json").read_text())
+    with np.load(out / "cycles.npz") as z:
+        summary["arrays"] = {k: z[k] for k in z.files}
+    return summary

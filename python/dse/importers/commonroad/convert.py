@@ -1,0 +1,565 @@
+"""Import CommonRoad scenarios (e.g. the NGSIM recordings converted by TU Munich) as dse
+scenarios and human odometry.
+
+Files are read with the PyPI package ``commonroad-io`` (CommonRoad 2018b and 2020a XML, and
+whatever else its reader accepts). Each file becomes:
+
+* one **map** (kept in memory): every lanelet whose bounds are usable becomes a lane (centreline
+  = mean of the left and right bound, both resampled at equal fractions of their arc lengths,
+  then simplified; width = median distance between the bounds; speed limit = the smallest
+  ``MAX_SPEED`` traffic sign of the lanelet, else :attr:`ImportConfig.default_speed_limit_mps`;
+  successors; left / right neighbours only where CommonRoad marks them as the same direction).
+  Road boundaries (curbs) are the parts of the outline of the union of all lanelets that lie on a
+  lanelet bound without an adjacent lanelet (so bounds inside intersections, where lanelets
+  overlap, are not curbs). Stop lines and their traffic lights are taken where the file has them
+  (the 2020a files in ``with-traffic-lights/``);
+* **per recorded vehicle** whose track is long enough and clean: one dse scenario JSON (the map,
+  the vehicle's own route, its first state as ``ego``, its situation ``segments``, every other
+  recorded road user near it as ``road_users`` with its recorded trajectory) and one odometry
+  CSV (:class:`dse.data.odometry.Odometry`). One scenario per vehicle because a dse scenario has
+  exactly one route, and :func:`dse.sim.playback.build_buffer` plays drives back on one
+  scenario.
+
+Conventions. CommonRoad positions are the centre of the obstacle's shape; the dse state is the
+rear axle, :attr:`ImportConfig.center_offset_m` (the planner's ``VehicleParams.center_offset_m``)
+behind the centre along the heading; road users stay centre-referenced. Times are
+``time_step * dt`` of the file (the same clock as the traffic lights). The route is the successor
+chain of lanelets that best covers the track (dynamic programming over the samples), extended
+ahead by :attr:`ImportConfig.route_extension_m` along the straightest successors.
+
+Situations are labelled from the kinematics of each cycle's horizon (the maps mostly lack
+lights): *turn* when the heading of the moving samples spans more than ``turn_threshold_deg``
+over ``[t, t + label_horizon_s]``, *stop / start* when the speed drops below
+``stop_speed_mps`` in that window; situation ids 1 turn, 2 stop / start and turn, 3 stop / start,
+4 lane following (the paper's four, without the traffic light). Runs of one label become the
+route's ``segments``.
+
+Splits are by file: files named ``<map>_<window>_T-<n>`` (the NGSIM windows of one map) are test
+files when ``window % test_every == 0`` (Lankershim-2: windows 3, 12 and 15), so cycles of one
+recording never end up in both splits. Every segment and the scenario carry ``"split"``.
+
+Bad input never stops the batch: a file that is not CommonRoad, a lanelet with degenerate bounds,
+a track with gaps or NaN, a file with no drivable vehicle are reported (file and object id) and
+counted in the summary.
+
+Data credits: NGSIM (US DOT, public domain); maps from NGSIM and OpenStreetMap (ODbL); the
+CommonRoad conversion by TU Munich.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from dse.data.odometry import Odometry, validate_odometry
+from dse.data.scenario import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    light_state_at,
+    route_stop_lines,
+    validate_scenario,
+)
+from dse.importers.commonroad.map import convert_map
+from dse.importers.commonroad.reader import (
+    CREDITS,
+    DECIMALS,
+    VEHICLE_TYPES,
+    WINDOW_RE,
+    CommonRoadImportError,
+    ImportConfig,
+    Skip,
+    read_commonroad,
+)
+from dse.importers.commonroad.route import extend_route, match_route, route_stop_lines_of
+from dse.importers.commonroad.situations import LABEL_NAMES, label_situations, situation_segments
+from dse.importers.commonroad.tracks import TrackData, check_track, read_tracks
+from dse.util import polyline as pl
+from dse.util.io import atomic_write_text
+
+__all__ = [
+    "FileResult",
+    "ImportSummary",
+    "collect_files",
+    "file_split",
+    "import_commonroad",
+    "import_file",
+]
+
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+logger = logging.getLogger(__name__)
+
+# --------------------------------------------------------------------------------------------
+# Files
+# --------------------------------------------------------------------------------------------
+
+
+def file_split(path: str | os.PathLike[str], test_every: int = 3) -> str:
+    """ "test" for a file named ``<map>_<window>_<X>-<n>`` with ``window % test_every == 0``, else
+    "train" (also for names without a window index): a split by file, so every recording is in
+    one split only (on Lankershim-2 the files are time windows of one map)."""
+    m = WINDOW_RE.match(Path(path).stem)
+    if m is None:
+        return "train"
+    return "test" if int(m.group("window")) % test_every == 0 else "train"
+
+
+def collect_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """Files as given, and every ``*.xml`` / ``*.pb`` below a given folder (sorted)."""
+    out: list[Path] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            out.extend(sorted(q for q in p.rglob("*") if q.suffix in (".xml", ".pb")))
+        else:
+            out.append(p)
+    return out
+
+
+def _smooth(v: FloatArray, window: int) -> FloatArray:
+    if window <= 1 or len(v) < 3:
+        return v
+    window = min(window, len(v) if len(v) % 2 else len(v) - 1)
+    half = window // 2
+    padded = np.pad(v, half, mode="edge")
+    return np.asarray(np.convolve(padded, np.ones(window) / window, mode="valid"), np.float64)
+
+
+def _odometry(
+    track: TrackData, route_points: FloatArray, config: ImportConfig, dt: float, split: str
+) -> tuple[Odometry, list[dict[str, Any]], dict[str, Any]]:
+    """The rear-axle odometry of a track on its route, the route's segments and stats."""
+    c, sn = np.cos(track.yaw), np.sin(track.yaw)
+    x = track.x - config.center_offset_m * c
+    y = track.y - config.center_offset_m * sn
+    v = np.maximum(track.v, 0.0)
+    window = max(1, round(config.accel_smoothing_s / dt))
+    window += 1 - window % 2  # odd, centred
+    a = np.gradient(_smooth(v, window), track.t) if len(v) > 1 else np.zeros_like(v)
+    s, _ = pl.project_many(route_points, np.column_stack([x, y]))
+    situation, extra = label_situations(track.t, track.yaw, v, config)
+    segments, seg_id = situation_segments(s, situation, split)
+    odo = Odometry(
+        t=track.t, x=x, y=y, yaw=track.yaw, v=v, a=a, s=s, segment_id=seg_id, situation=situation
+    )
+    return odo, segments, extra
+
+
+def _user_rows(track: TrackData) -> FloatArray:
+    """Finite rows ``[t, x, y, yaw, v]`` (M, 5) of a road user, rounded as written, t increasing."""
+    rows = np.column_stack([track.t, track.x, track.y, track.yaw, np.maximum(track.v, 0.0)])
+    rows = rows[np.isfinite(rows).all(axis=1)]
+    for col, decimals in enumerate((6, DECIMALS, DECIMALS, 5, 4)):
+        rows[:, col] = np.round(rows[:, col], decimals)
+    if rows.shape[0] >= 2:
+        rows = rows[np.concatenate(([True], np.diff(rows[:, 0]) > 0))]
+    return rows
+
+
+def _road_users(
+    tracks: Sequence[TrackData],
+    rows_by_id: dict[int, FloatArray],
+    ego: TrackData,
+    config: ImportConfig,
+) -> list[dict[str, Any]]:
+    """Other recorded obstacles during the ego's track, as dse road users (centre, rows within the
+    ego's time window, at least 2 finite rows, once within ``road_user_range_m`` of the ego)."""
+    t0, t1 = float(ego.t[0]), float(ego.t[-1])
+    out: list[dict[str, Any]] = []
+    for other in tracks:
+        if other.obstacle_id == ego.obstacle_id:
+            continue
+        rows = rows_by_id[other.obstacle_id]
+        rows = rows[(rows[:, 0] >= t0 - 1e-6) & (rows[:, 0] <= t1 + 1e-6)]
+        if rows.shape[0] < 2:
+            continue
+        ex = np.interp(rows[:, 0], ego.t, ego.x)
+        ey = np.interp(rows[:, 0], ego.t, ego.y)
+        if float(np.min(np.hypot(rows[:, 1] - ex, rows[:, 2] - ey))) > config.road_user_range_m:
+            continue
+        out.append(
+            {
+                "id": other.obstacle_id,
+                "type": other.obstacle_type,
+                "length_m": round(other.length_m, 4),
+                "width_m": round(other.width_m, 4),
+                "trajectory": rows.tolist(),
+            }
+        )
+    return out
+
+
+def _write_scenario(sc: dict[str, Any], path: Path) -> None:
+    """Validate and write a scenario like :func:`dse.data.scenario.write_scenario`, but validate the
+    road users' rows with numpy (they are most of the file: finite by construction, time
+    strictly increasing) and the rest with :func:`validate_scenario`."""
+    for i, user in enumerate(sc["road_users"]):
+        rows = np.asarray(user["trajectory"], dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != 5 or not np.isfinite(rows).all():
+            raise ValueError(f"road_users[{i}].trajectory must hold finite rows [t, x, y, yaw, v]")
+        if (np.diff(rows[:, 0]) <= 0).any():
+            raise ValueError(f"road_users[{i}].trajectory time must increase strictly")
+    light = {
+        **sc,
+        "road_users": [{**u, "trajectory": u["trajectory"][:2]} for u in sc["road_users"]],
+    }
+    validate_scenario(light, where=f"write_scenario({path.name})")
+    atomic_write_text(path, json.dumps(sc, separators=(",", ":"), allow_nan=False) + "\n")
+
+
+@dataclass
+class FileResult:
+    """What :func:`import_file` made of one file."""
+
+    file: str
+    folder: str
+    split: str
+    commonroad_version: str = ""
+    scenario_id: str = ""
+    lanes: int = 0
+    boundaries: int = 0
+    stop_lines: int = 0
+    lights: int = 0
+    tracks_total: int = 0
+    tracks: list[dict[str, Any]] = field(default_factory=list)
+    skipped: list[Skip] = field(default_factory=list)
+    situations: Counter[str] = field(default_factory=Counter)
+    cycles_at_horizon: Counter[str] = field(default_factory=Counter)
+    standing: int = 0
+    lights_dropped: int = 0
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["skipped"] = [asdict(s) for s in self.skipped]
+        d["situations"] = dict(self.situations)
+        d["cycles_at_horizon"] = dict(self.cycles_at_horizon)
+        return d
+
+
+def _drop_lights_run_at_red(
+    sc: dict[str, Any], odo: Odometry, track: TrackData, config: ImportConfig
+) -> int:
+    """Remove the light of every route stop line the recorded vehicle's front bumper crosses at
+    red: the light schedule then does not match the recording (the ``with-traffic-lights``
+    schedules come from commonroad-io's reader tests), and a red stop line would make the
+    human's own path invalid for the planner. Returns how many lights were removed."""
+    front = odo.s + config.center_offset_m + 0.5 * track.length_m
+    dropped = 0
+    for s_stop, stop in route_stop_lines(sc):
+        if "light" not in stop:
+            continue
+        cross = np.flatnonzero((front[:-1] < s_stop) & (front[1:] >= s_stop))
+        if any(light_state_at(stop, float(odo.t[i + 1])) == 2 for i in cross):
+            del stop["light"]
+            dropped += 1
+    return dropped
+
+
+def import_file(
+    path: str | os.PathLike[str], out_dir: str | os.PathLike[str], config: ImportConfig
+) -> FileResult:
+    """Import one CommonRoad file into ``out_dir/<folder>/<file stem>/``: per drivable vehicle
+    ``<id>.json`` (dse scenario) and ``<id>.csv`` (odometry). Never raises for bad input: what is
+    left out is in ``result.skipped``, a file-level skip when nothing could be imported."""
+    start = time.perf_counter()
+    p = Path(path)
+    where = p.name
+    folder = p.parent.name or "."
+    result = FileResult(file=str(p), folder=folder, split=file_split(p, config.test_every))
+    try:
+        scenario, version = read_commonroad(p)
+    except CommonRoadImportError as e:
+        result.skipped.append(Skip(where, "file", None, "not_commonroad", str(e)))
+        result.seconds = time.perf_counter() - start
+        return result
+    result.commonroad_version = version
+    result.scenario_id = str(scenario.scenario_id)
+    dt = float(scenario.dt)
+    map_data = convert_map(scenario.lanelet_network, dt, config, where)
+    result.skipped.extend(map_data.skipped)
+    result.lanes = len(map_data.lanes)
+    result.boundaries = len(map_data.boundaries)
+    result.stop_lines = len(map_data.stop_candidates)
+    result.lights = sum(len(c.lights) for c in map_data.stop_candidates)
+    tracks, skipped = read_tracks(scenario, where)
+    result.skipped.extend(skipped)
+    result.tracks_total = len(tracks) + len(skipped)
+    if not map_data.lanes:
+        result.skipped.append(
+            Skip(where, "file", None, "no_lanes", f"{where}: no usable lanelet in the map")
+        )
+        result.seconds = time.perf_counter() - start
+        return result
+
+    target = Path(out_dir) / folder / p.stem
+    rows_by_id = {tr.obstacle_id: _user_rows(tr) for tr in tracks}
+    for track in tracks:
+        oid = track.obstacle_id
+        if track.obstacle_type not in VEHICLE_TYPES:
+            result.skipped.append(
+                Skip(
+                    where,
+                    "track",
+                    oid,
+                    "not_a_vehicle",
+                    f"{where}: obstacle {oid}: a {track.obstacle_type}, not a vehicle (kept as "
+                    f"a road user)",
+                )
+            )
+            continue
+        try:
+            check_track(track, dt, where)
+        except CommonRoadImportError as e:
+            reason = "track_gap" if "gap" in str(e) else "track_nan"
+            result.skipped.append(Skip(where, "track", oid, reason, str(e)))
+            continue
+        if track.duration_s + 1e-9 < config.min_track_s:
+            result.skipped.append(
+                Skip(
+                    where,
+                    "track",
+                    oid,
+                    "too_short",
+                    f"{where}: obstacle {oid}: track lasts {track.duration_s:.1f} s, shorter "
+                    f"than min_track_s = {config.min_track_s} s",
+                )
+            )
+            continue
+        route = match_route(map_data, track.x, track.y, track.yaw, config)
+        if not route:
+            result.skipped.append(
+                Skip(
+                    where,
+                    "track",
+                    oid,
+                    "off_map",
+                    f"{where}: obstacle {oid}: no lanelet contains the track in its direction",
+                )
+            )
+            continue
+        route = extend_route(route, map_data, config.route_extension_m)
+        points = pl.chain([map_data.geoms[lid].centerline for lid in route])
+        _, d_centre = pl.project_many(points, np.column_stack([track.x, track.y]))
+        median_off = float(np.median(np.abs(d_centre)))
+        max_off = float(np.max(np.abs(d_centre)))
+        if median_off > config.max_median_offset_m or max_off > config.max_offset_m:
+            result.skipped.append(
+                Skip(
+                    where,
+                    "track",
+                    oid,
+                    "off_route",
+                    f"{where}: obstacle {oid}: the track is off its best route {route} "
+                    f"(median {median_off:.2f} m, max {max_off:.2f} m from the centreline; "
+                    f"limits {config.max_median_offset_m} / {config.max_offset_m} m)",
+                )
+            )
+            continue
+        odo, segments, extra = _odometry(track, points, config, dt, result.split)
+        try:
+            validate_odometry(odo, where=f"{where}: obstacle {oid}")
+        except ValueError as e:
+            result.skipped.append(Skip(where, "track", oid, "bad_odometry", str(e)))
+            continue
+        sc: dict[str, Any] = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "name": f"{result.scenario_id} vehicle {oid}",
+            "lanes": map_data.lanes,
+            "boundaries": map_data.boundaries,
+            "stop_lines": route_stop_lines_of(map_data, route),
+            "objects": [],
+            "road_users": _road_users(tracks, rows_by_id, track, config),
+            "route": route,
+            "ego": {
+                "x": round(float(odo.x[0]), DECIMALS),
+                "y": round(float(odo.y[0]), DECIMALS),
+                "yaw": float(odo.yaw[0]),
+                "v": float(odo.v[0]),
+            },
+            "segments": segments,
+            "split": result.split,
+            "source": {
+                "format": "commonroad",
+                "file": str(p),
+                "commonroad_version": version,
+                "scenario_id": result.scenario_id,
+                "obstacle_id": oid,
+                "obstacle_type": track.obstacle_type,
+                "length_m": track.length_m,
+                "width_m": track.width_m,
+                "dt_s": dt,
+                "credits": CREDITS,
+            },
+        }
+        dropped = _drop_lights_run_at_red(sc, odo, track, config)
+        result.lights_dropped += dropped
+        target.mkdir(parents=True, exist_ok=True)
+        try:
+            _write_scenario(sc, target / f"{oid}.json")
+        except ValueError as e:
+            result.skipped.append(Skip(where, "track", oid, "bad_scenario", f"{where}: {e}"))
+            continue
+        odo.to_csv(target / f"{oid}.csv")
+        labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation)
+        t_end = float(odo.t[-1])
+        at_h = odo.t + config.label_horizon_s <= t_end + 1e-9
+        horizon_labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation[at_h])
+        result.situations.update(labels)
+        result.cycles_at_horizon.update(horizon_labels)
+        result.standing += int(extra["standing"])
+        result.tracks.append(
+            {
+                "obstacle_id": oid,
+                "scenario": str(target / f"{oid}.json"),
+                "odometry": str(target / f"{oid}.csv"),
+                "samples": len(odo),
+                "duration_s": round(odo.duration_s, 3),
+                "route": route,
+                "median_route_offset_m": round(median_off, 3),
+                "max_route_offset_m": round(max_off, 3),
+                "situations": dict(labels),
+                "road_users": len(sc["road_users"]),
+                "lights_dropped": dropped,
+            }
+        )
+    if not result.tracks:
+        counts = Counter(s.reason for s in result.skipped if s.kind == "track")
+        why = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) or "no obstacles"
+        result.skipped.append(
+            Skip(
+                where,
+                "file",
+                None,
+                "no_drivable_vehicle",
+                f"{where}: no drivable vehicle among {result.tracks_total} obstacles ({why})",
+            )
+        )
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# Batch
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ImportSummary:
+    """What a batch import made: per file results plus totals (see :meth:`to_dict`)."""
+
+    results: list[FileResult]
+    seconds: float
+
+    @property
+    def skipped(self) -> list[Skip]:
+        return [s for r in self.results for s in r.skipped]
+
+    @property
+    def imported_files(self) -> int:
+        return sum(1 for r in self.results if r.tracks)
+
+    @property
+    def tracks(self) -> int:
+        return sum(len(r.tracks) for r in self.results)
+
+    def to_dict(self) -> dict[str, Any]:
+        skipped = self.skipped
+        counts: dict[str, Counter[str]] = {}
+        for s in skipped:
+            counts.setdefault(s.kind, Counter())[s.reason] += 1
+        per_folder: dict[str, dict[str, Any]] = {}
+        for r in self.results:
+            f = per_folder.setdefault(
+                r.folder,
+                {
+                    "files": 0,
+                    "imported_files": 0,
+                    "test_files": 0,
+                    "tracks": 0,
+                    "samples": 0,
+                    "cycles_at_horizon": 0,
+                    "skipped_tracks": Counter(),
+                    "situations": Counter(),
+                },
+            )
+            f["files"] += 1
+            f["imported_files"] += int(bool(r.tracks))
+            f["test_files"] += int(r.split == "test")
+            f["tracks"] += len(r.tracks)
+            f["samples"] += sum(t["samples"] for t in r.tracks)
+            f["cycles_at_horizon"] += sum(r.cycles_at_horizon.values())
+            f["skipped_tracks"].update(s.reason for s in r.skipped if s.kind == "track")
+            f["situations"].update(r.cycles_at_horizon)
+        for f in per_folder.values():
+            f["skipped_tracks"] = dict(f["skipped_tracks"])
+            f["situations"] = dict(f["situations"])
+        situations: Counter[str] = Counter()
+        at_h: Counter[str] = Counter()
+        for r in self.results:
+            situations.update(r.situations)
+            at_h.update(r.cycles_at_horizon)
+        return {
+            "files": len(self.results),
+            "imported_files": self.imported_files,
+            "tracks": self.tracks,
+            "seconds": round(self.seconds, 3),
+            "files_per_s": round(len(self.results) / self.seconds, 3) if self.seconds else 0.0,
+            "situation_ids": {str(k): v for k, v in LABEL_NAMES.items()},
+            "situations_all_samples": dict(situations),
+            "situations_cycles_at_horizon": dict(at_h),
+            "standing_samples": sum(r.standing for r in self.results),
+            "lights_dropped_run_at_red": sum(r.lights_dropped for r in self.results),
+            "skipped_counts": {k: dict(v) for k, v in counts.items()},
+            "per_folder": per_folder,
+            "skipped": [asdict(s) for s in skipped],
+            "scenarios": [r.to_dict() for r in self.results],
+        }
+
+
+def import_commonroad(
+    files: Iterable[str | os.PathLike[str]],
+    out_dir: str | os.PathLike[str],
+    config: ImportConfig | None = None,
+    *,
+    progress: bool = False,
+    report: Callable[[Skip], None] | None = None,
+) -> ImportSummary:
+    """Import CommonRoad files (folders: every ``*.xml`` / ``*.pb`` below) into ``out_dir`` (see
+    :func:`import_file`) and write ``out_dir/summary.json``. Each skip is passed to `report`
+    (default: a ``logging`` warning) as it happens; bad input never stops the batch."""
+
+    config = config or ImportConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = collect_files(files)
+    emit = report or (lambda s: logger.warning("%s", s.message))
+    start = time.perf_counter()
+    results: list[FileResult] = []
+    bar = tqdm(paths, unit="file", desc="import commonroad", disable=not progress)
+    for p in bar:
+        r = import_file(p, out, config)
+        for s in r.skipped:
+            if s.reason not in ("too_short", "not_a_vehicle"):
+                emit(s)
+        results.append(r)
+        bar.set_postfix(tracks=sum(len(x.tracks) for x in results))
+    bar.close()
+    summary = ImportSummary(results=results, seconds=time.perf_counter() - start)
+    text = json.dumps(summary.to_dict(), indent=1, default=str)
+    (out / "summary.json").write_text(text + "\n", encoding="utf-8")
+    return summary

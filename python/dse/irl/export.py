@@ -1,0 +1,547 @@
+"""Export of trained reward models to the files the C++ planner loads without Python
+(``dse export RUN_DIR --out FILE``; the file contract is docs/reward-models.md).
+
+* ``pidirl`` / ``pidirl-set`` -> a TorchScript archive (``.pt``) of :class:`ExportedEncoder`,
+  whose ``forward(features, actions, valid)`` maps the raw encoder subset of one or more policy
+  sets, (B, K, 15) / (B, K, 8) / (B, K) bool, to the raw weights ``theta_raw`` (B, 15) of the
+  next cycle (feature / action normalisation and ``/ feature_scale`` folded in); the metadata is
+  the archive's extra file ``dse_meta.json``;
+* ``piirl`` -> JSON ``"model": "linear"``, ``piirl-situation`` -> ``"situation"``, ``pilirl`` ->
+  ``"mixture"`` (raw ``theta_c`` and ``psi``).
+
+Every export is checked before it is put in place: the file is written to ``FILE.tmp``, read
+back (``torch.jit.load`` / ``json``) and run on cycles of the training buffer with the online
+semantics of docs/reward-models.md (:func:`online_theta`); the result must equal the model's own
+online weights to ``rtol``. Only then is it renamed to ``FILE`` (``os.replace``). The resolved
+export configuration goes to ``<stem>.config.json`` beside ``FILE``.
+
+(No ``from __future__ import annotations`` here: TorchScript reads the wrapper's annotations.)
+"""
+
+import contextlib
+import dataclasses
+import json
+import math
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from dse import _core
+from dse.data.buffer import SPLITS, Buffer, BufferError, read_manifest
+from dse.irl.base import RewardModel
+from dse.irl.data import CycleData, subset_indices
+from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
+from dse.irl.pidirl import PIDIRL, PIDIRLSet
+from dse.irl.piirl import NUM_SITUATIONS, PIIRL, PIIRLSituation
+from dse.irl.pilirl import PILIRL
+from dse.irl.train import load_model
+from dse.util.config import write_config
+from dse.util.io import atomic_path
+
+REWARD_MODEL_KIND = "dse-reward-model"
+REWARD_SCHEMA_VERSION = 1
+META_FILE = "dse_meta.json"
+MODEL_OF_METHOD = {
+    "piirl": "linear",
+    "piirl-situation": "situation",
+    "pilirl": "mixture",
+    "pidirl": "encoder",
+    "pidirl-set": "encoder",
+}
+SUFFIX_OF_MODEL = {"linear": ".json", "situation": ".json", "mixture": ".json", "encoder": ".pt"}
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """Options of ``dse export``."""
+
+    verify_cycles: int = 32  # consecutive training-buffer cycles run through the written file
+    rtol: float = 1e-5  # relative tolerance of that check against the model's own weights
+    threads: int = 1  # torch intra-op threads
+
+    def __post_init__(self) -> None:
+        if isinstance(self.verify_cycles, bool) or self.verify_cycles < 1:
+            raise ValueError(
+                f"ExportConfig.verify_cycles must be a positive integer, got {self.verify_cycles}"
+            )
+        if not (math.isfinite(self.rtol) and 0 < self.rtol < 1):
+            raise ValueError(f"ExportConfig.rtol must be in (0, 1), got {self.rtol}")
+        if self.threads < 1:
+            raise ValueError(f"ExportConfig.threads must be >= 1, got {self.threads}")
+
+
+class ExportedEncoder(nn.Module):
+    """The TorchScript-exported PIDIRL encoder: raw subset in, raw theta out.
+
+    ``forward(features (B, K, 15) float32, actions (B, K, 8) float32, valid (B, K) bool)``
+    returns ``exp(log theta_norm) / feature_scale`` (B, 15) float32, the planner's weights for
+    the raw features. Input shapes are checked, so that a wrong input fails with a message
+    rather than inside a convolution."""
+
+    feature_scale: torch.Tensor
+
+    def __init__(self, model: PIDIRL):
+        super().__init__()
+        self.model = model
+        self.subset = int(model.subset)
+        self.fixed_subset = not isinstance(model, PIDIRLSet)  # the conv net needs exactly K
+        self.register_buffer("feature_scale", model.feature_scale.clone())
+
+    def forward(
+        self, features: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor
+    ) -> torch.Tensor:
+        if features.dim() != 3 or features.size(2) != 15:
+            raise ValueError("dse encoder: features must have shape (B, K, 15)")
+        if actions.dim() != 3 or actions.size(2) != 8:
+            raise ValueError("dse encoder: actions must have shape (B, K, 8)")
+        if valid.dim() != 2:
+            raise ValueError("dse encoder: valid must have shape (B, K)")
+        if actions.size(0) != features.size(0) or actions.size(1) != features.size(1):
+            raise ValueError("dse encoder: actions and features must have the same B and K")
+        if valid.size(0) != features.size(0) or valid.size(1) != features.size(1):
+            raise ValueError("dse encoder: valid and features must have the same B and K")
+        if self.fixed_subset and features.size(1) != self.subset:
+            raise ValueError("dse encoder: the conv encoder takes exactly its subset K policies")
+        log_theta = self.model(features, actions, valid.to(torch.bool))
+        return torch.exp(log_theta) / self.feature_scale
+
+
+@contextlib.contextmanager
+def _jit_deprecation_ignored(name: str) -> Iterator[None]:
+    """torch 2.13 deprecates ``torch.jit.<name>`` in favour of torch.export; the C++ runtime
+    loads TorchScript, so exactly that warning is silenced around the call (pytest runs with
+    warnings as errors)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore", message=rf"`torch\.jit\.{name}` is deprecated", category=DeprecationWarning
+        )
+        yield
+
+
+def script_encoder(model: PIDIRL) -> torch.jit.ScriptModule:
+    """``torch.jit.script`` of :class:`ExportedEncoder` (eval mode)."""
+    wrapper = ExportedEncoder(model).eval()
+    with _jit_deprecation_ignored("script"):
+        return torch.jit.script(wrapper)
+
+
+def save_scripted(module: torch.jit.ScriptModule, path: Path, meta: dict[str, Any]) -> None:
+    """``torch.jit.save`` with the metadata as the extra file ``dse_meta.json``."""
+    with _jit_deprecation_ignored("save"):
+        torch.jit.save(module, str(path), _extra_files={META_FILE: json.dumps(meta)})
+
+
+def _jit_load(path: Path) -> tuple[torch.jit.ScriptModule, dict[str, Any]]:
+    extra = {META_FILE: ""}
+    with _jit_deprecation_ignored("load"):
+        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    return module, json.loads(extra[META_FILE])
+
+
+def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """Reads an exported file: (TorchScript module or None, metadata). Raises ValueError for a
+    file that is not a dse reward model of this schema version."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p} does not exist")
+    module = None
+    if p.suffix == ".pt":
+        try:
+            module, meta = _jit_load(p)
+        except (RuntimeError, ValueError) as err:
+            raise ValueError(f"{p} is not a readable TorchScript reward model: {err}") from None
+    else:
+        try:
+            meta = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{p} is not a JSON reward model: {err}") from None
+    if not isinstance(meta, dict) or meta.get("kind") != REWARD_MODEL_KIND:
+        raise ValueError(f"{p}: kind must be {REWARD_MODEL_KIND!r}")
+    if meta.get("schema_version") != REWARD_SCHEMA_VERSION:
+        raise ValueError(
+            f"{p}: schema_version {meta.get('schema_version')} is not supported "
+            f"(expects {REWARD_SCHEMA_VERSION})"
+        )
+    return module, meta
+
+
+def _raw(model: RewardModel, log_theta: torch.Tensor) -> list[Any]:
+    """Raw weights as plain floats (exact float32 values)."""
+    return model.theta_raw(log_theta.detach()).double().tolist()
+
+
+def _trained_on(buffer: str, manifest: dict[str, Any] | None) -> dict[str, Any]:
+    """``trained_on``: the buffer path, the scenario names it was played back in, its P."""
+    if manifest is None:
+        return {"buffer": buffer, "scenarios": [], "policies": 0}
+    names: list[str] = []
+    table = manifest.get("scenarios")
+    if isinstance(table, list):  # a multi-scenario buffer: one entry per drive
+        for entry in table:
+            name = entry.get("name") if isinstance(entry, dict) else entry
+            if isinstance(name, str) and name not in names:
+                names.append(name)
+    elif manifest.get("scenario_name"):
+        names.append(str(manifest["scenario_name"]))
+    return {"buffer": buffer, "scenarios": names, "policies": int(manifest.get("policies", 0))}
+
+
+def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """The metadata object of docs/reward-models.md for a loaded model (weights included for
+    the JSON models, the ``encoder`` object for the TorchScript one)."""
+
+    method = str(meta["method"])
+    kind = MODEL_OF_METHOD.get(method)
+    if kind is None:
+        raise ValueError(f"export: method {method!r} has no export format")
+    buffer = str(meta.get("buffer", ""))
+    try:
+        manifest: dict[str, Any] | None = read_manifest(Path(buffer))
+    except BufferError:
+        manifest = None
+    out: dict[str, Any] = {
+        "kind": REWARD_MODEL_KIND,
+        "schema_version": REWARD_SCHEMA_VERSION,
+        "model": kind,
+        "method": method,
+        "feature_names": list(_core.FEATURE_NAMES),
+        "run_id": f"{run_dir.resolve().name}@epoch{int(meta.get('epoch', 0))}",
+        "trained_on": _trained_on(buffer, manifest),
+        "dse_version": str(_core.__version__),
+    }
+    if isinstance(model, PIDIRL):
+        out["encoder"] = {
+            "architecture": "set" if isinstance(model, PIDIRLSet) else "conv",
+            "subset": int(model.subset),
+            "subset_rule": "stride",
+            "history": int(model.history),
+        }
+    elif isinstance(model, PILIRL):
+        out["theta_c"] = _raw(model, model.log_theta)
+        out["psi"] = model.psi.double().tolist()
+    elif isinstance(model, PIIRLSituation):
+        out["theta_by_situation"] = {
+            str(s + 1): _raw(model, model.log_theta[s]) for s in range(NUM_SITUATIONS)
+        }
+    elif isinstance(model, PIIRL):
+        out["theta"] = _raw(model, model.log_theta[0])
+    else:
+        raise ValueError(f"export: no export for {type(model).__name__}")
+    for key in ("theta", "theta_c", "psi"):
+        values = np.asarray(out.get(key, []), dtype=float)
+        if not (np.isfinite(values).all() and (values >= 0).all()):
+            raise ValueError(f"export: {key} holds non-finite or negative weights")
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# The online semantics of docs/reward-models.md, from the exported file alone
+# ------------------------------------------------------------------------------------------
+
+
+def _masked_argmax(value: np.ndarray, valid: np.ndarray) -> int:
+    return int(np.where(valid, value, -np.inf).argmax())
+
+
+def online_theta(
+    module: Any,
+    meta: dict[str, Any],
+    features: np.ndarray,
+    actions: np.ndarray,
+    valid: np.ndarray,
+    situation: np.ndarray,
+) -> np.ndarray:
+    """The raw weights (n, 15) an exported model gives each of ``n`` consecutive cycles of one
+    drive (docs/reward-models.md, "Online semantics"): ``features`` (n, P, 15), ``actions``
+    (n, P, 8), ``valid`` (n, P) bool, ``situation`` (n,) the label of each cycle. A reference
+    implementation in numpy of what ``dse-infer`` computes in C++ (float64 except the
+    network)."""
+    n, num_policies = valid.shape
+    kind = meta["model"]
+    if kind == "linear":
+        return np.tile(np.asarray(meta["theta"], dtype=np.float64), (n, 1))
+    if kind == "situation":
+        table = {
+            int(k): np.asarray(v, dtype=np.float64) for k, v in meta["theta_by_situation"].items()
+        }
+        return np.stack([table.get(int(s), table[1]) for s in situation])
+    if kind == "mixture":
+        theta_c = np.asarray(meta["theta_c"], dtype=np.float64)  # (N, 15)
+        psi = np.asarray(meta["psi"], dtype=np.float64)
+        log_psi = np.log(np.maximum(psi, 1e-12))
+        out = np.empty((n, NUM_FEATURES))
+        beta = psi
+        for k in range(n):
+            theta = beta @ theta_c
+            out[k] = theta
+            f = features[k].astype(np.float64)
+            v = valid[k].astype(bool)
+            if not v.any():
+                beta = psi
+                continue
+            opt = _masked_argmax(-(f @ theta), v)
+            logits = np.where(v[None, :], -(theta_c @ f.T), -np.inf)  # (N, P)
+            top = logits.max(axis=1, keepdims=True)
+            lse = top[:, 0] + np.log(np.exp(logits - top).sum(axis=1))
+            evidence = logits[:, opt] - lse
+            z = log_psi + evidence
+            beta = np.exp(z - z.max())
+            beta /= beta.sum()
+        return out
+    if kind == "encoder":
+        enc = meta["encoder"]
+        sub = np.arange(int(enc["subset"])) * (num_policies // int(enc["subset"]))
+        with torch.no_grad():
+            preds = module(
+                torch.from_numpy(np.ascontiguousarray(features[:, sub], dtype=np.float32)),
+                torch.from_numpy(np.ascontiguousarray(actions[:, sub], dtype=np.float32)),
+                torch.from_numpy(np.ascontiguousarray(valid[:, sub], dtype=bool)),
+            ).double()
+        preds_np = preds.numpy()
+        h = int(enc["history"])
+        out = np.empty((n, NUM_FEATURES))
+        out[0] = preds_np[0]  # the first cycle is re-valued with its own prediction
+        for k in range(1, n):
+            out[k] = preds_np[max(0, k - h) : k].mean(axis=0)
+        return out
+    raise ValueError(f"online_theta(): unknown model {kind!r}")
+
+
+def contiguous_cycles(data: CycleData, start: int, count: int) -> CycleData:
+    """Cycles ``start .. start + count - 1`` of ``data`` as a drive of their own: ``prev`` links
+    each to the one before, the first has none (what a closed loop starting there sees)."""
+    idx = torch.arange(start, start + count)
+    if start < 0 or start + count > len(data) or count < 1:
+        raise ValueError(f"contiguous_cycles(): [{start}, {start + count}) is outside the data")
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(data):
+        value = getattr(data, f.name)
+        if isinstance(value, torch.Tensor) and value.dim() > 0 and value.shape[0] == len(data):
+            value = value[idx].clone()
+        fields[f.name] = value
+    fields["prev"] = torch.arange(-1, count - 1)
+    fields["extras"] = {}
+    return CycleData(**fields)
+
+
+def _full_actions(data: CycleData, model: RewardModel) -> np.ndarray:
+    """(n, P, 8) actions where the encoder reads them (its stride subset), zero elsewhere: the
+    buffer split in memory keeps only the subset's actions."""
+    n, num_policies = len(data), data.policies
+    actions = np.zeros((n, num_policies, NUM_ACTIONS), dtype=np.float32)
+    if isinstance(model, PIDIRL) and data.enc_actions is not None:
+        sub = np.arange(model.subset) * (num_policies // model.subset)
+        actions[:, sub] = data.enc_actions.numpy()
+    return actions
+
+
+def verify_export(
+    module: Any, meta: dict[str, Any], model: RewardModel, data: CycleData, rtol: float
+) -> float:
+    """Runs ``data`` (consecutive cycles, one drive) through the exported ``module`` / ``meta``
+    and through ``model``; raises ValueError unless they agree to ``rtol``. Returns the largest
+    relative difference."""
+    expected = model.score(data)["theta_raw"].double().numpy()
+    got = online_theta(
+        module,
+        meta,
+        data.features.numpy(),
+        _full_actions(data, model),
+        data.valid.numpy(),
+        data.situation.numpy(),
+    )
+    if got.shape != expected.shape:
+        raise ValueError(f"export check: shape {got.shape} != the model's {expected.shape}")
+    rel = np.abs(got - expected) / np.maximum(np.abs(expected), 1e-30)
+    worst = float(rel.max())
+    if not np.isfinite(got).all() or worst > rtol:
+        k, i = np.unravel_index(int(np.nanargmax(rel)), rel.shape)
+        raise ValueError(
+            f"export check: the exported {meta['model']} model gives theta[{k}][{i}] = "
+            f"{got[k, i]:.9g}, the trained model {expected[k, i]:.9g} (relative difference "
+            f"{worst:.3g} > {rtol:g})"
+        )
+    return worst
+
+
+def _verification_data(model: RewardModel, buffer: str, cycles: int) -> CycleData | None:
+    """Up to ``cycles`` consecutive cycles of one drive segment of the training buffer (a test
+    segment if there is one), read directly (not the whole split); None if the buffer is gone."""
+
+    try:
+        buf = Buffer(buffer)
+    except (BufferError, FileNotFoundError):
+        return None
+    if len(buf) == 0:
+        return None
+    idx = buf.index
+    test = np.flatnonzero(idx["split"] == SPLITS["test"])
+    first = int(test[0]) if len(test) else 0
+    same = np.flatnonzero(idx["shard"] == idx["shard"][first])
+    fields = ["features", "valid", "actions", "situation", "time_s", "segment_id", "drive_id"]
+    block = buf.read(same, ["time_s"])
+    positions = same[np.argsort(block["time_s"], kind="stable")][:cycles]
+    block = buf.read(positions, fields)
+    valid = torch.from_numpy(block["valid"].astype(bool))
+    features = torch.from_numpy(
+        np.where(block["valid"][..., None], block["features"], 0.0).astype(np.float32)
+    )
+    actions = torch.from_numpy(
+        np.where(block["valid"][..., None], block["actions"], 0.0).astype(np.float32)
+    )
+    if not torch.isfinite(features).all():
+        raise ValueError(f"export check: buffer {buffer} holds non-finite features")
+    n = len(positions)
+    enc_f = enc_a = enc_v = None
+    if isinstance(model, PIDIRL):
+        sub = torch.from_numpy(subset_indices(buf.policies, model.subset))
+        enc_f, enc_a = features[:, sub].contiguous(), actions[:, sub].contiguous()
+        enc_v = valid[:, sub].contiguous()
+    zeros = torch.zeros(n, dtype=torch.int64)
+    return CycleData(
+        features=features,
+        valid=valid,
+        distance=torch.zeros(features.shape[:2]),
+        demo_index=zeros,
+        target=torch.ones(n, dtype=torch.bool),
+        situation=torch.from_numpy(block["situation"].astype(np.int64)),
+        segment_id=torch.from_numpy(block["segment_id"].astype(np.int64)),
+        drive_id=torch.from_numpy(block["drive_id"].astype(np.int64)),
+        time_s=torch.from_numpy(block["time_s"].astype(np.float64)),
+        position=torch.from_numpy(positions.astype(np.int64)),
+        baseline_optimal=zeros,
+        prev=torch.arange(-1, n - 1),
+        split="test" if len(test) else "train",
+        buffer=str(buf.root),
+        enc_features=enc_f,
+        enc_actions=enc_a,
+        enc_valid=enc_v,
+    )
+
+
+def _synthetic_data(model: RewardModel, cycles: int, policies: int) -> CycleData:
+    """Random cycles at the model's feature scale (the check when the buffer is gone)."""
+    gen = torch.Generator().manual_seed(0)
+    n, p = cycles, policies
+    features = torch.rand((n, p, NUM_FEATURES), generator=gen) * 3.0 * model.feature_scale
+    valid = torch.rand((n, p), generator=gen) > 0.2
+    valid[:, 0] = True
+    features = torch.where(valid.unsqueeze(-1), features, torch.zeros_like(features))
+    ints = torch.zeros(n, dtype=torch.int64)
+    enc_f = enc_a = enc_v = None
+    if isinstance(model, PIDIRL):
+        sub = torch.arange(model.subset) * (p // model.subset)
+        enc_f, enc_v = features[:, sub].clone(), valid[:, sub].clone()
+        enc_a = torch.randn((n, model.subset, NUM_ACTIONS), generator=gen) * model.action_scale
+    return CycleData(
+        features=features,
+        valid=valid,
+        distance=torch.zeros((n, p)),
+        demo_index=ints,
+        target=torch.ones(n, dtype=torch.bool),
+        situation=torch.arange(n) % NUM_SITUATIONS + 1,
+        segment_id=ints,
+        drive_id=ints,
+        time_s=torch.arange(n, dtype=torch.float64) * 0.1,
+        position=torch.arange(n),
+        baseline_optimal=ints,
+        prev=torch.arange(-1, n - 1),
+        split="synthetic",
+        buffer="",
+        enc_features=enc_f,
+        enc_actions=enc_a,
+        enc_valid=enc_v,
+    )
+
+
+def default_output(run_dir: str | Path, method: str) -> Path:
+    """``RUN_DIR/reward_model.pt`` (encoders) or ``RUN_DIR/reward_model.json``."""
+    return Path(run_dir) / ("reward_model" + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
+
+
+def export_run(
+    run_dir: str | Path, out: str | Path | None = None, config: ExportConfig | None = None
+) -> dict[str, Any]:
+    """Exports the model of a run folder to ``out`` (default :func:`default_output`) and writes
+    ``<stem>.config.json`` beside it. Returns ``{"path", "config", "metadata", "verified_cycles",
+    "max_relative_difference"}``. Raises ValueError for a run that cannot be exported, a wrong
+    suffix, or an export whose check fails (the target file is then left untouched)."""
+    config = config or ExportConfig()
+    run = Path(run_dir)
+    model, saved = load_model(run)
+    model.eval()
+    meta = model_metadata(model, saved, run)
+    path = Path(out) if out is not None else default_output(run, str(saved["method"]))
+    want = SUFFIX_OF_MODEL[meta["model"]]
+    if path.suffix != want:
+        raise ValueError(
+            f"export: a {meta['method']} model is written as {want} "
+            f"({'TorchScript' if want == '.pt' else 'JSON'}), got --out {path}"
+        )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        data = _verification_data(model, meta["trained_on"]["buffer"], config.verify_cycles)
+        if data is None:
+            policies = meta["trained_on"]["policies"] or (
+                model.subset if isinstance(model, PIDIRL) else 64
+            )
+            data = _synthetic_data(model, config.verify_cycles, policies)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # Published only once the file read back from FILE.tmp reproduces the model.
+        with atomic_path(path) as tmp:
+            if isinstance(model, PIDIRL):
+                save_scripted(script_encoder(model), tmp, meta)
+            else:
+                tmp.write_text(json.dumps(meta, indent=1) + "\n")
+            module, back = load_exported_tmp(tmp, want)
+            if back != meta:
+                raise ValueError(f"export check: the metadata read back from {tmp} differs")
+            worst = verify_export(module, back, model, data, config.rtol)
+    finally:
+        torch.set_num_threads(threads)
+    result = {
+        "path": str(path),
+        "run": str(run),
+        "verified_cycles": len(data),
+        "verified_on": data.split,
+        "max_relative_difference": worst,
+        "metadata": {k: v for k, v in meta.items() if k not in ("theta_c", "theta_by_situation")},
+    }
+    write_config(config, path.parent, name=path.stem + ".config.json", command="export", **result)
+    return {**result, "config": config}
+
+
+def load_exported_tmp(tmp: Path, suffix: str) -> tuple[Any, dict[str, Any]]:
+    """:func:`load_exported` of a file whose name does not end in its final suffix."""
+    if suffix == ".pt":
+        try:
+            return _jit_load(tmp)
+        except (RuntimeError, ValueError) as err:
+            raise ValueError(f"export check: {tmp} cannot be read back: {err}") from None
+    return None, json.loads(tmp.read_text())
+
+
+__all__ = [
+    "META_FILE",
+    "MODEL_OF_METHOD",
+    "REWARD_MODEL_KIND",
+    "REWARD_SCHEMA_VERSION",
+    "ExportConfig",
+    "ExportedEncoder",
+    "contiguous_cycles",
+    "default_output",
+    "export_run",
+    "load_exported",
+    "model_metadata",
+    "online_theta",
+    "save_scripted",
+    "script_encoder",
+    "verify_export",
+]

@@ -1,0 +1,386 @@
+"""The evaluation report (``dse report DIR``): one Markdown file with PNG plots comparing every
+trained method in ``DIR`` (a run folder, or a folder of run folders) against each other, the
+buffer's hand-tuned baseline theta0, and the figures of the paper (Rosbach et al. 2020, Sec. VII).
+
+Runs without an evaluation are evaluated first (:func:`dse.eval.open_loop.evaluate_run`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np
+import torch
+
+from dse.data.buffer import SITUATIONS, Buffer
+from dse.eval.open_loop import (
+    EVAL_DIR,
+    EvaluateConfig,
+    evaluate_baseline,
+    evaluate_run,
+    load_evaluation,
+)
+from dse.irl.base import score_cycles
+from dse.irl.data import load_cycles
+from dse.irl.registry import find_runs, sort_methods
+from dse.report.closed_loop import report_section
+from dse.report.real import real_section
+from dse.report.tables import distance_cell, reduction_cell, relative_pct, situation_mean
+from dse.util.fmt import fmt, pct
+from dse.viz.evaluation import (
+    PAPER_BIN_M,
+    plot_ed_curves,
+    plot_histograms,
+    plot_segment_bars,
+    plot_weights_per_cycle,
+)
+
+__all__ = [
+    "PAPER_DISTANCE_ROWS",
+    "PAPER_ED_REDUCTION",
+    "PAPER_ED_ROWS",
+    "PAPER_TEST_CYCLES",
+    "ReportConfig",
+    "write_report",
+]
+
+PAPER_ED_REDUCTION = {"pidirl": 78.0, "pilirl": 74.0, "piirl": 60.0}
+# Rows of the paper comparison: ED reductions (label, method), and mean d(zeta, pi*) of method a
+# relative to method b in a situation (label, the paper's figure, a, b, situation).
+PAPER_ED_ROWS = (
+    ("PIDIRL", "pidirl"),
+    ("PIDIRL set encoder", "pidirl-set"),
+    ("PILIRL", "pilirl"),
+    ("PIIRL", "piirl"),
+)
+PAPER_DISTANCE_ROWS = (
+    ("PIDIRL vs PILIRL, sit. 1 sharp turn", "−21 %", "pidirl", "pilirl", 1),
+    ("PIDIRL vs PILIRL, sit. 2 light stop/start/turn", "−21 %", "pidirl", "pilirl", 2),
+    ("PIDIRL vs PILIRL, sit. 3 light stop/start", "comparable", "pidirl", "pilirl", 3),
+    ("PIDIRL vs situation PIIRL, sit. 3", "−13 %", "pidirl", "piirl-situation", 3),
+    ("PIDIRL vs PIIRL, sit. 4 lane following", "higher (> 0)", "pidirl", "piirl", 4),
+    ("PIDIRL vs PILIRL, sit. 4", "higher (> 0)", "pidirl", "pilirl", 4),
+    ("set encoder vs PIDIRL, sit. 4", "— (future work)", "pidirl-set", "pidirl", 4),
+)
+PAPER_TEST_CYCLES = {1: 187, 2: 232, 3: 217, 4: 224}
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """Options of ``dse report``."""
+
+    out: Path | None = None  # Markdown file; default DIR/report.md (plots in DIR/report/)
+    expert: bool = False  # the buffer holds expert drives (adds the theta* comparison)
+    match_threshold_m: float = 0.5
+    reevaluate: bool = False  # evaluate every run again even if it has an evaluation
+    real: Path | None = None  # a `dse real` output folder: append the real-data section
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.match_threshold_m) and self.match_threshold_m > 0):
+            raise ValueError(
+                f"ReportConfig.match_threshold_m must be positive, got {self.match_threshold_m}"
+            )
+
+
+def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
+    """Writes the report of the runs in ``root``; returns the Markdown path."""
+    config = config or ReportConfig()
+    root = Path(root)
+    run_paths = find_runs(root)
+    eval_cfg = EvaluateConfig(expert=config.expert, match_threshold_m=config.match_threshold_m)
+    evals: dict[str, dict[str, Any]] = {}
+    runs: dict[str, Path] = {}
+    for run in run_paths:
+        ev = (
+            load_evaluation(run)
+            if (run / EVAL_DIR / "summary.json").exists()
+            and not config.reevaluate
+            and (run / EVAL_DIR / "summary.json").stat().st_mtime
+            >= (run / "model.pt").stat().st_mtime
+            and ("expert" in json.loads((run / EVAL_DIR / "summary.json").read_text()))
+            == config.expert
+            else evaluate_run(run, eval_cfg)
+        )
+        name = str(ev["method"])
+        if name in evals:
+            name = f"{name} ({run.name})"
+        evals[name] = ev
+        runs[name] = run
+    buffers = {str(ev["buffer"]) for ev in evals.values()}
+    buffer = sorted(buffers)[0]
+    test_data = load_cycles(buffer, eval_cfg.split)
+    base = evaluate_baseline(buffer, eval_cfg, test_data)
+    zero = score_cycles(torch.zeros((len(test_data), 15)), test_data)
+    uniform_ed = float(zero["ed"][test_data.target].mean())
+    ordered = {n: evals[n] for n in sort_methods(evals)}
+    with_base = {"baseline": {**base["summary"], "arrays": base["arrays"]}, **ordered}
+
+    md_path = Path(config.out) if config.out is not None else root / "report.md"
+    fig_dir = md_path.parent / (md_path.stem + "_files")
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    rel = fig_dir.name
+    buf = Buffer(buffer)
+    names = list(buf.manifest.get("feature_names", [str(i) for i in range(15)]))
+    info = buf.info()
+    situations = sorted({int(s) for e in ordered.values() for s in e["per_situation"]})
+    plot_ed_curves({n: runs[n] for n in ordered}, fig_dir / "ed_curves.png")
+    width = plot_histograms(with_base, situations, fig_dir / "optimal_distance_hist.png")
+    plot_segment_bars(with_base, fig_dir / "optimal_distance_segments.png")
+    segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})
+    for s in segments:
+        plot_weights_per_cycle(
+            ordered,
+            [m for m in ordered if m != "baseline"],
+            ("segment_id", s),
+            names,
+            fig_dir / f"weights_segment_{s}.png",
+            "time in segment (s); cycles in order, filtered ones left out",
+            f"log10 θ (raw features) per cycle, test segment {s}",
+        )
+
+    L: list[str] = []
+    L.append("# dse inverse-RL report\n")
+    L.append(
+        f"Buffer `{buffer}`: {info['policies']} policies per cycle, "
+        f"{info['splits']['train']['cycles']} train / {info['splits']['test']['cycles']} test "
+        f"cycles ({100 * info['filtered_rate']:.0f} % filtered: demonstration farther than the "
+        "filter distance from every valid policy; left out of losses and metrics), "
+        f"{info['splits']['test']['segments']} test segments."
+        + (f" Runs on other buffers: {sorted(buffers - {buffer})}." if len(buffers) > 1 else "")
+        + "\n"
+    )
+    floor = float(np.mean(base["arrays"]["demo_distance"]))
+    L.append(
+        f"On the test split a uniform choice among the valid policies (θ = 0) has ED "
+        f"{uniform_ed:.3f} m; the demonstration itself (the closest valid policy) lies "
+        f"{floor:.3f} m from the human on average, the floor of every distance below.\n"
+    )
+    L.append("| method | run | epochs | test cycles | test ED (m) | test NLL | mean d(ζ,π*) (m) |")
+    L.append("|---|---|---|---|---|---|---|")
+    for n, e in with_base.items():
+        L.append(
+            f"| {n} | {runs[n].name if n in runs else '(buffer theta0)'} | "
+            f"{e.get('epoch', '-')} | {e['cycles']} | {fmt(e['ed']['mean'])} | "
+            f"{fmt(e['nll']['mean'], 2)} | {fmt(e['optimal_distance']['mean'])} |"
+        )
+    L.append("\n## 1. Training convergence: expected distance (paper Fig. 2)\n")
+    L.append(
+        "ED = Σ p(π|θ) d(ζ, π) over the valid policies, mean over cycles with a demonstration. "
+        "Epoch 0 is the random initialisation (the first point of the paper's curve); the "
+        "reduction is from epoch 0 to the last epoch (in brackets: from epoch 1). PILIRL and "
+        "PIDIRL are scored with their online weights (PILIRL: mixture inferred from the previous "
+        "cycle's optimal policy; PIDIRL: from the previous cycle's policy set, history mean h).\n"
+    )
+    L.append(f"![ED curves]({rel}/ed_curves.png)\n")
+    L.append(
+        "| method | train ED first → last (m) | train reduction | test ED first → last (m) "
+        "| test reduction | s / epoch |"
+    )
+    L.append("|---|---|---|---|---|---|")
+    for n, e in ordered.items():
+        c = e.get("curve", {})
+        rows = json.loads((runs[n] / "metrics.json").read_text())
+        sec = np.mean([r["seconds"] for r in rows[1:]]) if len(rows) > 1 else math.nan
+        L.append(
+            f"| {n} | {fmt(c.get('train_ed_first'))} → {fmt(c.get('train_ed_last'))} | "
+            f"{reduction_cell(c, 'train')} | "
+            f"{fmt(c.get('test_ed_first'))} → {fmt(c.get('test_ed_last'))} | "
+            f"{reduction_cell(c, 'test')} | "
+            f"{fmt(sec, 2)} |"
+        )
+    for n in ordered:
+        last = json.loads((runs[n] / "metrics.json").read_text())[-1]
+        if "train_ed_posterior" in last:
+            L.append(
+                f"\n{n} with the cluster taken from the demonstration itself (training-time "
+                "posterior β instead of the online rule): train ED "
+                f"{last['train_ed_posterior']:.3f} m, test ED "
+                f"{last.get('test_ed_posterior', math.nan):.3f} m, test NLL "
+                f"{last.get('test_nll_posterior', math.nan):.2f}: the gap to the online figures "
+                "above is the cost of inferring the cluster from the previous optimal policy.\n"
+            )
+    paper_bins = abs(width - PAPER_BIN_M) < 1e-12
+    L.append(
+        "\n## 2. Driving style: distance of the optimal policy to the human (paper Fig. 3b-f)\n"
+    )
+    L.append(
+        "π* = argmax of −θ·f over the valid policies of the buffered set (reward-independent, so "
+        "no replanning); d(ζ, π*) is its buffered distance to the human. Histograms with "
+        + (
+            "the paper's 200 bins of 0.0025 m"
+            if paper_bins
+            else f"200 bins of {width:g} m (the paper's 0.0025 m bins span only 0.5 m; "
+            "99 % of these distances do not fit)"
+        )
+        + ", Gaussian fits (maximum likelihood) as lines; grey: the buffer's hand-tuned θ0.\n"
+    )
+    L.append(f"![histograms]({rel}/optimal_distance_hist.png)\n")
+    L.append(f"![per segment]({rel}/optimal_distance_segments.png)\n")
+    header = "| segment | situation | cycles | " + " | ".join(with_base) + " |"
+    L.append("Mean d(ζ, π*) in m per test segment (± std):\n")
+    L.append(header)
+    L.append("|" + "---|" * (3 + len(with_base)))
+    for s in segments:
+        seg = next(e["per_segment"][str(s)] for e in ordered.values() if str(s) in e["per_segment"])
+        cells = [distance_cell(e["per_segment"].get(str(s))) for e in with_base.values()]
+        L.append(
+            f"| {s} | {seg['situation']} | {seg['optimal_distance']['cycles']} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    L.append("\nPer situation (all test segments of a situation):\n")
+    L.append("| situation | cycles | " + " | ".join(with_base) + " |")
+    L.append("|" + "---|" * (2 + len(with_base)))
+    for sit in situations:
+        first = next(e for e in ordered.values() if str(sit) in e["per_situation"])
+        cells = [fmt(situation_mean(e, sit)) for e in with_base.values()]
+        L.append(
+            f"| {sit} {SITUATIONS.get(sit, '')} | "
+            f"{first['per_situation'][str(sit)]['optimal_distance']['cycles']} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    L.append("\n## 3. Reward weights per cycle (paper Fig. 3h-k)\n")
+    L.append(
+        "log10 of the raw weights θ the planner would use at every test cycle (features in the "
+        "paper's table order 0-14). Variability: the mean over features of the standard "
+        "deviation of log10 θ across the cycles of a situation (0 for the fixed linear rewards; "
+        "the paper's conclusion asks for lower variance in simple situations).\n"
+    )
+    for s in segments:
+        L.append(f"![weights segment {s}]({rel}/weights_segment_{s}.png)\n")
+    L.append("| situation | " + " | ".join(ordered) + " |")
+    L.append("|" + "---|" * (1 + len(ordered)))
+    for sit in situations:
+        cells = [
+            fmt(e["per_situation"].get(str(sit), {}).get("log10_theta_std"))
+            for e in ordered.values()
+        ]
+        L.append(f"| {sit} {SITUATIONS.get(sit, '')} | " + " | ".join(cells) + " |")
+    if config.expert:
+        L.append("\n## 4. Expert demonstrator (known θ*)\n")
+        L.append(
+            "The buffer's drives come from `dse.sim.expert.drive_expert` under the hidden θ*"
+            "(situation). Match: the method's optimal policy lies within "
+            f"{config.match_threshold_m:g} m (d(ζ, π)) of the expert's recorded trajectory; "
+            "argmax agreement: it is the very policy θ* would choose; EVD = V*(π*_θ*) − "
+            "V*(π*_method) ≥ 0 under θ* (raw features); cos: cosine similarity of the weights "
+            "to θ*(situation), mean over cycles (raw features). "
+            + _expert_demo_note(buf.manifest)
+            + "\n"
+        )
+        L.append("| method | match rate | argmax agreement | EVD mean | EVD median | cos(θ, θ*) |")
+        L.append("|---|---|---|---|---|---|")
+        for n, e in with_base.items():
+            x = e.get("expert")
+            if x is None:
+                continue
+            L.append(
+                f"| {n} | {100 * x['match_rate']:.1f} % | {100 * x['argmax_agreement']:.1f} % | "
+                f"{fmt(x['evd']['mean'])} | {fmt(x['evd']['median'])} | "
+                f"{fmt(x.get('theta_cos'))} |"
+            )
+    L.append("\n## Beside the paper\n")
+    L.append(_paper_table(ordered))
+    L.append(
+        "\nThe paper's numbers come from real drives in Hamburg with one test segment per "
+        "situation; ours from the procedural course and the simulated human of this buffer, "
+        "several test segments per situation (aggregated per situation above). Relative "
+        "differences compare mean d(ζ, π*) (negative: the first method is closer to the human).\n"
+    )
+    if config.real is not None:
+        L.append("\n" + real_section(config.real, fig_dir, rel))
+
+    L += report_section(root, md_path.parent)  # only when ROOT/closed_loop/ exists
+    md_path.write_text("\n".join(L) + "\n")
+    return md_path
+
+
+def _expert_demo_note(manifest: dict[str, Any]) -> str:
+    """What the demonstrations of an expert buffer are (``PlaybackConfig.demonstrations``)."""
+    mode = manifest.get("playback", {}).get("demonstrations", "projected")
+    if mode == "optimal":
+        return (
+            "Demonstrations: the expert's own argmax under θ* in each buffered set "
+            "(`--expert-demonstrations optimal`), so argmax agreement can reach 100 %; the "
+            "scale of θ is not identifiable from argmax choices."
+        )
+    if mode == "boltzmann":
+        beta = manifest.get("playback", {}).get("demonstration_beta", 1.0)
+        return (
+            "Demonstrations: seeded draws from p(π | θ*) ∝ exp(β · −θ*·f) in each buffered set "
+            f"(`--expert-demonstrations boltzmann`, β = {beta:g}), the max-ent model's own "
+            "assumption, so θ* itself maximises the expected likelihood and a learner that "
+            "recovers it reaches 100 % argmax agreement. The match rate compares with the "
+            "expert's recorded drive, itself a sequence of Boltzmann draws: it stays low for all."
+        )
+    return (
+        "Demonstrations: the expert's recorded future projected into this buffer's set, not a "
+        "choice from the set itself, so even a perfect learner need not reach θ* (build the "
+        "buffer with `--expert-demonstrations boltzmann` or `optimal` for that)."
+    )
+
+
+def _paper_table(ev: dict[str, dict[str, Any]]) -> str:
+    def red(m: str) -> float | None:
+        e = ev.get(m)
+        return None if e is None else e.get("curve", {}).get("train_reduction_pct")
+
+    def rel(a: str, b: str, sit: int) -> float | None:
+        return relative_pct(situation_mean(ev.get(a), sit), situation_mean(ev.get(b), sit))
+
+    def var(m: str, sit: int) -> str:
+        e = ev.get(m)
+        v = None if e is None else e["per_situation"].get(str(sit), {}).get("log10_theta_std")
+        return fmt(v, 2)
+
+    cycles = {
+        sit: next(
+            (
+                e["per_situation"][str(sit)]["optimal_distance"]["cycles"]
+                for e in ev.values()
+                if str(sit) in e["per_situation"]
+            ),
+            None,
+        )
+        for sit in PAPER_TEST_CYCLES
+    }
+    rows = [
+        (
+            f"ED reduction, {label} (train)",
+            f"{PAPER_ED_REDUCTION[m]:.0f} %" if m in PAPER_ED_REDUCTION else "—",
+            fmt(red(m), 0) + " %",
+        )
+        for label, m in PAPER_ED_ROWS
+    ]
+    rows += [
+        (f"mean d(ζ,π*) {label}", paper, pct(rel(a, b, sit)))
+        for label, paper, a, b, sit in PAPER_DISTANCE_ROWS
+    ]
+    rows += [
+        (
+            "std log10 θ of PIDIRL, sit. 1 / 2 / 3 / 4",
+            "grows with complexity",
+            " / ".join(var("pidirl", s) for s in (1, 2, 3, 4)),
+        ),
+        (
+            "std log10 θ of the set encoder, sit. 1 / 2 / 3 / 4",
+            "—",
+            " / ".join(var("pidirl-set", s) for s in (1, 2, 3, 4)),
+        ),
+        (
+            "test cycles, sit. 1 / 2 / 3 / 4",
+            " / ".join(str(v) for v in PAPER_TEST_CYCLES.values()),
+            " / ".join("n/a" if v is None else str(v) for v in cycles.values()),
+        ),
+    ]
+    out = ["| figure | paper | this report |", "|---|---|---|"]
+    out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(out)

@@ -1,0 +1,479 @@
+"""Playback simulation of recorded drives (the paper's Sections V-A and VI-A): every planning
+cycle resets the ego to the recorded state, plans the policy set, projects the human's next
+horizon into it, and records the cycle in the buffer.
+
+The unit of work is one drive segment (a contiguous run of odometry samples inside one scenario
+segment), written as its own shard: units run in parallel processes and a killed build resumes
+where each shard's last committed chunk ended.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing as mp
+import os
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from dse import _core
+from dse.data.buffer import ShardWriter, create_or_check_manifest
+from dse.data.odometry import Odometry
+from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest, theta_star_to_json
+
+__all__ = [
+    "DEMONSTRATIONS",
+    "PLAYBACK_ADDED_FIELDS",
+    "PREDICTORS",
+    "SEGMENT_ID_STRIDE",
+    "SPLIT_TEST_EVERY",
+    "PlaybackConfig",
+    "Unit",
+    "build_buffer",
+    "code_version",
+    "expert_demonstration",
+    "plan_units",
+    "playback_manifest",
+    "run_jobs",
+    "run_unit",
+    "segment_splits",
+    "steering_from_odometry",
+]
+
+
+SPLIT_TEST_EVERY = 3  # per situation, every third course segment is a test segment
+PREDICTORS = {
+    "constant_velocity": _core.PredictionMode.CONSTANT_VELOCITY,
+    "oracle": _core.PredictionMode.ORACLE,
+}
+#: PlaybackConfig fields added after buffer schema 1 was first written, with the value that
+#: older buffers were built with (their manifests lack the field; resuming them still works).
+PLAYBACK_ADDED_FIELDS: dict[str, Any] = {
+    "predictor": "constant_velocity",
+    "demonstrations": "projected",
+    "demonstration_beta": 1.0,
+    "demonstration_seed": 0,
+}
+#: How a cycle's demonstration index is chosen (``PlaybackConfig.demonstrations``):
+#: "projected": the recorded 5 s future projected into the set (the closest valid policy; the
+#: only choice for human drives); "optimal": the expert planner's own choice from the set, the
+#: argmax of ``-theta*(situation) . f`` over the valid policies; "boltzmann": a seeded draw from
+#: ``p(pi | theta*) ∝ exp(beta * -theta* . f)``, the max-ent model's own assumption.
+DEMONSTRATIONS = ("projected", "optimal", "boltzmann")
+#: Segment ids of a multi-scenario buffer: drive_id * SEGMENT_ID_STRIDE + the scenario's own id.
+SEGMENT_ID_STRIDE = 1000
+
+
+@dataclass(frozen=True)
+class PlaybackConfig:
+    """Parameters of a buffer build (all of them land in the buffer's manifest)."""
+
+    policies: int = 4096  # a power of two
+    horizon_s: float = 5.0
+    dt_s: float = 0.1
+    seed: int = 0
+    cycle_stride: int = 1  # plan at every k-th odometry sample (10 Hz odometry: 1 = 10 Hz)
+    filter_distance_m: float = 1.0  # demonstrations farther than this from every policy are flagged
+    min_future_s: float = 5.0  # a cycle needs this much recorded future
+    weight_lon: float = 1.0
+    weight_lat: float = 1.0
+    weight_yaw: float = 1.0
+    #: Future of the other road users: "constant_velocity" (default) or "oracle" (recorded).
+    predictor: str = "constant_velocity"
+    #: One of DEMONSTRATIONS. "optimal" / "boltzmann" need an expert drive (its hidden theta*
+    #: lands in the manifest under "expert"): the demonstration is then the expert's choice from
+    #: the very set it is stored with, not a projection of its replanned future.
+    demonstrations: str = "projected"
+    demonstration_beta: float = 1.0  #: "boltzmann": inverse temperature on raw -theta* . f
+    demonstration_seed: int = 0  #: "boltzmann": seed of the draws (one stream per cycle)
+
+    def __post_init__(self) -> None:
+        if self.demonstrations not in DEMONSTRATIONS:
+            raise ValueError(
+                f"PlaybackConfig.demonstrations must be one of {list(DEMONSTRATIONS)}, "
+                f"got {self.demonstrations!r}"
+            )
+        beta = self.demonstration_beta
+        if not (isinstance(beta, (int, float)) and math.isfinite(beta) and beta > 0):
+            raise ValueError(f"PlaybackConfig.demonstration_beta must be positive, got {beta!r}")
+        if self.predictor not in PREDICTORS:
+            raise ValueError(
+                f"PlaybackConfig.predictor must be one of {sorted(PREDICTORS)}, "
+                f"got {self.predictor!r}"
+            )
+        if self.policies < 16 or self.policies & (self.policies - 1):
+            raise ValueError(
+                f"PlaybackConfig.policies must be a power of two >= 16, got {self.policies}"
+            )
+        for name in ("horizon_s", "dt_s", "filter_distance_m", "min_future_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"PlaybackConfig.{name} must be positive, got {value!r}")
+        if self.cycle_stride < 1:
+            raise ValueError(f"PlaybackConfig.cycle_stride must be >= 1, got {self.cycle_stride}")
+        if self.min_future_s > self.horizon_s + 1e-9:
+            raise ValueError(
+                f"PlaybackConfig.min_future_s must be <= horizon_s ({self.horizon_s}), "
+                f"got {self.min_future_s}"
+            )
+
+    def planner_params(self, threads: int = 1) -> _core.PlannerParams:
+        params = _core.PlannerParams()
+        params.tree.branching = _core.PolicyTreeParams.branching_for(self.policies)
+        params.tree.horizon_s = self.horizon_s
+        params.tree.dt_s = self.dt_s
+        params.tree.seed = self.seed
+        params.prediction = PREDICTORS[self.predictor]
+        params.num_threads = threads
+        return params
+
+    def demonstration_params(self) -> _core.DemonstrationParams:
+        p = _core.DemonstrationParams()
+        p.weight_lon, p.weight_lat, p.weight_yaw = self.weight_lon, self.weight_lat, self.weight_yaw
+        return p
+
+
+def code_version() -> str:
+    """The package version plus the git commit of the source tree when there is one."""
+    version = _core.__version__
+    try:
+        here = Path(__file__).resolve().parent
+        commit = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        if commit.returncode == 0:
+            version += "+" + commit.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return version
+
+
+def segment_splits(scenario: dict[str, Any]) -> dict[int, str]:
+    """Train / test split by course segment, never by cycles of one segment: a segment's own
+    ``"split"`` field wins (imported recordings split by file); otherwise, per situation, every
+    third segment (in route order) is a test segment, so each situation is in both splits."""
+    out: dict[int, str] = {}
+    count: dict[int, int] = {}
+    for seg in sorted(scenario.get("segments", []), key=lambda s: s["s_start_m"]):
+        if seg.get("split") in ("train", "test"):
+            out[int(seg["id"])] = seg["split"]
+            continue
+        k = count.get(seg["situation"], 0)
+        count[seg["situation"]] = k + 1
+        out[int(seg["id"])] = "test" if k % SPLIT_TEST_EVERY == SPLIT_TEST_EVERY - 1 else "train"
+    return out
+
+
+def steering_from_odometry(odo: Odometry, wheelbase_m: float, max_steer: float) -> np.ndarray:
+    """Steering angle implied by the recorded yaw rate, atan(L * yaw_rate / v); 0 when slow."""
+    yaw = np.unwrap(odo.yaw)
+    rate = np.gradient(yaw, odo.t)
+    v = np.maximum(odo.v, 1e-3)
+    steer = np.arctan(wheelbase_m * rate / v)
+    steer[odo.v < 0.5] = 0.0
+    return np.clip(steer, -max_steer, max_steer)
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One drive segment: the odometry sample indices planned from."""
+
+    drive_id: int
+    segment_id: int
+    situation: int
+    split: str
+    samples: tuple[int, ...]
+
+
+def plan_units(
+    scenario: dict[str, Any], drives: Sequence[Odometry], config: PlaybackConfig
+) -> list[Unit]:
+    """Cuts every drive into units: contiguous runs of one segment, every ``cycle_stride``-th
+    sample, keeping only samples with at least ``min_future_s`` of recorded future."""
+    splits = segment_splits(scenario)
+    units = []
+    for drive_id, odo in enumerate(drives):
+        t_end = float(odo.t[-1])
+        ok = np.flatnonzero(odo.t + config.min_future_s <= t_end + 1e-9)
+        ok = ok[:: config.cycle_stride]
+        seg = np.asarray(odo.segment_id)[ok]
+        if len(ok) == 0:
+            continue
+        breaks = np.flatnonzero(np.diff(seg) != 0) + 1
+        for run in np.split(np.arange(len(ok)), breaks):
+            segment_id = int(seg[run[0]])
+            if segment_id < 0:
+                continue  # outside every labelled segment
+            units.append(
+                Unit(
+                    drive_id=drive_id,
+                    segment_id=segment_id,
+                    situation=int(np.asarray(odo.situation)[ok[run[0]]]),
+                    split=splits.get(segment_id, "train"),
+                    samples=tuple(int(i) for i in ok[run]),
+                )
+            )
+    return units
+
+
+def run_unit(
+    scenario_path: str,
+    odo: Odometry,
+    unit: Unit,
+    buffer_dir: str,
+    config: PlaybackConfig,
+    threads: int = 1,
+    attrs: dict[str, Any] | None = None,
+    theta_star: dict[int, np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """Plays back one unit into its shard (resuming a partial shard). Returns counts.
+    ``attrs``: extra shard attributes (a multi-scenario buffer records the scenario here).
+    ``theta_star``: the expert's hidden weights per situation, needed (only) by
+    ``config.demonstrations`` "optimal" and "boltzmann" (see :func:`expert_demonstration`)."""
+    if config.demonstrations != "projected" and theta_star is None:
+        raise ValueError(
+            f"run_unit(): demonstrations={config.demonstrations!r} needs the expert's theta_star"
+        )
+    writer = ShardWriter(
+        Path(buffer_dir),
+        unit.drive_id,
+        unit.segment_id,
+        config.policies,
+        round(config.horizon_s / config.dt_s),
+        attrs={
+            "drive_id": unit.drive_id,
+            "segment_id": unit.segment_id,
+            "situation": unit.situation,
+            "split": unit.split,
+            "planned_cycles": len(unit.samples),
+            **(attrs or {}),
+        },
+    )
+    if writer.complete:
+        return {"cycles": 0, "skipped": len(unit.samples), "filtered": 0}
+    scenario = _core.Scenario.load(scenario_path)
+    params = config.planner_params(threads)
+    planner = _core.Planner(scenario, params)
+    demo = _core.Demonstration(config.demonstration_params())
+    theta0 = np.asarray(_core.default_theta())
+    steer = steering_from_odometry(odo, params.vehicle.wheelbase_m, params.vehicle.max_steer_rad)
+    zeta_all = np.column_stack([odo.t, odo.x, odo.y, odo.yaw, odo.v])
+    t = np.asarray(odo.t)
+    steps = round(config.horizon_s / config.dt_s)
+    filtered_count = 0
+    written = 0
+    split_id = 0 if unit.split == "train" else 1
+    for i in unit.samples[writer.committed :]:
+        state = [odo.x[i], odo.y[i], odo.yaw[i], odo.v[i], odo.a[i], steer[i]]
+        hi = int(np.searchsorted(t, t[i] + config.horizon_s + 1e-9, side="right"))
+        zeta = zeta_all[i : max(hi, i + 2)]
+        try:
+            ps = planner.plan(state, theta0, float(t[i]))
+            res = demo.project(planner, zeta)
+            distance = res.distance
+            demo_index, demo_distance = res.index, res.min_distance
+            features, actions, valid = ps.features, ps.actions, ps.valid
+            status, optimal = int(ps.status), ps.optimal_index
+            if theta_star is not None and config.demonstrations != "projected":
+                # The expert's own choice from this very set; d(zeta, pi) stays the distance to
+                # its recorded drive (ED and the match rate measure against what it drove).
+                seed = (config.demonstration_seed, unit.drive_id, unit.segment_id, i)
+                demo_index = expert_demonstration(
+                    features,
+                    valid,
+                    theta_for(theta_star, unit.situation),
+                    config.demonstrations,
+                    config.demonstration_beta,
+                    np.random.default_rng(seed),
+                )
+                demo_distance = float(distance[demo_index]) if demo_index >= 0 else math.inf
+        except ValueError:
+            # The recorded state is off the map: keep the cycle, flagged, so counts stay honest.
+            features = np.zeros((config.policies, 15), np.float32)
+            actions = np.zeros((config.policies, 8), np.float32)
+            valid = np.zeros(config.policies, bool)
+            distance = np.full(config.policies, np.inf, np.float32)
+            demo_index, demo_distance = -1, math.inf
+            status, optimal = int(_core.PlanStatus.OFF_MAP), -1
+        if config.demonstrations == "projected":
+            filtered = demo_index < 0 or not demo_distance <= config.filter_distance_m
+        else:  # an exact choice from the set: only a cycle without a valid policy lacks one
+            filtered = demo_index < 0
+        t_steps = t[i] + config.dt_s * np.arange(steps + 1)
+        inside = t_steps <= zeta[-1, 0] + 1e-9
+        human = np.full((steps + 1, 2), np.nan, np.float32)
+        human[inside, 0] = np.interp(t_steps[inside], zeta[:, 0], zeta[:, 1])
+        human[inside, 1] = np.interp(t_steps[inside], zeta[:, 0], zeta[:, 2])
+        filtered_count += int(filtered)
+        writer.append(
+            {
+                "features": features,
+                "actions": actions,
+                "valid": valid,
+                "distance": distance,
+                "demo_index": demo_index,
+                "demo_distance": demo_distance,
+                "filtered": filtered,
+                "situation": unit.situation,
+                "segment_id": unit.segment_id,
+                "drive_id": unit.drive_id,
+                "split": split_id,
+                "ego_state": state,
+                "time_s": t[i],
+                "route_s": odo.s[i],
+                "status": status,
+                "optimal_index": optimal,
+                "human_path": human,
+            }
+        )
+        written += 1
+    writer.finish()
+    return {"cycles": written, "skipped": len(unit.samples) - written, "filtered": filtered_count}
+
+
+def expert_demonstration(
+    features: np.ndarray,
+    valid: np.ndarray,
+    theta: np.ndarray,
+    mode: str,
+    beta: float = 1.0,
+    rng: np.random.Generator | None = None,
+) -> int:
+    """The expert's demonstration index in one policy set: ``features`` (P, 15) raw, ``valid``
+    (P,) bool, ``theta`` (15,) its hidden weights. ``mode`` "optimal": the argmax of
+    ``-theta . f`` over the valid policies (the planner's own rule, Eq. 1 at zero temperature;
+    ties to the lowest index); "boltzmann": a draw from ``softmax(beta * -theta . f)`` over them
+    (Eq. 1, the max-ent model's assumption) with ``rng``. -1 when no policy is valid."""
+    ok = np.flatnonzero(np.asarray(valid, dtype=bool))
+    if len(ok) == 0:
+        return -1
+    value = -(np.asarray(features, dtype=np.float64)[ok] @ np.asarray(theta, dtype=np.float64))
+    if mode == "optimal":
+        return int(ok[int(np.argmax(value))])
+    if mode != "boltzmann":
+        raise ValueError(
+            f"expert_demonstration(): mode must be 'optimal' or 'boltzmann', got {mode!r}"
+        )
+    logits = beta * value
+    p = np.exp(logits - logits.max())
+    return int((rng or np.random.default_rng()).choice(ok, p=p / p.sum()))
+
+
+def _run_unit_star(args: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
+    index, *rest = args
+    return index, run_unit(*rest)
+
+
+def playback_manifest(config: PlaybackConfig, **extra: Any) -> dict[str, Any]:
+    params = config.planner_params()
+    return {
+        "policies": config.policies,
+        "steps": params.tree.num_steps,
+        "planner": repr(params),
+        "demonstration": repr(config.demonstration_params()),
+        "playback": dataclasses.asdict(config),
+        "theta0": list(_core.default_theta()),
+        "feature_names": list(_core.FEATURE_NAMES),
+        **extra,
+        "code_version": code_version(),
+    }
+
+
+def run_jobs(
+    jobs: Sequence[tuple[Any, ...]], sizes: Sequence[int], workers: int, progress: bool
+) -> dict[str, Any]:
+    """Runs ``run_unit`` jobs ``(k, *args)`` in ``workers`` processes; ``sizes[k]``: the cycles
+    of job k (for the progress bar). Returns the summed counts and the throughput."""
+
+    totals = {"cycles": 0, "skipped": 0, "filtered": 0}
+    start = time.perf_counter()
+    bar = tqdm(total=sum(sizes), unit="cycle", desc="buffer build", disable=not progress)
+    if workers == 1:
+        results: Any = (_run_unit_star(j) for j in jobs)
+        for k, r in results:
+            for key in totals:
+                totals[key] += r[key]
+            bar.update(sizes[k])
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers) as pool:
+            for k, r in pool.imap_unordered(_run_unit_star, jobs):
+                for key in totals:
+                    totals[key] += r[key]
+                bar.update(sizes[k])
+    bar.close()
+    elapsed = time.perf_counter() - start
+    return {
+        **totals,
+        "units": len(jobs),
+        "seconds": elapsed,
+        "cycles_per_s": totals["cycles"] / elapsed if elapsed > 0 else 0.0,
+        "workers": workers,
+    }
+
+
+def build_buffer(
+    scenario_path: str | Path,
+    scenario: dict[str, Any],
+    drives: Sequence[Odometry],
+    out: str | Path,
+    config: PlaybackConfig,
+    workers: int | None = None,
+    progress: bool = True,
+    theta_star: dict[int, np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """Plays back all drives into the buffer at ``out`` with ``workers`` processes (default: all
+    cores). Idempotent: complete shards are skipped, partial ones resumed.
+
+    With ``config.demonstrations`` "optimal" / "boltzmann" the drives are expert drives
+    (``dse drive --expert``) and every demonstration is the expert's choice from the cycle's own
+    set under ``theta_star`` (default :func:`dse.sim.expert.hidden_theta`), which the manifest
+    records under ``"expert"`` (``dse evaluate --expert`` scores against it)."""
+    workers = workers or os.cpu_count() or 1
+    out = Path(out)
+    extra: dict[str, Any] = {}
+    if config.demonstrations != "projected":
+        if theta_star is None:
+            theta_star = hidden_theta()
+        extra["expert"] = {
+            "demonstrations": config.demonstrations,
+            "theta_star": theta_star_to_json(theta_star),
+        }
+    elif theta_star is not None:
+        raise ValueError(
+            "build_buffer(): theta_star is only used with demonstrations 'optimal' or 'boltzmann'"
+        )
+    manifest = create_or_check_manifest(
+        out,
+        playback_manifest(
+            config,
+            scenario=str(Path(scenario_path).resolve()),
+            scenario_name=scenario.get("name", ""),
+            **extra,
+        ),
+        defaults={"playback": PLAYBACK_ADDED_FIELDS},
+    )
+    # A resumed build uses the truth its first part was built with (the manifest check above
+    # refuses another one).
+    truth = theta_star_from_manifest(manifest)
+    units = plan_units(scenario, drives, config)
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    jobs = [
+        (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads, None, truth)
+        for k, u in enumerate(units)
+    ]
+    result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
+    return {**result, "manifest": manifest.get("code_version")}
+
+
+# --------------------------------------------------------------------------------------------

@@ -1,0 +1,61 @@
+"""Layer 0, helpers every layer uses: run configuration (TOML, resolved config files), atomic
+file writes, number formatting, numpy polyline geometry, where the executables are.
+"""
+
+from dse.util.config import (
+    load_config,
+    to_jsonable,
+    write_config,
+)
+from dse.util.executables import (
+    dse_plan_executable,
+)
+from dse.util.fmt import (
+    cell,
+    fmt,
+    pct,
+)
+from dse.util.io import (
+    atomic_open,
+    atomic_write_json,
+    atomic_write_text,
+    atomic_write_with,
+    temporary_path,
+)
+from dse.util.polyline import (
+    JOIN_TOLERANCE_M,
+    arc_length,
+    as_points,
+    chain,
+    curvature,
+    headings,
+    interpolate,
+    project_many,
+    project_window,
+    wrap_angle,
+)
+
+__all__ = [
+    "JOIN_TOLERANCE_M",
+    "arc_length",
+    "as_points",
+    "atomic_open",
+    "atomic_write_json",
+    "atomic_write_text",
+    "atomic_write_with",
+    "cell",
+    "chain",
+    "curvature",
+    "dse_plan_executable",
+    "fmt",
+    "headings",
+    "interpolate",
+    "load_config",
+    "pct",
+    "project_many",
+    "project_window",
+    "temporary_path",
+    "to_jsonable",
+    "wrap_angle",
+    "write_config",
+]

@@ -1,0 +1,325 @@
+"""Real driving end to end: many imported CommonRoad scenarios in ONE buffer
+(dse.sim.playback.build_multi_buffer), training and evaluation on it, the real-data report section
+and the one command ``dse real``.
+
+The CommonRoad files are written here with commonroad-io's writer (the helpers of
+test_commonroad.py); the tests marked ``needs_data`` read ../shared/data and skip without it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import dse
+from dse.apps.cli import main
+from dse.data.buffer import Buffer, BufferError
+from dse.data.odometry import Odometry
+from dse.data.scenario import read_scenario
+from dse.importers.commonroad import LABEL_NAMES, ImportConfig, import_commonroad
+from dse.irl.data import load_cycles
+from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
+from dse.sim.playback import SEGMENT_ID_STRIDE, PlaybackConfig, build_buffer
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "importers"))
+import test_commonroad as crt  # the CommonRoad file writers (tests/python/importers)
+
+DATA = crt.DATA
+needs_data = crt.needs_data
+
+SMALL = PlaybackConfig(policies=64, horizon_s=2.0, min_future_s=2.0, cycle_stride=10)
+
+
+def _recording(path: Path, lane_speed: float, nan_track: bool = False) -> Path:
+    """A CommonRoad file of the test map: vehicle 100 along lanes 1 -> 2 -> 3 (18 s, the left
+    turn at the end), vehicle 101 in the left lane (10 s), a 2 s track (too short) and, with
+    ``nan_track``, a track with a NaN velocity."""
+    sc = crt._road_scenario()
+    n = 180
+    d = lane_speed * crt.DT * np.arange(n)
+    x, y, yaw = crt._centre_path(np.minimum(d, 170.0))
+    sc.add_objects(crt._obstacle(100, x, y, yaw, np.full(n, lane_speed)))
+    m = 100
+    x2 = 2.0 + 1.0 * np.arange(m)
+    sc.add_objects(
+        crt._obstacle(101, x2, np.full(m, 1.5 * crt.WIDTH), np.zeros(m), np.full(m, 10.0))
+    )
+    sc.add_objects(
+        crt._obstacle(
+            104, 30.0 + np.arange(20.0), np.full(20, 1.75), np.zeros(20), np.full(20, 10.0)
+        )
+    )
+    if nan_track:
+        v = np.full(80, 5.0)
+        v[5] = np.nan
+        sc.add_objects(
+            crt._obstacle(103, 20.0 + 0.5 * np.arange(80), np.full(80, 1.75), np.zeros(80), v)
+        )
+    return crt._write(sc, path)
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Windows 1 and 2 of map ZAM_Test-1 are train files, window 3 the test file; a junk file
+    and a file without a drivable vehicle are skipped by the import."""
+    root = tmp_path_factory.mktemp("real")
+    src = root / "src"
+    src.mkdir()
+    _recording(src / "ZAM_Test-1_1_T-1.xml", 7.0, nan_track=True)
+    _recording(src / "ZAM_Test-1_2_T-1.xml", 8.0)
+    _recording(src / "ZAM_Test-1_3_T-1.xml", 9.0)
+    crt._short_only_file(src / "ZAM_Test-1_4_T-1.xml")
+    (src / "junk.xml").write_text("<html>not CommonRoad</html>\n")
+    out = root / "import"
+    summary = import_commonroad([src], out, ImportConfig(min_track_s=3.0, label_horizon_s=2.0))
+    return {"root": root, "src": src, "import": out, "summary": summary.to_dict()}
+
+
+@pytest.fixture(scope="module")
+def multi(recordings: dict[str, Any]) -> dict[str, Any]:
+    out = recordings["root"] / "buffer"
+    sources = find_drive_sources([recordings["import"]])
+    summary = build_multi_buffer(
+        sources, out, SMALL, workers=1, progress=False, situation_names=LABEL_NAMES
+    )
+    return {"out": out, "summary": summary, "sources": sources}
+
+
+def test_find_drive_sources(recordings: dict[str, Any]) -> None:
+    sources = find_drive_sources([recordings["import"]])
+    assert [s.name for s in sources] == [
+        f"src/ZAM_Test-1_{w}_T-1/{oid}" for w in (1, 2, 3) for oid in (100, 101)
+    ]
+    assert {s.group for s in sources} == {f"src/ZAM_Test-1_{w}_T-1" for w in (1, 2, 3)}
+    assert all(Path(s.odometry).is_file() and Path(s.scenario).is_file() for s in sources)
+    one = find_drive_sources([sources[0].scenario])
+    assert one[0].name == sources[0].name
+    with pytest.raises(ValueError, match=r"holds no scenario JSON \+ odometry CSV pair"):
+        find_drive_sources([recordings["src"]])
+
+
+def test_many_scenarios_in_one_buffer(multi: dict[str, Any]) -> None:
+    buf = Buffer(multi["out"])
+    assert buf.multi_scenario and len(buf) == multi["summary"]["cycles"] > 0
+    table = buf.manifest["scenarios"]
+    assert [d["drive_id"] for d in table] == list(range(6))
+    assert [d["name"] for d in table] == [s.name for s in multi["sources"]]
+    # Splits by file: window 3 is the test file.
+    assert [d["split"] for d in table] == ["train"] * 4 + ["test"] * 2
+    idx = buf.index
+    for split, drives in (("train", {0, 1, 2, 3}), ("test", {4, 5})):
+        sel = buf.select(split, include_filtered=True)
+        assert set(idx["drive_id"][sel].tolist()) == drives
+    # Segment ids are unique across scenarios: drive_id * stride + the scenario's own id.
+    assert np.all(idx["segment_id"] // SEGMENT_ID_STRIDE == idx["drive_id"])
+    for pos in (0, len(buf) - 1):
+        attrs = buf.shard_attrs(pos)
+        drive = table[int(idx["drive_id"][pos])]
+        assert attrs["scenario"] == drive["scenario"] == buf.scenario_path(pos)
+        assert attrs["source"] == drive["name"] and attrs["group"] == drive["group"]
+        assert attrs["local_segment_id"] == int(idx["segment_id"][pos]) % SEGMENT_ID_STRIDE
+    # Every cycle was planned in its own drive's scenario: the ego starts on that drive's path.
+    state = buf.read(np.arange(len(buf)), ["ego_state", "time_s"])
+    for pos in np.flatnonzero(idx["row"] == 0):
+        sc = read_scenario(buf.scenario_path(int(pos)))
+        assert sc["source"]["obstacle_id"] == int(table[int(idx["drive_id"][pos])]["name"][-3:])
+    assert np.isfinite(state["ego_state"]).all()
+    info = buf.info()
+    assert info["scenarios"] == 6 and info["drives"] == 6
+    assert set(info["splits"]["train"]["by_situation"]) <= set(LABEL_NAMES.values())
+
+
+def test_load_cycles_of_a_multi_scenario_buffer(multi: dict[str, Any]) -> None:
+    train = load_cycles(multi["out"], "train")
+    test = load_cycles(multi["out"], "test")
+    assert set(train.drive_id.tolist()).isdisjoint(test.drive_id.tolist())
+    for data in (train, test):
+        # Cycles ordered by (drive, time); a cycle's predecessor is in the same drive.
+        key = data.drive_id.numpy() * 1e6 + data.time_s.numpy()
+        assert np.all(np.diff(key) > 0)
+        has = data.prev >= 0
+        assert torch_equal(data.drive_id[has], data.drive_id[data.prev[has]])
+
+
+def torch_equal(a: Any, b: Any) -> bool:
+    return bool((a == b).all())
+
+
+def test_rebuild_is_idempotent_and_other_selection_refused(
+    recordings: dict[str, Any], multi: dict[str, Any]
+) -> None:
+    again = build_multi_buffer(
+        multi["sources"],
+        multi["out"],
+        SMALL,
+        workers=1,
+        progress=False,
+        situation_names=LABEL_NAMES,
+    )
+    assert again["cycles"] == 0 and again["skipped"] == []
+    with pytest.raises(BufferError, match="written with other scenarios"):
+        build_multi_buffer(multi["sources"][:3], multi["out"], SMALL, workers=1, progress=False)
+
+
+def test_selection_skips_and_caps_with_counts(
+    recordings: dict[str, Any], multi: dict[str, Any], tmp_path: Path
+) -> None:
+    sources = list(multi["sources"])
+    broken = tmp_path / "broken" / "f" / "1.json"
+    broken.parent.mkdir(parents=True)
+    broken.write_text("{not json")
+    broken.with_suffix(".csv").write_text("t,x\n")
+    sources += find_drive_sources([broken])
+    reported: list[str] = []
+    cap = 12
+    summary = build_multi_buffer(
+        sources,
+        tmp_path / "buf",
+        SMALL,
+        SelectionConfig(min_track_s=12.0, max_cycles_per_group=cap),
+        workers=1,
+        progress=False,
+        report=reported.append,
+    )
+    # Vehicle 101 (10 s) is shorter than 12 s in every file; the broken source is named.
+    assert summary["skipped_counts"]["too_short"] == 3
+    assert summary["skipped_counts"]["bad_input"] == 1
+    assert any("broken/f/1: cannot be read" in m for m in reported)
+    assert summary["drives"] == 3
+    buf = Buffer(tmp_path / "buf")
+    per_group = {d["group"]: d["cycles"] for d in buf.manifest["scenarios"]}
+    assert len(per_group) == 3  # one drive of each file is always kept
+    assert buf.manifest["selection"]["max_cycles_per_group"] == cap
+    small_cap = build_multi_buffer(
+        multi["sources"],
+        tmp_path / "buf2",
+        SMALL,
+        SelectionConfig(min_track_s=2.0, max_cycles_per_group=12),
+        workers=1,
+        progress=False,
+    )
+    assert small_cap["skipped_counts"]["over_cap"] == 3  # 100 (17 cycles) + 101 (9) > 12
+    for d in Buffer(tmp_path / "buf2").manifest["scenarios"]:
+        assert d["cycles"] <= 17
+
+
+def test_predictor_option_and_old_manifests_resume(multi: dict[str, Any], tmp_path: Path) -> None:
+    assert PlaybackConfig(predictor="oracle").planner_params().prediction == (
+        dse.PredictionMode.ORACLE
+    )
+    assert PlaybackConfig().planner_params().prediction == dse.PredictionMode.CONSTANT_VELOCITY
+    with pytest.raises(ValueError, match=r"PlaybackConfig\.predictor must be one of"):
+        PlaybackConfig(predictor="psychic")
+    # A single-scenario buffer written before `predictor` existed still resumes.
+    src = multi["sources"][0]
+    scenario = read_scenario(src.scenario)
+    odo = Odometry.from_csv(src.odometry)
+    first = build_buffer(src.scenario, scenario, [odo], tmp_path / "b", SMALL, 1, False)
+    path = tmp_path / "b" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    del manifest["playback"]["predictor"]
+    path.write_text(json.dumps(manifest))
+    again = build_buffer(src.scenario, scenario, [odo], tmp_path / "b", SMALL, 1, False)
+    assert first["cycles"] > 0 and again["cycles"] == 0
+    buf = Buffer(tmp_path / "b")
+    assert not buf.multi_scenario and buf.scenario_path(0) == src.scenario
+    assert buf.info()["scenarios"] == 1
+
+
+def test_cli_buffer_build_imported(recordings: dict[str, Any], tmp_path: Path) -> None:
+    out = tmp_path / "cli"
+    args = ["buffer", "build", "--imported", str(recordings["import"]), "--out", str(out)]
+    args += ["--policies", "64", "--horizon-s", "2", "--stride", "10", "--workers", "1"]
+    assert main([*args, "--max-cycles-per-file", "20", "--predictor", "oracle"]) == 0
+    buf = Buffer(out)
+    assert buf.manifest["playback"]["predictor"] == "oracle"
+    assert json.loads((out / "build_config.json").read_text())["selection"]["min_track_s"] == 2.0
+    assert main(["buffer", "build", "--out", str(tmp_path / "x")]) == 2  # nothing to build
+
+
+def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) -> None:
+    out = tmp_path / "real"
+    args = ["real", "--data", str(recordings["src"]), "--folders", "--out", str(out)]
+    args += ["--policies", "64", "--horizon-s", "2", "--min-track-s", "3", "--stride", "10"]
+    args += ["--epochs", "1", "--workers", "1", "--no-progress"]
+    config = out / "real.toml"
+    out.mkdir()
+    config.write_text("subset = 32\npictures = 1\nthreads = 1\n")
+    assert main([*args, "--config", str(config)]) == 0
+    resolved = json.loads((out / "config.json").read_text())["config"]
+    assert resolved["folders"] == [] and resolved["subset"] == 32
+    summary = json.loads((out / "real_summary.json").read_text())
+    # The import named and skipped the bad input; the batch went on.
+    assert summary["import"]["skipped_counts"]["file"] == {
+        "not_commonroad": 1,
+        "no_drivable_vehicle": 1,
+    }
+    assert summary["import"]["skipped_counts"]["track"]["track_nan"] == 1
+    assert set(summary["methods"]) == {"piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set"}
+    for method in summary["methods"]:
+        ev = json.loads((out / "runs" / method / "evaluation" / "summary.json").read_text())
+        assert ev["split"] == "test" and ev["cycles"] > 0
+    assert {"import_s", "buffer_s", "train_evaluate_s", "total_s"} <= set(summary["timings"])
+    report = (out / "report.md").read_text()
+    for heading in ("ED reduction", "Optimal-policy distance per situation", "Reward weights"):
+        assert heading in report
+    assert (out / "report_files" / "real_cycle_0.png").stat().st_size > 10_000
+    assert "OpenStreetMap" in report
+    # A second run reuses every finished stage.
+    assert main([*args, "--config", str(config)]) == 0
+    again = json.loads((out / "real_summary.json").read_text())
+    assert again["buffer"]["cycles"] == 0
+    # The section also goes into the synthetic report (`dse report DIR --real OUT`).
+    shutil.copytree(out / "runs" / "piirl", tmp_path / "syn" / "piirl")
+    assert main(["report", str(tmp_path / "syn"), "--real", str(out)]) == 0
+    assert "Real human driving" in (tmp_path / "syn" / "report.md").read_text()
+
+
+def test_real_config_validates(tmp_path: Path) -> None:
+    from dse.apps.real import RealConfig
+
+    with pytest.raises(ValueError, match=r"RealConfig.min_track_s must be >= horizon_s"):
+        RealConfig(horizon_s=5.0, min_track_s=4.0)
+    with pytest.raises(ValueError, match=r"RealConfig.methods must be among"):
+        RealConfig(methods=("svm",))
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        RealConfig(data=tmp_path / "absent").source_paths()
+
+
+# --------------------------------------------------------------------------------------------
+# The NGSIM files in ../shared/data
+# --------------------------------------------------------------------------------------------
+
+
+@needs_data
+def test_real_files_in_one_buffer(tmp_path: Path) -> None:
+    files = [DATA / "peachtree" / f"USA_Peach-4_{w}_T-1.xml" for w in (2, 3)]
+    import_commonroad(
+        files, tmp_path / "import", ImportConfig(min_track_s=4.0, label_horizon_s=3.0)
+    )
+    sources = find_drive_sources([tmp_path / "import"])
+    config = PlaybackConfig(policies=64, horizon_s=3.0, min_future_s=3.0, cycle_stride=20)
+    summary = build_multi_buffer(
+        sources,
+        tmp_path / "buf",
+        config,
+        SelectionConfig(min_track_s=4.0, max_cycles_per_group=30),
+        workers=2,
+        progress=False,
+    )
+    buf = Buffer(tmp_path / "buf")
+    assert len(buf) == summary["cycles"] > 0
+    groups = {d["group"]: d["split"] for d in buf.manifest["scenarios"]}
+    assert groups == {"peachtree/USA_Peach-4_2_T-1": "train", "peachtree/USA_Peach-4_3_T-1": "test"}
+    # Each recording is capped (whole drives; the first drive tried is always kept).
+    for g in groups:
+        cycles = [d["cycles"] for d in buf.manifest["scenarios"] if d["group"] == g]
+        assert sum(cycles) <= 30 or len(cycles) == 1
+    train, test = load_cycles(buf, "train"), load_cycles(buf, "test")
+    assert set(train.drive_id.tolist()).isdisjoint(test.drive_id.tolist())

@@ -1,0 +1,429 @@
+"""dse export (TorchScript encoder, JSON linear / situation / mixture models), parity of the C++
+loader (dse-infer) with the Python models to 1e-5 relative, corrupted model files refused with a
+message by dse-infer and dse-plan, and the closed-loop evaluation (dse evaluate --closed-loop)
+end to end with dse-plan --reward."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import dse
+from dse.apps.cli import main
+from dse.data.scenario import read_scenario, write_scenario
+from dse.data.trajectory import Drive
+from dse.eval.closed_loop import human_drives, segment_scenario
+from dse.eval.closed_loop_metrics import Course, drive_samples
+from dse.irl import PIDIRL, load_cycles, load_model
+from dse.irl.export import (
+    ExportConfig,
+    contiguous_cycles,
+    export_run,
+    load_exported,
+    online_theta,
+    save_scripted,
+)
+from dse.irl.train import TrainConfig, train
+from dse.sim.course import default_course
+from dse.sim.driver import DriverStyle, drive
+from dse.sim.playback import PlaybackConfig, build_buffer
+
+METHODS = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
+POLICIES = 256
+SUBSET = 64
+RTOL = 1e-5
+
+
+def _exe(name: str) -> Path:
+    path = Path(sys.executable).parent / name
+    assert path.exists(), f"{path} is not installed (make install)"
+    return path
+
+
+@pytest.fixture(scope="module")
+def course(tmp_path_factory) -> tuple[Path, Path, dict[str, Path]]:
+    """The default course with segment 1 as the only test segment, 30 s of calm driving at 256
+    policies (segments 0-3), every method trained for one epoch. Returns (scenario, buffer,
+    runs by method)."""
+    root = tmp_path_factory.mktemp("export")
+    scenario = default_course()
+    scenario["segments"][1]["split"] = "test"
+    path = root / "course.json"
+    write_scenario(scenario, path)
+    drives = [drive(scenario, DriverStyle.calm(), seed=0, max_time_s=30.0)]
+    buffer = root / "buffer"
+    build_buffer(
+        path, scenario, drives, buffer, PlaybackConfig(policies=POLICIES), workers=1, progress=False
+    )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    runs = {}
+    for method in METHODS:
+        config = TrainConfig(
+            method=method, epochs=1, subset=SUBSET, batch_size=16, progress=False, threads=1
+        )
+        runs[method] = train(buffer, config, root / "runs" / method).run_dir
+    torch.set_num_threads(threads)
+    return path, buffer, runs
+
+
+@pytest.fixture(scope="module")
+def exported(course, tmp_path_factory) -> dict[str, Path]:
+    """Every method exported through the command line."""
+    out = tmp_path_factory.mktemp("models")
+    files = {}
+    for method, run in course[2].items():
+        suffix = ".pt" if method.startswith("pidirl") else ".json"
+        files[method] = out / f"{method}{suffix}"
+        assert main(["export", str(run), "--out", str(files[method])]) == 0
+    return files
+
+
+def test_export_writes_the_file_contract(course, exported) -> None:
+    _, buffer, runs = course
+    for method, path in exported.items():
+        model, saved = load_model(runs[method])
+        module, meta = load_exported(path)
+        assert meta["kind"] == "dse-reward-model" and meta["schema_version"] == 1
+        assert meta["method"] == method
+        assert meta["feature_names"] == list(dse.FEATURE_NAMES)
+        assert meta["run_id"] == f"{method}@epoch{saved['epoch']}"
+        assert meta["trained_on"] == {
+            "buffer": str(Path(buffer).resolve()),
+            "scenarios": ["urban-course"],
+            "policies": POLICIES,
+        }
+        assert meta["dse_version"] == dse._core.__version__
+        assert not path.with_name(path.name + ".tmp").exists()
+        config = json.loads(path.with_name(path.stem + ".config.json").read_text())
+        assert config["command"] == "export" and config["config"]["rtol"] == RTOL
+        assert config["verified_cycles"] > 1 and config["max_relative_difference"] <= RTOL
+        scale = model.feature_scale.double().numpy()
+        log_theta = getattr(model, "log_theta", None)
+        if method == "piirl":
+            assert meta["model"] == "linear"
+            np.testing.assert_allclose(
+                meta["theta"], np.exp(log_theta[0].detach().double().numpy()) / scale, rtol=1e-6
+            )
+        elif method == "piirl-situation":
+            assert meta["model"] == "situation" and sorted(meta["theta_by_situation"]) == list(
+                "1234"
+            )
+            np.testing.assert_allclose(
+                meta["theta_by_situation"]["3"],
+                np.exp(log_theta[2].detach().double().numpy()) / scale,
+                rtol=1e-6,
+            )
+        elif method == "pilirl":
+            assert meta["model"] == "mixture"
+            assert np.asarray(meta["theta_c"]).shape == (4, 15)
+            np.testing.assert_allclose(sum(meta["psi"]), 1.0, rtol=1e-6)
+        else:
+            assert isinstance(model, PIDIRL) and module is not None
+            assert meta["model"] == "encoder"
+            assert meta["encoder"] == {
+                "architecture": "set" if method == "pidirl-set" else "conv",
+                "subset": SUBSET,
+                "subset_rule": "stride",
+                "history": model.history,
+            }
+            gen = torch.Generator().manual_seed(3)
+            f = torch.rand((3, SUBSET, 15), generator=gen) * model.feature_scale * 4
+            a = torch.randn((3, SUBSET, 8), generator=gen)
+            v = torch.rand((3, SUBSET), generator=gen) > 0.3
+            with torch.no_grad():
+                torch.testing.assert_close(module(f, a, v), model.theta_raw(model(f, a, v)))
+            with pytest.raises(torch.jit.Error, match=r"features must have shape \(B, K, 15\)"):
+                module(f[..., :14], a, v)
+        for key in ("theta", "theta_c", "psi"):
+            assert np.all(np.asarray(meta.get(key, [])) >= 0)
+
+
+def test_export_refuses_bad_output_and_keeps_the_old_file(course, tmp_path, capsys) -> None:
+    runs = course[2]
+    assert main(["export", str(runs["pidirl"]), "--out", str(tmp_path / "x.json")]) == 2
+    assert "a pidirl model is written as .pt" in capsys.readouterr().err
+    target = tmp_path / "mixture.json"
+    target.write_text("old")
+    # The numpy mixture (float64) cannot equal the float32 model to 1e-12: the check fails
+    # and the target is left as it was, without a temporary file.
+    with pytest.raises(ValueError, match="export check: the exported mixture model"):
+        export_run(runs["pilirl"], target, ExportConfig(rtol=1e-12))
+    assert target.read_text() == "old"
+    assert not (tmp_path / "mixture.json.tmp").exists()
+    with pytest.raises(ValueError, match="verify_cycles must be a positive integer"):
+        ExportConfig(verify_cycles=0)
+
+
+def test_export_without_the_buffer_checks_on_synthetic_cycles(course, tmp_path) -> None:
+    import shutil
+
+    run = tmp_path / "pidirl"
+    shutil.copytree(course[2]["pidirl"], run)
+    payload = torch.load(run / "model.pt", weights_only=True)
+    payload["buffer"] = str(tmp_path / "gone")
+    torch.save(payload, run / "model.pt")
+    result = export_run(run)
+    assert result["path"] == str(run / "reward_model.pt")
+    assert result["verified_on"] == "synthetic" and result["max_relative_difference"] <= RTOL
+    meta = load_exported(run / "reward_model.pt")[1]
+    assert meta["trained_on"] == {"buffer": str(tmp_path / "gone"), "scenarios": [], "policies": 0}
+
+
+def _parity_cycles(buffer: Path, method: str) -> torch.Tensor:
+    """8 consecutive train cycles of the drive, as a drive of their own, with situation labels
+    switching through every value (0: none) and one cycle without any valid policy."""
+    data = load_cycles(buffer, "train", subset=SUBSET if method.startswith("pidirl") else None)
+    cycles = contiguous_cycles(data, 10, 8)
+    cycles.situation = torch.tensor([4, 4, 3, 3, 1, 2, 0, 4])
+    cycles.valid[4] = False
+    cycles.features[4] = 0.0
+    if cycles.enc_valid is not None and cycles.enc_features is not None:
+        cycles.enc_valid[4] = False
+        cycles.enc_features[4] = 0.0
+    return cycles
+
+
+def _cycles_json(cycles, actions: np.ndarray, path: Path) -> Path:
+    payload = {
+        "cycles": [
+            {
+                "features": cycles.features[k].tolist(),
+                "actions": actions[k].tolist(),
+                "valid": cycles.valid[k].int().tolist(),
+                "situation": int(cycles.situation[k]),
+            }
+            for k in range(len(cycles))
+        ]
+    }
+    path.write_text(json.dumps(payload))
+    return path
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_dse_infer_equals_the_python_model(course, exported, method, tmp_path) -> None:
+    _, buffer, runs = course
+    model, _ = load_model(runs[method])
+    cycles = _parity_cycles(buffer, method)
+    actions = np.zeros((len(cycles), POLICIES, 8), np.float32)
+    if cycles.enc_actions is not None:
+        actions[:, :: POLICIES // SUBSET] = cycles.enc_actions.numpy()
+    expected = model.score(cycles)["theta_raw"].double().numpy()
+    module, meta = load_exported(exported[method])
+    reference = online_theta(
+        module,
+        meta,
+        cycles.features.numpy(),
+        actions,
+        cycles.valid.numpy(),
+        cycles.situation.numpy(),
+    )
+    np.testing.assert_allclose(reference, expected, rtol=RTOL)
+    src = _cycles_json(cycles, actions, tmp_path / "cycles.json")
+    out = tmp_path / "theta.json"
+    proc = subprocess.run(
+        [str(_exe("dse-infer")), str(exported[method]), str(src), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    assert result["failures"] == 0 and result["status"] == ["ok"] * len(cycles)
+    np.testing.assert_allclose(np.asarray(result["theta"]), expected, rtol=RTOL)
+    if method in ("pidirl", "pidirl-set", "pilirl"):
+        assert np.ptp(expected, axis=0).max() > 0  # the weights really change between cycles
+
+
+class _Wrong(nn.Module):
+    def forward(self, features: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor):
+        return features.sum(1)[:, :14] + 1.0
+
+
+def _corrupt(exported: dict[str, Path], case: str, tmp: Path) -> tuple[Path, list[str]]:
+    """A broken model file and words its error message must contain."""
+    linear = json.loads(exported["piirl"].read_text())
+    if case == "missing":
+        return tmp / "nothing.pt", ["nothing.pt"]
+    if case == "truncated":
+        data = exported["pidirl"].read_bytes()
+        path = tmp / "truncated.pt"
+        path.write_bytes(data[: len(data) // 2])
+        return path, ["truncated.pt"]
+    if case == "encoder_schema":
+        module, meta = load_exported(exported["pidirl-set"])
+        path = tmp / "schema.pt"
+        save_scripted(module, path, {**meta, "schema_version": 2})
+        return path, ["schema.pt", "schema_version"]
+    if case == "wrong_shape":
+        module, meta = load_exported(exported["pidirl-set"])
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=DeprecationWarning)
+            wrong = torch.jit.script(_Wrong())
+        path = tmp / "shape.pt"
+        save_scripted(wrong, path, meta)
+        return path, ["shape.pt", "14"]
+    edits: dict[str, tuple[str, object, list[str]]] = {
+        "schema": ("schema_version", 2, ["schema_version"]),
+        "kind": ("kind", "dse-irl-model", ["kind"]),
+        "features": (
+            "feature_names",
+            [*linear["feature_names"][1:], linear["feature_names"][0]],
+            ["feature_names"],
+        ),
+        "negative": ("theta", [*linear["theta"][:3], -1.0, *linear["theta"][4:]], ["theta", "-1"]),
+    }
+    key, value, words = edits[case]
+    path = tmp / f"{case}.json"
+    path.write_text(json.dumps({**linear, key: value}))
+    return path, [path.name, *words]
+
+
+CORRUPT = (
+    "missing",
+    "truncated",
+    "schema",
+    "encoder_schema",
+    "kind",
+    "features",
+    "negative",
+    "wrong_shape",
+)
+
+
+@pytest.mark.parametrize("case", CORRUPT)
+def test_corrupt_models_are_refused_with_a_message(course, exported, case, tmp_path) -> None:
+    scenario, buffer, _ = course
+    path, words = _corrupt(exported, case, tmp_path)
+    cycles = _parity_cycles(buffer, "piirl")
+    src = _cycles_json(cycles, np.zeros((len(cycles), POLICIES, 8)), tmp_path / "cycles.json")
+    commands = {
+        "dse-infer": [str(_exe("dse-infer")), str(path), str(src), "--out", str(tmp_path / "o")],
+        "dse-plan": [
+            str(_exe("dse-plan")),
+            str(scenario),
+            "--reward",
+            str(path),
+            "--cycles",
+            "2",
+            "--policies",
+            str(POLICIES),
+            "--out",
+            str(tmp_path / "plan"),
+        ],
+    }
+    for tool, cmd in commands.items():
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 2, f"{tool} {case}: status {proc.returncode}: {proc.stderr}"
+        for word in words:
+            assert word in proc.stderr, f"{tool} {case}: {word!r} not in {proc.stderr!r}"
+
+
+def test_dse_infer_refuses_bad_cycles(exported, tmp_path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(
+        json.dumps({"cycles": [{"features": [[0.0] * 14], "actions": [[0.0] * 8], "valid": [1]}]})
+    )
+    proc = subprocess.run(
+        [str(_exe("dse-infer")), str(exported["piirl"]), str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "15" in proc.stderr, proc.stderr
+
+
+def test_metrics_count_red_crossings_and_curb_contacts(data_dir: Path) -> None:
+    scenario = read_scenario(data_dir / "straight.json")  # stop line at route s = 200, red 23-40
+    course = Course(scenario, dse.PlannerParams().vehicle)
+    t = np.arange(0.0, 15.0, 0.1)
+    x = 160.0 + 10.0 * t  # the front bumper (rear + 3.6 m) passes s = 200 at t = 3.64 s
+    ones = np.ones_like(t)
+    inside = x + 1.35 < 300.0  # the vehicle centre before the end of segment 1
+
+    def run(t0: float, y: np.ndarray) -> dict:
+        d = Drive(t=t + t0, x=x, y=y, yaw=0 * t, v=10 * ones, a=0 * t, steer=0 * t)
+        human = Drive(t=t + t0, x=x, y=0 * t, yaw=0 * t, v=10 * ones, a=0 * t, steer=0 * t)
+        return drive_samples(course, 1, d, human)
+
+    green = run(0.0, 0 * t)
+    assert green["red_violations"] == 0 and green["curb_contacts"] == 0
+    assert green["completed"] and np.allclose(green["lat_dev"], 0.0, atol=1e-9)
+    assert np.allclose(green["speed_err"], 0.0, atol=1e-9)
+    red = run(25.0, 0 * t)
+    assert red["red_violations"] == 1
+    # Curb at y = -1.75, ego radius 0.9: in contact below y = -0.85, twice.
+    y = np.where((t > 2) & (t < 3), -1.0, 0.0) + np.where(t > 5, -1.2, 0.0)
+    curb = run(0.0, y)
+    assert curb["curb_contacts"] == 2
+    contact = ((t > 2) & (t < 3)) | (t > 5)
+    np.testing.assert_allclose(curb["curb_contact_s"], 0.1 * np.sum(contact & inside))
+    np.testing.assert_allclose(np.quantile(curb["lat_dev"], 1.0), 1.2, atol=1e-9)
+
+
+def test_segment_scenario_shifts_time(course) -> None:
+    scenario_path, buffer, _ = course
+    from dse.data.buffer import Buffer
+    from dse.data.scenario import light_state
+
+    scenario = read_scenario(scenario_path)
+    human = human_drives(Buffer(buffer), "test", 0)[1]
+    moved = segment_scenario(scenario, human)
+    assert moved["ego"]["x"] == pytest.approx(human.x[0])
+    t0 = float(human.t[0])
+    for a, b in zip(scenario["stop_lines"], moved["stop_lines"], strict=True):
+        times = np.linspace(0.0, 120.0, 241)
+        np.testing.assert_array_equal(light_state(b, times), light_state(a, times + t0))
+
+
+def test_closed_loop_evaluation_end_to_end(course, tmp_path, capsys) -> None:
+    _, _, runs = course
+    root = tmp_path / "runs"
+    root.mkdir()
+    for method, run in runs.items():
+        (root / method).symlink_to(run, target_is_directory=True)
+    assert main(["evaluate", "--closed-loop", str(root), "--no-progress"]) == 0, (
+        capsys.readouterr().err
+    )
+    out = root / "closed_loop"
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["methods"]) == ["human", "baseline", *METHODS]
+    assert list(summary["segments"]) == ["1"] and summary["policies"] == POLICIES
+    human = summary["methods"]["human"]["all"]
+    assert human["lat_dev_p95_m"] == pytest.approx(0.0, abs=1e-5)
+    assert human["speed_rmse_mps"] == pytest.approx(0.0, abs=1e-9)
+    for name in ("baseline", *METHODS):
+        entry = summary["methods"][name]
+        assert entry["per_situation"]["4"]["segments"] == 1
+        assert entry["all"]["reward_fallbacks"] == 0
+        assert entry["all"]["cycles"] > 20
+        assert np.isfinite(entry["all"]["lat_dev_p95_m"])
+    # The drives planned with the exported weights: the linear theta in every cycle, a theta
+    # that changes for the encoder.
+    from dse.data.trajectory import read_trajectory
+
+    names = [f"theta_{n}" for n in dse.FEATURE_NAMES]
+    traj = read_trajectory(out / "drives" / "piirl" / "segment_01" / "trajectory.csv")
+    theta = json.loads((out / "models" / "piirl.json").read_text())["theta"]
+    np.testing.assert_allclose(
+        np.column_stack([traj[n] for n in names]), np.tile(theta, (len(traj["t"]), 1)), rtol=1e-6
+    )
+    traj = read_trajectory(out / "drives" / "pidirl" / "segment_01" / "trajectory.csv")
+    assert np.ptp(np.column_stack([traj[n] for n in names]), axis=0).max() > 0
+    assert np.all(traj["inference_ms"] > 0)
+    table = (out / "closed_loop.csv").read_text().splitlines()
+    assert table[0].startswith("method,situation,segments,completed,curb_contacts")
+    assert len(table) == 1 + 7 * 2  # 7 methods x (situation 4, all)
+    assert (out / "paths_segment_01.png").stat().st_size > 0
+    assert (out / "theta.png").stat().st_size > 0
+    assert json.loads((out / "config.json").read_text())["command"] == "evaluate --closed-loop"
+    assert main(["report", str(root)]) == 0
+    report = (root / "report.md").read_text()
+    assert "## Closed loop" in report and "| pidirl | 4 lane following | 1 |" in report
+    assert "(closed_loop/paths_segment_01.png)" in report

@@ -1,0 +1,229 @@
+"""dse train / evaluate / report end to end on a tiny real buffer, PIDIRL over-fitting it, and
+bad input (empty buffer or split, no valid demonstration, NaN features, other schema)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import zarr
+
+from dse.apps.cli import main
+from dse.data.buffer import Buffer, create_or_check_manifest
+from dse.data.scenario import write_scenario
+from dse.eval.open_loop import EvaluateConfig, expert_metrics
+from dse.irl import PIDIRL, PIIRL, FeatureScale, load_cycles, load_model
+from dse.irl.data import action_scale
+from dse.irl.maths import optimal_index
+from dse.irl.train import TrainConfig, fit, train
+from dse.sim.course import default_course
+from dse.sim.driver import DriverStyle, drive
+from dse.sim.playback import PlaybackConfig, build_buffer
+
+METHODS = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
+
+
+@pytest.fixture(scope="module")
+def buffer(tmp_path_factory) -> Path:
+    """30 s of calm driving on the default course at 256 policies (segments 0-2, all train in
+    the course's split); segment 1 is relabelled as a test segment so both splits exist."""
+    root = tmp_path_factory.mktemp("irl")
+    scenario = default_course()
+    path = root / "course.json"
+    write_scenario(scenario, path)
+    drives = [drive(scenario, DriverStyle.calm(), seed=0, max_time_s=30.0)]
+    out = root / "buffer"
+    config = PlaybackConfig(policies=256)
+    build_buffer(path, scenario, drives, out, config, workers=1, progress=False)
+    for shard in Buffer(out).shard_paths:
+        group = zarr.open_group(str(shard), mode="r+")
+        if int(np.asarray(group["segment_id"][:1])[0]) == 1:
+            split = group["split"]
+            split[:] = 1
+    return out
+
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def _copy(buffer: Path, tmp_path: Path) -> Path:
+    dst = tmp_path / "copy"
+    shutil.copytree(buffer, dst)
+    return dst
+
+
+def test_load_cycles_orders_links_and_masks(buffer: Path) -> None:
+    data = load_cycles(buffer, "train", subset=64)
+    buf = Buffer(buffer)
+    assert len(data) == len(buf.select("train", include_filtered=True))
+    assert 0 < int(data.target.sum()) < len(data)
+    # Drive order, predecessor links one cycle back, the demonstration a valid policy.
+    key = data.drive_id.double() * 1e6 + data.time_s
+    assert torch.all(key[1:] > key[:-1])
+    linked = data.prev >= 0
+    torch.testing.assert_close(
+        data.time_s[linked] - data.time_s[data.prev[linked]],
+        torch.full((int(linked.sum()),), 0.1, dtype=torch.float64),
+    )
+    t = data.target_indices
+    assert torch.all(data.valid[t, data.demo_index[t]])
+    assert torch.all(data.features[~data.valid] == 0)
+    assert data.enc_features is not None and data.enc_features.shape == (len(data), 64, 15)
+    torch.testing.assert_close(data.enc_features[:, 1], data.features[:, 4])  # every 4th
+
+
+def test_pidirl_overfits_a_tiny_buffer(buffer: Path) -> None:
+    data = load_cycles(buffer, "train", subset=32)
+    keep = data.target_indices[:32]
+    data.target[:] = False
+    data.target[keep] = True
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model = PIDIRL(scale, action_scale(data), subset=32, seed=0)
+    losses = fit(model, data, epochs=150, lr=1e-3, batch_size=32)
+    linear = PIIRL(scale, seed=0)
+    linear_loss = fit(linear, data, epochs=150, lr=0.05, batch_size=32)[-1]
+    best = min(losses[-20:])
+    assert best < 0.5 * losses[0], np.round(losses[::10], 2)
+    assert best < linear_loss  # one linear reward cannot fit every cycle; the encoder can
+
+
+def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
+    runs = tmp_path / "runs"
+    for method in METHODS:
+        args = ["train", str(buffer), "--method", method, "--out", str(runs / method)]
+        args += ["--epochs", "2", "--subset", "64", "--batch-size", "16", "--no-progress"]
+        assert main(args) == 0, capsys.readouterr().err
+    for method in METHODS:
+        run = runs / method
+        rows = json.loads((run / "metrics.json").read_text())
+        assert [r["epoch"] for r in rows] == [0, 1, 2]
+        assert all(np.isfinite([r["train_ed"], r["test_ed"], r["test_nll"]]).all() for r in rows)
+        assert (run / "metrics.csv").read_text().startswith("epoch,")
+        config = json.loads((run / "config.json").read_text())
+        assert config["config"]["method"] == method and config["config"]["lr"] > 0
+        assert len(config["feature_scale"]) == 15
+        assert sorted(p.name for p in (run / "checkpoints").iterdir()) == [
+            "epoch_0001.pt",
+            "epoch_0002.pt",
+        ]
+        _, meta = load_model(run)
+        assert meta["method"] == method and meta["schema_version"] == 1
+    # Resume continues from the last checkpoint; a second plain run is refused.
+    resume = ["train", str(buffer), "--method", "piirl", "--out", str(runs / "piirl")]
+    assert main([*resume, "--epochs", "3", "--resume", "--no-progress"]) == 0
+    rows = json.loads((runs / "piirl" / "metrics.json").read_text())
+    assert [r["epoch"] for r in rows] == [0, 1, 2, 3]
+    assert main([*resume, "--epochs", "3", "--no-progress"]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert main([*resume, "--epochs", "4", "--resume", "--lr", "0.5", "--no-progress"]) == 2
+    assert "options ['lr'] differ" in capsys.readouterr().err
+
+    assert main(["evaluate", *(str(runs / m) for m in METHODS), "--expert"]) == 0
+    summary = json.loads((runs / "pidirl" / "evaluation" / "summary.json").read_text())
+    assert summary["cycles"] == int(load_cycles(buffer, "test").target.sum())
+    assert summary["per_segment"]["1"]["situation"] == 4
+    assert summary["curve"]["epochs"] == 2 and "train_reduction_pct" in summary["curve"]
+    assert 0.0 <= summary["expert"]["match_rate"] <= 1.0 and summary["expert"]["evd"]["mean"] >= 0
+    with np.load(runs / "pilirl" / "evaluation" / "cycles.npz") as z:
+        assert z["theta_raw"].shape == (summary["cycles"], 15) and np.all(z["theta_raw"] > 0)
+
+    assert main(["report", str(runs), "--expert"]) == 0
+    report = (runs / "report.md").read_text()
+    for method in ("baseline", *METHODS):
+        assert f"| {method} |" in report
+    assert "| ED reduction, PIDIRL (train) | 78 % |" in report
+    assert "Expert demonstrator" in report
+    pngs = {p.name for p in (runs / "report_files").glob("*.png")}
+    assert {"ed_curves.png", "optimal_distance_hist.png", "weights_segment_1.png"} <= pngs
+    for name in pngs:
+        assert f"report_files/{name}" in report
+
+
+def test_resumed_training_equals_an_uninterrupted_run(buffer: Path, tmp_path: Path) -> None:
+    config = TrainConfig(method="pilirl", epochs=3, clusters=2, progress=False)
+    whole = train(buffer, config, tmp_path / "whole").metrics
+    train(
+        buffer, TrainConfig(method="pilirl", epochs=1, clusters=2, progress=False), tmp_path / "cut"
+    )
+    resumed = train(buffer, config, tmp_path / "cut", resume=True).metrics
+    for a, b in zip(whole, resumed, strict=True):
+        assert a["epoch"] == b["epoch"]
+        np.testing.assert_allclose(a["train_loss"], b["train_loss"], rtol=1e-6)
+        np.testing.assert_allclose(a["test_ed"], b["test_ed"], rtol=1e-6)
+
+
+def test_expert_metrics_are_zero_for_the_expert_choice(buffer: Path) -> None:
+    from dse.sim.expert import hidden_theta
+
+    data = load_cycles(buffer, "test")
+    theta = torch.tensor(np.stack([hidden_theta()[int(s)] for s in data.situation]))
+    best = optimal_index(theta.float(), data.features, data.valid)
+    e = expert_metrics(data, best, EvaluateConfig().match_threshold_m)
+    t = data.target.numpy()
+    assert np.all(e["agree"][t]) and np.allclose(e["evd"][t], 0.0, atol=1e-3)
+    e0 = expert_metrics(data, torch.zeros_like(best), 0.5)  # policy 0: rarely the best
+    assert np.all(e0["evd"][t & data.valid[:, 0].numpy()] >= -1e-3)
+
+
+def test_bad_input_raises_clear_errors(buffer: Path, tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    create_or_check_manifest(empty, {"policies": 256, "steps": 50})
+    with pytest.raises(ValueError, match="is empty"):
+        load_cycles(empty, "train")
+    with pytest.raises(ValueError, match="split must be one of"):
+        load_cycles(buffer, "validation")
+
+    broken = _copy(buffer, tmp_path)
+    shards = Buffer(broken).shard_paths
+    for shard in shards:
+        group = zarr.open_group(str(shard), mode="r+")
+        split = group["split"]
+        split[:] = 0
+    with pytest.raises(ValueError, match="no cycles in split 'test'"):
+        train(broken, TrainConfig(epochs=1, progress=False), tmp_path / "run0")
+    for shard in shards:
+        group = zarr.open_group(str(shard), mode="r+")
+        filtered = group["filtered"]
+        filtered[:] = True
+    with pytest.raises(ValueError, match="no valid demonstration"):
+        load_cycles(broken, "train")
+
+    nan = _copy(buffer, tmp_path / "nan")
+    shard = Buffer(nan).shard_paths[0]
+    group = zarr.open_group(str(shard), mode="r+")
+    valid = np.asarray(group["valid"][:])
+    k, p = np.argwhere(valid)[0]
+    features = group["features"]
+    row = np.asarray(features[k])
+    row[p, 3] = np.nan
+    features[k] = row
+    with pytest.raises(ValueError, match="non-finite features at a valid policy"):
+        load_cycles(nan, "train")
+
+    with pytest.raises(ValueError, match="exceeds the buffer's 256 policies"):
+        load_cycles(buffer, "train", subset=512)
+    with pytest.raises(ValueError, match=r"TrainConfig\.method must be one of"):
+        TrainConfig(method="gail")
+    with pytest.raises(ValueError, match=r"TrainConfig\.subset must be a multiple of 32"):
+        TrainConfig(method="pidirl", subset=48)
+
+    run = tmp_path / "run"
+    train(buffer, TrainConfig(epochs=1, progress=False), run)
+    payload = torch.load(run / "model.pt", weights_only=True)
+    payload["schema_version"] = 0
+    torch.save(payload, run / "model.pt")
+    with pytest.raises(ValueError, match="schema version 0 is not supported"):
+        load_model(run)
+    ckpt = run / "checkpoints" / "epoch_0001.pt"
+    payload = torch.load(ckpt, weights_only=True)
+    payload["schema_version"] = 99
+    torch.save(payload, ckpt)
+    with pytest.raises(ValueError, match="schema version 99 is not supported"):
+        train(buffer, TrainConfig(epochs=2, progress=False), run, resume=True)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable dse-irl-model"):
+        load_model(tmp_path / "junk.pt")
