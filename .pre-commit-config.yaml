@@ -23,3 +23,9 @@ repos:
         language: system
         pass_filenames: false
         types: [python]
+      - id: import-linter
+        name: import-linter (the package's layers, pyproject.toml [tool.importlinter])
+        entry: bash -c 'cd python && ../.venv/bin/lint-imports ../pyproject.toml --no-cache'
+        language: system
+        pass_filenames: false
+        types: [python]

@@ -67,6 +67,7 @@ lint: $(VENV)/.stamp
 	$(VENV)/bin/ruff check python tests/python benchmarks
 	$(VENV)/bin/ruff format --check python tests/python benchmarks
 	$(VENV)/bin/mypy
+	cd python && ../$(VENV)/bin/lint-imports ../pyproject.toml --no-cache
 	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
 
 format: $(VENV)/.stamp

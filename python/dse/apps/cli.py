@@ -8,7 +8,6 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -34,13 +33,13 @@ from dse.util.config import load_config, write_config
 from dse.viz.buffer_cycle import plot_buffer_cycle
 from dse.viz.course import plot_course
 
+#: The ``dse`` command's sub-command table.
+SubParsers = argparse._SubParsersAction
+
 __all__ = [
     "build_parser",
     "main",
 ]
-
-if TYPE_CHECKING:
-    from dse.sim.playback import PlaybackConfig
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -287,10 +286,7 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dse", description="dse, the driving style encoder")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_demo(sub: SubParsers) -> None:
     demo = sub.add_parser("demo", help="the main job on the built-in default scenario suite")
     demo.add_argument("--out", type=Path, default=None, help="output directory (runs/demo)")
     demo.add_argument("--config", type=Path, default=None, help="TOML file with DemoConfig fields")
@@ -298,6 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--policies", type=int, default=None, help="policies per cycle")
     demo.set_defaults(func=_demo)
 
+
+def _add_scenario(sub: SubParsers) -> None:
     scen = sub.add_parser("scenario", help="scenario suite").add_subparsers(
         dest="scenario_command", required=True
     )
@@ -306,6 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0)
     gen.set_defaults(func=_scenario_generate)
 
+
+def _add_drive(sub: SubParsers) -> None:
     drv = sub.add_parser("drive", help="drive a scenario with the human driver model")
     drv.add_argument("scenario", type=Path)
     drv.add_argument("--out", type=Path, required=True, help="odometry CSV to write")
@@ -318,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     drv.add_argument("--policies", type=int, default=4096, help="expert planner's policies")
     drv.set_defaults(func=_drive)
 
+
+def _add_buffer(sub: SubParsers) -> None:
     buf = sub.add_parser("buffer", help="the planning-cycle buffer").add_subparsers(
         dest="buffer_command", required=True
     )
@@ -368,6 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--out", type=Path, required=True, help="PNG to write")
     show.set_defaults(func=_buffer_show)
 
+
+def _add_train(sub: SubParsers) -> None:
     trn = sub.add_parser("train", help="train a reward model (inverse RL) on a cycle buffer")
     trn.add_argument("buffer", type=Path)
     trn.add_argument(
@@ -391,6 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")
     trn.set_defaults(func=_train)
 
+
+def _add_evaluate(sub: SubParsers) -> None:
     ev = sub.add_parser("evaluate", help="evaluate trained runs on the test split")
     ev.add_argument("runs", type=Path, nargs="+", help="run folders")
     ev.add_argument("--split", choices=["train", "test"], default=None)
@@ -414,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-progress", action="store_true", help="no progress bars")
     ev.set_defaults(func=_evaluate)
 
+
+def _add_export(sub: SubParsers) -> None:
     exp = sub.add_parser("export", help="export a trained run for the C++ planner (--reward)")
     exp.add_argument("run_dir", type=Path, help="run folder (dse train --out)")
     exp.add_argument(
@@ -427,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--threads", type=int, default=None)
     exp.set_defaults(func=_export)
 
+
+def _add_report(sub: SubParsers) -> None:
     rep = sub.add_parser("report", help="Markdown report with plots of the runs in a folder")
     rep.add_argument("run_dir", type=Path, help="a run folder or a folder of run folders")
     rep.add_argument("--out", type=Path, default=None, help="Markdown file (RUN_DIR/report.md)")
@@ -436,6 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--real", type=Path, default=None, help="append `dse real`'s OUT section")
     rep.set_defaults(func=_report)
 
+
+def _add_real(sub: SubParsers) -> None:
     real = sub.add_parser(
         "real", help="CommonRoad/NGSIM: import, buffer, train + evaluate all methods, report"
     )
@@ -457,6 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
     real.add_argument("--no-progress", action="store_true", help="no progress bars")
     real.set_defaults(func=_real)
 
+
+def _add_import(sub: SubParsers) -> None:
     imp = sub.add_parser("import", help="import recorded driving").add_subparsers(
         dest="import_command", required=True
     )
@@ -472,6 +486,21 @@ def build_parser() -> argparse.ArgumentParser:
     cr.add_argument("--stop-speed-mps", type=float, default=None, help="near-standstill speed")
     cr.add_argument("--test-every", type=int, default=None, help="window %% k == 0: test file")
     cr.set_defaults(func=_import_commonroad)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dse", description="dse, the driving style encoder")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_demo(sub)
+    _add_scenario(sub)
+    _add_drive(sub)
+    _add_buffer(sub)
+    _add_train(sub)
+    _add_evaluate(sub)
+    _add_export(sub)
+    _add_report(sub)
+    _add_real(sub)
+    _add_import(sub)
     return parser
 
 
