@@ -159,6 +159,11 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
 
 std::unique_ptr<RewardModel> load_json_reward_model(const std::string& path) {
   const std::string text = read_file(path);
+  if (text.compare(0, 4, "PK\x03\x04") == 0) {  // the zip magic of a TorchScript archive
+    fail(path,
+         "a TorchScript encoder archive, not a JSON model: encoders run through libtorch, in "
+         "dse-plan --reward and dse-infer (load_reward_model)");
+  }
   RewardModelInfo info = parse_reward_meta(text, path);
   const json doc = json::parse(text);
   if (info.model == "linear") {
@@ -466,6 +471,109 @@ const Eigen::VectorXd& OnlineReward::next(const PolicySet& set, const RewardCont
   inference_ms_ =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return theta_;
+}
+
+// --- replay of recorded cycles ---
+
+namespace {
+
+// The planner's selection (Planner::select with policy_value): -theta . f summed in feature
+// order in float32, the first maximum over the valid policies.
+void select_optimal(PolicySet& set, const Eigen::VectorXd& theta) {
+  float th[kNumFeatures];
+  for (int i = 0; i < kNumFeatures; ++i) th[i] = static_cast<float>(theta[i]);
+  set.optimal_index = -1;
+  float best = -std::numeric_limits<float>::infinity();
+  const int p_count = static_cast<int>(set.valid.size());
+  for (int p = 0; p < p_count; ++p) {
+    const float* f = set.features.row(p).data();
+    float value = 0.0f;
+    for (int i = 0; i < kNumFeatures; ++i) value -= th[i] * f[i];
+    set.value[p] = value;
+    if (set.valid[p] && (set.optimal_index < 0 || value > best)) {
+      best = value;
+      set.optimal_index = p;
+    }
+  }
+  set.status = set.num_valid > 0 ? PlanStatus::kOk : PlanStatus::kNoValidPolicy;
+}
+
+}  // namespace
+
+OnlineReplay replay_online(OnlineReward& reward, int num_policies,
+                           const Eigen::Ref<const RowMatrixXf>& features,
+                           const Eigen::Ref<const RowMatrixXf>& actions,
+                           const Eigen::Ref<const Eigen::Matrix<uint8_t, Eigen::Dynamic, 1>>& valid,
+                           const Eigen::Ref<const Eigen::VectorXi>& situation) {
+  const std::string where = "replay_online(): ";
+  const int n = static_cast<int>(situation.size());
+  if (num_policies < 1) {
+    throw std::invalid_argument(where + "num_policies must be >= 1, got " +
+                                std::to_string(num_policies));
+  }
+  if (n < 1) throw std::invalid_argument(where + "needs at least one cycle, got 0");
+  const Eigen::Index rows = static_cast<Eigen::Index>(n) * num_policies;
+  const auto shape = [](Eigen::Index r, Eigen::Index c) {
+    return "(" + std::to_string(r) + ", " + std::to_string(c) + ")";
+  };
+  if (features.rows() != rows || features.cols() != kNumFeatures) {
+    throw std::invalid_argument(where + "features must be (n P, 15) = " + shape(rows, 15) +
+                                ", got " + shape(features.rows(), features.cols()));
+  }
+  if (actions.rows() != rows || actions.cols() != kNumActions) {
+    throw std::invalid_argument(where + "actions must be (n P, 8) = " + shape(rows, 8) + ", got " +
+                                shape(actions.rows(), actions.cols()));
+  }
+  if (valid.size() != rows) {
+    throw std::invalid_argument(where + "valid must hold n P = " + std::to_string(rows) +
+                                " entries, got " + std::to_string(valid.size()));
+  }
+  reward.model().check_planner(num_policies);
+  OnlineReplay out;
+  out.theta.resize(n, kNumFeatures);
+  out.status.resize(n);
+  out.optimal_index.resize(n);
+  PolicySet set;
+  set.valid.resize(num_policies);
+  set.invalid_reason.assign(num_policies, 0);
+  set.value.resize(num_policies);
+  set.num_evaluated = num_policies;
+  const auto load = [&](int k) {
+    const Eigen::Index first = static_cast<Eigen::Index>(k) * num_policies;
+    set.features = features.middleRows(first, num_policies);
+    set.actions = actions.middleRows(first, num_policies);
+    set.num_valid = 0;
+    for (int p = 0; p < num_policies; ++p) {
+      set.valid[p] = valid[first + p] != 0;
+      set.num_valid += set.valid[p];
+    }
+  };
+  RewardContext ctx{situation[0]};
+  Eigen::VectorXd theta = reward.start(ctx);
+  RewardStatus status = reward.status();
+  const bool bootstraps = reward.model().bootstraps();
+  for (int k = 0; k < n; ++k) {
+    load(k);
+    select_optimal(set, theta);
+    bool inferred = false;
+    if (k == 0 && bootstraps) {  // no predecessor: the first cycle's weights from its own set
+      theta = reward.next(set, ctx);
+      status = reward.status();
+      select_optimal(set, theta);
+      inferred = true;
+    }
+    out.theta.row(k) = theta.transpose();
+    out.status[k] = status;
+    out.optimal_index[k] = set.optimal_index;
+    if (k + 1 < n) {
+      ctx.situation = situation[k + 1];
+      if (!inferred) {
+        theta = reward.next(set, ctx);
+        status = reward.status();
+      }
+    }
+  }
+  return out;
 }
 
 }  // namespace dse

@@ -333,6 +333,51 @@ TEST(OnlineReward, InferenceAllocatesNothingPerCycleOutsideTheNetworkRuntime) {
   }
 }
 
+// --- replay of recorded cycles ---
+
+TEST(ReplayOnline, TheEncoderBootstrapsAndEachCyclePicksThePlannersOptimalPolicy) {
+  auto runtime = std::make_unique<FakeRuntime>();
+  float call = 0.0f;  // the k-th inference predicts k everywhere
+  runtime->fn = [&](const float*, const float*, const uint8_t*, int, std::vector<float>& out) {
+    out.assign(kNumFeatures, ++call);
+  };
+  OnlineReward reward(
+      std::make_unique<EncoderReward>(std::move(runtime), fallback_theta(), encoder_info(2, 2)),
+      fallback_theta());
+  const int n = 4, p_count = 4;
+  RowMatrixXf features(n * p_count, kNumFeatures), actions(n * p_count, kNumActions);
+  const PolicySet set = make_set(p_count);  // -theta . f is largest at policy 0
+  for (int k = 0; k < n; ++k) {
+    features.middleRows(k * p_count, p_count) = set.features;
+    actions.middleRows(k * p_count, p_count) = set.actions;
+  }
+  using Mask = Eigen::Matrix<uint8_t, Eigen::Dynamic, 1>;
+  Mask valid = Mask::Ones(n * p_count);
+  valid[2 * p_count] = 0;                         // cycle 2 without policy 0
+  valid.segment(3 * p_count, p_count).setZero();  // cycle 3 without any
+  const Eigen::VectorXi situation = Eigen::VectorXi::Constant(n, 2);
+  const OnlineReplay out = replay_online(reward, p_count, features, actions, valid, situation);
+  // theta_0 = p_0 (the bootstrap), theta_1 = theta_0, then the mean of the last two predictions.
+  const std::vector<double> expected = {1.0, 1.0, 1.5, 2.5};
+  for (int k = 0; k < n; ++k) {
+    EXPECT_DOUBLE_EQ(out.theta(k, 3), expected[k]) << k;
+    EXPECT_EQ(out.status[k], RewardStatus::kOk) << k;
+  }
+  EXPECT_EQ(out.optimal_index, (std::vector<int>{0, 0, 1, -1}));
+  EXPECT_EQ(reward.inferences(), 3);  // the bootstrap, then after cycles 1 and 2
+
+  EXPECT_THAT(
+      [&] { replay_online(reward, p_count, features.topRows(15), actions, valid, situation); },
+      ThrowsMessage<std::invalid_argument>(
+          HasSubstr("replay_online(): features must be (n P, 15) = (16, 15), got (15, 15)")));
+  EXPECT_THAT(
+      [&] {
+        replay_online(reward, 3, features.topRows(12), actions.topRows(12), valid.head(12),
+                      situation);
+      },
+      ThrowsMessage<std::invalid_argument>(HasSubstr("not a multiple of K")));
+}
+
 // --- the closed loop ---
 
 PlannerParams small_params() {

@@ -193,4 +193,26 @@ class OnlineReward {
   std::string last_error_;
 };
 
+/// The weights of `n` consecutive recorded cycles of one drive, as the closed loop gives them.
+struct OnlineReplay {
+  RowMatrixXd theta;                 ///< (n, 15) the weights each cycle plans with
+  std::vector<RewardStatus> status;  ///< (n) of the inference that produced each row
+  std::vector<int> optimal_index;    ///< (n) the policy each cycle's weights choose (-1: none)
+};
+
+/// Runs the recorded policy sets of `n` consecutive cycles of one drive through `reward` with
+/// the closed loop's online semantics (docs/reward-models.md; what dse-infer computes): starts
+/// the drive, picks each cycle's optimal policy under its weights as the planner does (argmax of
+/// -theta . f over the valid policies, the first on ties), and infers the next cycle's weights
+/// from that set; a bootstrapping model (the encoder) re-values the first cycle with the weights
+/// inferred from its own set. `features` (n P, 15) and `actions` (n P, 8) float32, cycle-major
+/// with `num_policies` = P policies a cycle; `valid` (n P) 1 valid, 0 invalid; `situation` (n)
+/// the label of each cycle. Throws std::invalid_argument for inconsistent sizes or a P the model
+/// cannot run with; a failed inference falls back as in OnlineReward and is counted there.
+OnlineReplay replay_online(OnlineReward& reward, int num_policies,
+                           const Eigen::Ref<const RowMatrixXf>& features,
+                           const Eigen::Ref<const RowMatrixXf>& actions,
+                           const Eigen::Ref<const Eigen::Matrix<uint8_t, Eigen::Dynamic, 1>>& valid,
+                           const Eigen::Ref<const Eigen::VectorXi>& situation);
+
 }  // namespace dse
