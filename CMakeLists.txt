@@ -107,6 +107,7 @@ if(DSE_BUILD_PYTHON)
     bindings/features.cpp
     bindings/planner.cpp
     bindings/demonstration.cpp
+    bindings/reward_model.cpp
     bindings/closed_loop.cpp
   )
   target_link_libraries(_core PRIVATE dse_core)

@@ -5,6 +5,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -14,20 +15,20 @@ namespace dse::bindings {
 
 namespace py = pybind11;
 
-/// Converts `obj` to a C-contiguous float64 array of `ndim` dims, checking the dtype is real and
-/// each fixed dimension (-1 = any). Raises ValueError "<where>: <name> must ..., got ...".
-inline py::array_t<double, py::array::c_style> as_array(const py::handle& obj, const char* where,
-                                                        const char* name,
-                                                        const std::vector<py::ssize_t>& shape) {
+namespace detail {
+
+/// `obj` as a numpy array of a dtype kind in `kinds` ("fiu": real numeric, "biu": a mask) and
+/// `shape` (-1 = any). Raises ValueError "<where>: <name> must ..., got ...".
+inline py::array checked_array(const py::handle& obj, const char* where, const char* name,
+                               const std::vector<py::ssize_t>& shape, const std::string& kinds,
+                               const char* what) {
   py::array arr = py::array::ensure(obj);
   if (!arr) {
     throw py::value_error(std::string(where) + ": " + name + " must be an array, got " +
                           std::string(py::str(py::type::of(obj).attr("__name__"))));
   }
-  const char kind = arr.dtype().kind();
-  if (kind != 'f' && kind != 'i' && kind != 'u') {
-    throw py::value_error(std::string(where) + ": " + name +
-                          " must be a real numeric array, got dtype " +
+  if (kinds.find(arr.dtype().kind()) == std::string::npos) {
+    throw py::value_error(std::string(where) + ": " + name + " must be " + what + ", got dtype " +
                           std::string(py::str(arr.dtype())));
   }
   auto shape_str = [](const std::vector<py::ssize_t>& s, bool wildcard) {
@@ -45,13 +46,39 @@ inline py::array_t<double, py::array::c_style> as_array(const py::handle& obj, c
     throw py::value_error(std::string(where) + ": " + name + " must have shape " +
                           shape_str(shape, true) + ", got " + shape_str(got, false));
   }
-  return py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(arr);
+  return arr;
+}
+
+}  // namespace detail
+
+/// Converts `obj` to a C-contiguous array of T (default float64) of `shape.size()` dims,
+/// checking the dtype is real and each fixed dimension (-1 = any). Raises ValueError
+/// "<where>: <name> must ..., got ...".
+template <class T = double>
+py::array_t<T, py::array::c_style> as_array(const py::handle& obj, const char* where,
+                                            const char* name,
+                                            const std::vector<py::ssize_t>& shape) {
+  const py::array arr =
+      detail::checked_array(obj, where, name, shape, "fiu", "a real numeric array");
+  return py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(arr);
+}
+
+/// Converts a mask `obj` (bool or integer, nonzero = true) to a C-contiguous uint8 array of 0/1
+/// with `shape` (-1 = any). Raises ValueError as as_array().
+inline py::array_t<uint8_t, py::array::c_style> as_mask(const py::handle& obj, const char* where,
+                                                        const char* name,
+                                                        const std::vector<py::ssize_t>& shape) {
+  const py::array arr =
+      detail::checked_array(obj, where, name, shape, "biu", "a bool or integer array");
+  return py::array_t<uint8_t, py::array::c_style | py::array::forcecast>::ensure(
+      arr.attr("astype")("bool"));
 }
 
 /// Raises ValueError naming the first non-finite entry of `arr`.
-inline void require_finite(const py::array_t<double, py::array::c_style>& arr, const char* where,
-                           const char* name) {
-  const double* p = arr.data();
+template <class T>
+void require_finite(const py::array_t<T, py::array::c_style>& arr, const char* where,
+                    const char* name) {
+  const T* p = arr.data();
   for (py::ssize_t i = 0; i < arr.size(); ++i) {
     if (!std::isfinite(p[i])) {
       throw py::value_error(std::string(where) + ": " + name + " must be finite, got " +

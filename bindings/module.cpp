@@ -12,6 +12,7 @@ void init_policy_tree(py::module_& m);
 void init_features(py::module_& m);
 void init_planner(py::module_& m);
 void init_demonstration(py::module_& m);
+void init_reward_model(py::module_& m);
 void init_closed_loop(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
@@ -26,5 +27,6 @@ PYBIND11_MODULE(_core, m) {
   init_features(m);
   init_planner(m);
   init_demonstration(m);
+  init_reward_model(m);
   init_closed_loop(m);
 }

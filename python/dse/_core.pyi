@@ -15,6 +15,7 @@ __all__: list[str] = [
     "NUM_ACTIONS",
     "NUM_CONTROL_POINTS",
     "NUM_FEATURES",
+    "REWARD_SCHEMA_VERSION",
     "SCENARIO_FORMAT_VERSION",
     "STATE_DIM",
     "Boundary",
@@ -29,6 +30,9 @@ __all__: list[str] = [
     "InvalidReason",
     "Lane",
     "LightState",
+    "LinearReward",
+    "MixtureReward",
+    "OnlineReward",
     "PlanStatus",
     "PlanTiming",
     "Planner",
@@ -37,11 +41,16 @@ __all__: list[str] = [
     "PolicyTreeParams",
     "Polyline",
     "PredictionMode",
+    "RewardContext",
+    "RewardModel",
+    "RewardModelInfo",
+    "RewardStatus",
     "RoadModel",
     "RoadUser",
     "Route",
     "Scenario",
     "Segment",
+    "SituationReward",
     "StaticObject",
     "StopLine",
     "TrafficLight",
@@ -50,6 +59,8 @@ __all__: list[str] = [
     "default_theta",
     "drive_closed_loop",
     "integrate_step",
+    "load_json_reward_model",
+    "replay_online",
     "wrap_angle",
 ]
 M = typing.TypeVar("M", bound=int)
@@ -329,6 +340,66 @@ class LightState:
     @property
     def value(self) -> int: ...
 
+class LinearReward(RewardModel):
+    """
+    PIIRL: one theta for every cycle.
+    """
+
+class MixtureReward(RewardModel):
+    """
+    PILIRL: theta = sum_c beta_c theta_c with beta from the previous cycle's optimal policy.
+    """
+    @property
+    def beta(self) -> numpy.ndarray[tuple[M, typing.Literal[1]], numpy.dtype[numpy.float64]]:
+        """
+        the current cluster mixture (N,) (a copy)
+        """
+
+class OnlineReward:
+    """
+    A reward model in the real-time loop: start / next never raise; a failed inference keeps the last good theta (the fallback before the first), is counted and its message kept.
+    """
+    def __init__(self, path: str, fallback: typing.Any = None) -> None:
+        """
+        Loads the JSON model at path (load_json_reward_model); fallback: (15,) finite weights until the first good inference (default: default_theta()).
+        """
+    def __repr__(self) -> str: ...
+    def next(
+        self, set: PolicySet, next: RewardContext
+    ) -> numpy.ndarray[tuple[M, typing.Literal[1]], numpy.dtype[numpy.float64]]:
+        """
+        The next cycle's theta (15,) from the set just planned; never raises.
+        """
+    def start(
+        self, first: RewardContext
+    ) -> numpy.ndarray[tuple[M, typing.Literal[1]], numpy.dtype[numpy.float64]]:
+        """
+        Resets the model; returns the first cycle's theta (15,).
+        """
+    @property
+    def failures(self) -> int: ...
+    @property
+    def inference_ms(self) -> float:
+        """
+        wall time of the last next(), ms
+        """
+    @property
+    def inferences(self) -> int: ...
+    @property
+    def last_error(self) -> str: ...
+    @property
+    def model(self) -> RewardModel:
+        """
+        the wrapped model
+        """
+    @property
+    def status(self) -> RewardStatus: ...
+    @property
+    def theta(self) -> numpy.ndarray[tuple[M, typing.Literal[1]], numpy.dtype[numpy.float64]]:
+        """
+        the current theta (15,) (a copy)
+        """
+
 class PlanStatus:
     """
     Members:
@@ -605,6 +676,129 @@ class PredictionMode:
     @property
     def value(self) -> int: ...
 
+class RewardContext:
+    """
+    What a model may use about the cycle it gives weights for.
+    """
+    def __init__(self, situation: int = 1) -> None: ...
+    def __repr__(self) -> str: ...
+    @property
+    def situation(self) -> int:
+        """
+        the situation label at the cycle's route position (1..4)
+        """
+    @situation.setter
+    def situation(self, arg0: int) -> None: ...
+
+class RewardModel:
+    """
+    A reward model: the weights theta for the next planning cycle from the cycle just planned. Not thread-safe.
+    """
+    def bootstraps(self) -> bool:
+        """
+        True if the first cycle is re-valued with the weights inferred from its own set.
+        """
+    def check_planner(self, num_policies: int) -> None:
+        """
+        Raises ValueError if the model cannot run with a planner of num_policies.
+        """
+    def infer(
+        self, set: PolicySet, next: RewardContext
+    ) -> numpy.ndarray[tuple[M, typing.Literal[1]], numpy.dtype[numpy.float64]]:
+        """
+        Weights (15,) for the next cycle from the set just planned (its optimal_index is the policy chosen). Raises on failure; unchecked (OnlineReward validates).
+        """
+    def initial_theta(
+        self, first: RewardContext
+    ) -> numpy.ndarray[tuple[M, typing.Literal[1]], numpy.dtype[numpy.float64]]:
+        """
+        Weights (15,) for the first cycle of a drive, before any policy set.
+        """
+    def reset(self) -> None:
+        """
+        Clears the online state (a new drive).
+        """
+    @property
+    def info(self) -> RewardModelInfo:
+        """
+        the file's metadata (a copy)
+        """
+
+class RewardModelInfo:
+    """
+    What a model file says about itself (docs/reward-models.md).
+    """
+    def __repr__(self) -> str: ...
+    @property
+    def architecture(self) -> str:
+        """
+        encoder: "conv" or "set"
+        """
+    @property
+    def dse_version(self) -> str: ...
+    @property
+    def history(self) -> int:
+        """
+        encoder: h
+        """
+    @property
+    def method(self) -> str:
+        """
+        the training method, e.g. "pilirl"
+        """
+    @property
+    def model(self) -> str:
+        """
+        "linear", "situation", "mixture" or "encoder"
+        """
+    @property
+    def path(self) -> str: ...
+    @property
+    def run_id(self) -> str: ...
+    @property
+    def subset(self) -> int:
+        """
+        encoder: K
+        """
+    @property
+    def trained_policies(self) -> int:
+        """
+        policies per cycle of the training buffer (0: unknown)
+        """
+    @property
+    def trained_scenarios(self) -> list[str]: ...
+
+class RewardStatus:
+    """
+    Where a cycle's weights came from.
+
+    Members:
+
+      OK : the model's weights
+
+      FALLBACK : the model failed: the last good weights (or the fallback)
+    """
+
+    FALLBACK: typing.ClassVar[RewardStatus]  # value = <RewardStatus.FALLBACK: 1>
+    OK: typing.ClassVar[RewardStatus]  # value = <RewardStatus.OK: 0>
+    __members__: typing.ClassVar[
+        dict[str, RewardStatus]
+    ]  # value = {'OK': <RewardStatus.OK: 0>, 'FALLBACK': <RewardStatus.FALLBACK: 1>}
+    def __eq__(self, other: typing.Any) -> bool: ...
+    def __getstate__(self) -> int: ...
+    def __hash__(self) -> int: ...
+    def __index__(self) -> int: ...
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+    def __ne__(self, other: typing.Any) -> bool: ...
+    def __repr__(self) -> str: ...
+    def __setstate__(self, state: int) -> None: ...
+    def __str__(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def value(self) -> int: ...
+
 class RoadModel:
     """
     Lanes, boundaries, stop lines and static objects.
@@ -733,6 +927,11 @@ class Segment:
     situation: int
     def __init__(self, id: int, s_start_m: float, s_end_m: float, situation: int) -> None: ...
 
+class SituationReward(RewardModel):
+    """
+    Per-situation PIIRL: theta of the cycle's situation label 1..4.
+    """
+
 class StaticObject:
     """
     A static object as an oriented box.
@@ -845,11 +1044,20 @@ def default_theta() -> typing.Annotated[list[float], pybind11_stubgen.typing_ext
     The hand-tuned baseline weights (15,) for raw features.
     """
 
+@typing.overload
+def drive_closed_loop(
+    planner: Planner, start: typing.Any, reward: OnlineReward, params: ClosedLoopParams = ...
+) -> dict:
+    """
+    Drives closed loop with a learned reward (OnlineReward): plans with theta_k, executes, infers theta_{k+1} from cycle k's set, as dse-plan --reward. The reward's counters (failures, last_error) are those of the drive. Returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation, reward_status (RewardStatus values), inference_ms).
+    """
+
+@typing.overload
 def drive_closed_loop(
     planner: Planner, start: typing.Any, theta: typing.Any, params: ClosedLoopParams = ...
 ) -> dict:
     """
-    Drives closed loop; returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms).
+    Drives closed loop under fixed weights theta (15,); returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation, reward_status (RewardStatus values), inference_ms).
     """
 
 def integrate_step(
@@ -864,6 +1072,22 @@ def integrate_step(
 ) -> tuple:
     """
     One step of the kinematic single-track model with mid-step controls; returns (x, y, yaw, v, applied_accel).
+    """
+
+def load_json_reward_model(path: str) -> RewardModel:
+    """
+    Loads a JSON reward model ("linear", "situation" or "mixture") from path. Raises ValueError naming the file and the field; a TorchScript encoder is refused (this extension has no libtorch: drive it with dse-plan --reward or dse-infer).
+    """
+
+def replay_online(
+    reward: OnlineReward,
+    features: typing.Any,
+    actions: typing.Any,
+    valid: typing.Any,
+    situation: typing.Any = None,
+) -> dict:
+    """
+    The weights reward gives n consecutive recorded cycles of one drive, with the closed loop's online semantics (docs/reward-models.md; what dse-infer computes): starts the drive, picks each cycle's optimal policy under its weights as the planner does and infers the next cycle's weights from it. features: (n, P, 15) float32; actions: (n, P, 8) float32 or None (zeros); valid: (n, P) bool; situation: (n,) labels or None (all 1). Returns {theta (n, 15) float64, status (n,) RewardStatus values, optimal_index (n,) (-1: no valid policy)}. Raises ValueError for bad shapes, non-finite features of valid policies, or a P the model cannot run with.
     """
 
 def wrap_angle(angle: float) -> float:
@@ -902,6 +1126,7 @@ MAP_CHANNELS: list = [
 NUM_ACTIONS: int = 8
 NUM_CONTROL_POINTS: int = 4
 NUM_FEATURES: int = 15
+REWARD_SCHEMA_VERSION: int = 1
 SCENARIO_FORMAT_VERSION: int = 1
 STATE_DIM: int = 6
 __version__: str = "0.1.0"
