@@ -245,10 +245,6 @@ def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> d
 # ------------------------------------------------------------------------------------------
 
 
-def _masked_argmax(value: np.ndarray, valid: np.ndarray) -> int:
-    return int(np.where(valid, value, -np.inf).argmax())
-
-
 def online_theta(
     module: Any,
     meta: dict[str, Any],
@@ -256,45 +252,31 @@ def online_theta(
     actions: np.ndarray,
     valid: np.ndarray,
     situation: np.ndarray,
+    path: str | Path | None = None,
 ) -> np.ndarray:
     """The raw weights (n, 15) an exported model gives each of ``n`` consecutive cycles of one
     drive (docs/reward-models.md, "Online semantics"): ``features`` (n, P, 15), ``actions``
-    (n, P, 8), ``valid`` (n, P) bool, ``situation`` (n,) the label of each cycle. A reference
-    implementation in numpy of what ``dse-infer`` computes in C++ (float64 except the
-    network)."""
-    n, num_policies = valid.shape
+    (n, P, 8), ``valid`` (n, P) bool, ``situation`` (n,) the label of each cycle.
+
+    JSON models (linear, per situation, PILIRL mixture) run in the C++ core through the
+    bindings (``OnlineReward`` over the model file ``path``, :func:`dse.replay_online`): the
+    online recursion has one home, the one ``dse-plan`` drives with. An encoder runs its
+    TorchScript ``module`` here (libtorch is not in the extension) with the history mean of
+    ``dse-plan``."""
     kind = meta["model"]
-    if kind == "linear":
-        return np.tile(np.asarray(meta["theta"], dtype=np.float64), (n, 1))
-    if kind == "situation":
-        table = {
-            int(k): np.asarray(v, dtype=np.float64) for k, v in meta["theta_by_situation"].items()
-        }
-        return np.stack([table.get(int(s), table[1]) for s in situation])
-    if kind == "mixture":
-        theta_c = np.asarray(meta["theta_c"], dtype=np.float64)  # (N, 15)
-        psi = np.asarray(meta["psi"], dtype=np.float64)
-        log_psi = np.log(np.maximum(psi, 1e-12))
-        out = np.empty((n, NUM_FEATURES))
-        beta = psi
-        for k in range(n):
-            theta = beta @ theta_c
-            out[k] = theta
-            f = features[k].astype(np.float64)
-            v = valid[k].astype(bool)
-            if not v.any():
-                beta = psi
-                continue
-            opt = _masked_argmax(-(f @ theta), v)
-            logits = np.where(v[None, :], -(theta_c @ f.T), -np.inf)  # (N, P)
-            top = logits.max(axis=1, keepdims=True)
-            lse = top[:, 0] + np.log(np.exp(logits - top).sum(axis=1))
-            evidence = logits[:, opt] - lse
-            z = log_psi + evidence
-            beta = np.exp(z - z.max())
-            beta /= beta.sum()
-        return out
+    if kind in ("linear", "situation", "mixture"):
+        if path is None:
+            raise ValueError(f"online_theta(): a {kind} model needs its file (path)")
+        replay = _core.replay_online(
+            _core.OnlineReward(str(path)),
+            np.ascontiguousarray(features, dtype=np.float32),
+            np.ascontiguousarray(actions, dtype=np.float32),
+            np.ascontiguousarray(valid, dtype=bool),
+            np.ascontiguousarray(situation, dtype=np.int32),
+        )
+        return np.asarray(replay["theta"], dtype=np.float64)
     if kind == "encoder":
+        n, num_policies = valid.shape
         enc = meta["encoder"]
         sub = np.arange(int(enc["subset"])) * (num_policies // int(enc["subset"]))
         with torch.no_grad():
@@ -342,7 +324,12 @@ def _full_actions(data: CycleData, model: RewardModel) -> np.ndarray:
 
 
 def verify_export(
-    module: Any, meta: dict[str, Any], model: RewardModel, data: CycleData, rtol: float
+    module: Any,
+    meta: dict[str, Any],
+    model: RewardModel,
+    data: CycleData,
+    rtol: float,
+    path: str | Path | None = None,
 ) -> float:
     """Runs ``data`` (consecutive cycles, one drive) through the exported ``module`` / ``meta``
     and through ``model``; raises ValueError unless they agree to ``rtol``. Returns the largest
@@ -355,6 +342,7 @@ def verify_export(
         _full_actions(data, model),
         data.valid.numpy(),
         data.situation.numpy(),
+        path,
     )
     if got.shape != expected.shape:
         raise ValueError(f"export check: shape {got.shape} != the model's {expected.shape}")
@@ -503,7 +491,7 @@ def export_run(
             module, back = load_exported_tmp(tmp, want)
             if back != meta:
                 raise ValueError(f"export check: the metadata read back from {tmp} differs")
-            worst = verify_export(module, back, model, data, config.rtol)
+            worst = verify_export(module, back, model, data, config.rtol, tmp)
     finally:
         torch.set_num_threads(threads)
     result = {

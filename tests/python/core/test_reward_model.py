@@ -1,6 +1,6 @@
 """The learned-reward bindings (bindings/reward_model.cpp): the JSON models of ``dse export``
 loaded in process, their weights per cycle against closed forms, the numpy reference
-``dse.export.online_theta`` and the C++ ``dse-infer``; OnlineReward's fallback and counters; bad
+a numpy reference and the C++ ``dse-infer``; OnlineReward's fallback and counters; bad
 input refused with a ValueError naming the field."""
 
 from __future__ import annotations
@@ -16,10 +16,42 @@ import numpy as np
 import pytest
 
 import dse
-from dse.export import online_theta
 
 N_CYCLES = 12
 P = 64
+
+
+def _reference_theta(meta: dict, features, actions, valid, situation) -> np.ndarray:
+    """The online semantics of docs/reward-models.md in numpy (float64): the test reference of
+    the C++ recursion (linear: fixed; situation: the cycle's label's theta; mixture: theta of the
+    cluster belief, updated from the previous cycle's optimal policy as evidence)."""
+    n = len(valid)
+    kind = meta["model"]
+    if kind == "linear":
+        return np.tile(np.asarray(meta["theta"], dtype=np.float64), (n, 1))
+    if kind == "situation":
+        table = {int(k): np.asarray(v, float) for k, v in meta["theta_by_situation"].items()}
+        return np.stack([table.get(int(s), table[1]) for s in situation])
+    theta_c = np.asarray(meta["theta_c"], dtype=np.float64)  # (N, 15)
+    psi = np.asarray(meta["psi"], dtype=np.float64)
+    log_psi = np.log(np.maximum(psi, 1e-12))
+    out = np.empty((n, theta_c.shape[1]))
+    beta = psi
+    for k in range(n):
+        theta = beta @ theta_c
+        out[k] = theta
+        f, v = features[k].astype(np.float64), valid[k].astype(bool)
+        if not v.any():
+            beta = psi
+            continue
+        opt = int(np.flatnonzero(v)[np.argmax(-(f[v] @ theta))])
+        logits = np.where(v[None, :], -(theta_c @ np.where(v[:, None], f, 0.0).T), -np.inf)
+        top = logits.max(axis=1, keepdims=True)
+        lse = top[:, 0] + np.log(np.exp(logits - top).sum(axis=1))
+        z = log_psi + logits[:, opt] - lse
+        beta = np.exp(z - z.max())
+        beta /= beta.sum()
+    return out
 
 
 def model_doc(kind: str, **weights: Any) -> dict[str, Any]:
@@ -149,10 +181,10 @@ def test_replay_equals_the_numpy_reference_and_dse_infer(models, cycles, kind, t
     out = replay(models[kind], cycles)
     meta = json.loads(models[kind].read_text())
     if kind == "mixture":
-        # The C++ loader normalises psi; online_theta takes it as written (dse export writes
+        # The C++ loader normalises psi; the reference takes it as written (dse export writes
         # it normalised), so the reference gets the normalised priors.
         meta["psi"] = (np.asarray(meta["psi"]) / np.sum(meta["psi"])).tolist()
-    reference = online_theta(None, meta, **cycles)
+    reference = _reference_theta(meta, **cycles)
     np.testing.assert_allclose(out["theta"], reference, rtol=1e-10)
     # dse-infer reads NaN features as non-numbers: write zeros at the (masked) invalid policies.
     src = tmp_path / "cycles.json"

@@ -225,6 +225,7 @@ def test_dse_infer_equals_the_python_model(course, exported, method, tmp_path) -
         actions,
         cycles.valid.numpy(),
         cycles.situation.numpy(),
+        path=exported[method],
     )
     np.testing.assert_allclose(reference, expected, rtol=RTOL)
     src = _cycles_json(cycles, actions, tmp_path / "cycles.json")
