@@ -255,12 +255,23 @@ def validate_scenario(scenario: object, where: str = "validate_scenario()") -> N
         raise ck.fail("version", f"must be {FORMAT_VERSION} (this reader's version)", version)
     if "name" in sc and not isinstance(sc["name"], str):
         raise ck.fail("name", "must be a string", sc["name"])
+    lane_len, successors = _check_lanes(ck, sc)
+    boundaries = ck.arr(sc.get("boundaries", []), "boundaries")
+    ck.unique_ids(boundaries, "boundaries")
+    for i, b in enumerate(boundaries):
+        ck.polyline(ck.req(b, f"boundaries[{i}]", "points"), f"boundaries[{i}].points")
+    _check_stop_lines(ck, sc, lane_len)
+    _check_objects_and_users(ck, sc)
+    _check_route_ego_segments(ck, sc, successors)
 
+
+def _check_lanes(ck: _Checker, sc: dict[str, Any]) -> tuple[dict[int, float], dict[int, list[int]]]:
+    """Lanes: ids, centrelines, widths, speed limits, links. Returns each lane's length (m) and
+    successors."""
     lanes = ck.arr(ck.req(sc, "", "lanes"), "lanes")
     if not lanes:
         raise ck.fail("lanes", "must hold at least one lane", lanes)
-    lane_ids = ck.unique_ids(lanes, "lanes")
-    known = set(lane_ids)
+    known = set(ck.unique_ids(lanes, "lanes"))
     lane_len: dict[int, float] = {}
     successors: dict[int, list[int]] = {}
     for i, lane in enumerate(lanes):
@@ -281,18 +292,17 @@ def validate_scenario(scenario: object, where: str = "validate_scenario()") -> N
                 ck.integer(nb, f"{p}.{side}")
                 if nb not in known:
                     raise ck.fail(f"{p}.{side}", "must be a known lane id or null", nb)
+    return lane_len, successors
 
-    boundaries = ck.arr(sc.get("boundaries", []), "boundaries")
-    ck.unique_ids(boundaries, "boundaries")
-    for i, b in enumerate(boundaries):
-        ck.polyline(ck.req(b, f"boundaries[{i}]", "points"), f"boundaries[{i}].points")
 
+def _check_stop_lines(ck: _Checker, sc: dict[str, Any], lane_len: dict[int, float]) -> None:
+    """Stop lines: on a known lane, within it, and their light timing."""
     stops = ck.arr(sc.get("stop_lines", []), "stop_lines")
     ck.unique_ids(stops, "stop_lines")
     for i, stop in enumerate(stops):
         p = f"stop_lines[{i}]"
         lid = ck.integer(ck.req(stop, p, "lane"), f"{p}.lane")
-        if lid not in known:
+        if lid not in lane_len:
             raise ck.fail(f"{p}.lane", "must be a known lane id", lid)
         s_m = ck.number(ck.req(stop, p, "s_m"), f"{p}.s_m")
         if not 0.0 <= s_m <= lane_len[lid] + 1e-9:
@@ -310,6 +320,9 @@ def validate_scenario(scenario: object, where: str = "validate_scenario()") -> N
             if not (yellow >= 0.0 and green + yellow <= cycle):
                 raise ck.fail(f"{lp}.yellow_s", "must be in [0, cycle_s - green_s]", yellow)
 
+
+def _check_objects_and_users(ck: _Checker, sc: dict[str, Any]) -> None:
+    """Static objects (pose, size) and road users (size, rows of strictly increasing time)."""
     objects = ck.arr(sc.get("objects", []), "objects")
     ck.unique_ids(objects, "objects")
     for i, ob in enumerate(objects):
@@ -318,7 +331,6 @@ def validate_scenario(scenario: object, where: str = "validate_scenario()") -> N
             ck.number(ck.req(ob, p, key), f"{p}.{key}")
         for key in ("length_m", "width_m"):
             ck.positive(ck.req(ob, p, key), f"{p}.{key}")
-
     users = ck.arr(sc.get("road_users", []), "road_users")
     ck.unique_ids(users, "road_users")
     for i, user in enumerate(users):
@@ -338,23 +350,26 @@ def validate_scenario(scenario: object, where: str = "validate_scenario()") -> N
                 raise ck.fail(f"{rp}[0]", "time must increase strictly", vals[0])
             t_prev = vals[0]
 
+
+def _check_route_ego_segments(
+    ck: _Checker, sc: dict[str, Any], successors: dict[int, list[int]]
+) -> None:
+    """The route chain (each lane a successor of the one before), the ego state, segments."""
     route = ck.arr(ck.req(sc, "", "route"), "route")
     if not route:
         raise ck.fail("route", "must hold at least one lane id", route)
     for i, lid in enumerate(route):
         ck.integer(lid, f"route[{i}]")
-        if lid not in known:
+        if lid not in successors:
             raise ck.fail(f"route[{i}]", "must be a known lane id", lid)
         if i > 0 and lid not in successors[route[i - 1]]:
             raise ck.fail(f"route[{i}]", f"must be a successor of lane {route[i - 1]}", lid)
-
     ego = ck.obj(ck.req(sc, "", "ego"), "ego")
     for key in ("x", "y", "yaw"):
         ck.number(ck.req(ego, "ego", key), f"ego.{key}")
     v = ck.number(ck.req(ego, "ego", "v"), "ego.v")
     if v < 0.0:
         raise ck.fail("ego.v", "must be >= 0", v)
-
     segments = ck.arr(sc.get("segments", []), "segments")
     ck.unique_ids(segments, "segments")
     for i, seg in enumerate(segments):
