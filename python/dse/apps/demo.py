@@ -27,7 +27,7 @@ import numpy as np
 from dse._core import Planner, PlannerParams, PolicyTreeParams, Scenario, VehicleState
 from dse.apps.closed_loop import demo_closed_loop
 from dse.data.buffer import Buffer
-from dse.data.scenario import write_scenario
+from dse.data.scenario import ScenarioDoc, write_scenario
 from dse.data.trajectory import read_trajectory
 from dse.eval.open_loop import evaluate_run
 from dse.irl.registry import METHODS
@@ -179,7 +179,7 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
 
 
 def _drives_and_buffer(
-    config: DemoConfig, course: dict[str, Any], scenario_path: Path
+    config: DemoConfig, course: ScenarioDoc, scenario_path: Path
 ) -> tuple[dict[str, Any], list[Path]]:
     """Human drives, their playback into the buffer, ``dse buffer info``, one cycle's picture."""
 

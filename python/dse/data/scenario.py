@@ -11,7 +11,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -19,8 +19,105 @@ from dse import _core
 from dse.util import polyline as pl
 from dse.util.io import atomic_write_text
 
-#: A scenario document as :func:`read_scenario` returns it (docs/scenario-format.md).
-ScenarioDoc = dict[str, Any]
+
+class LightDoc(TypedDict, total=False):
+    """A fixed-time traffic light (``cycle_s``, ``green_s`` required)."""
+
+    cycle_s: float
+    green_s: float
+    yellow_s: float
+    offset_s: float
+
+
+class LaneDoc(TypedDict, total=False):
+    """A lane: ``centerline`` (>= 2 points), width, speed limit, links to other lane ids."""
+
+    id: int
+    centerline: list[list[float]]
+    width_m: float
+    speed_limit_mps: float
+    successors: list[int]
+    left: int | None
+    right: int | None
+
+
+class BoundaryDoc(TypedDict):
+    """A road boundary (curb) polyline."""
+
+    id: int
+    points: list[list[float]]
+
+
+class StopLineDoc(TypedDict, total=False):
+    """A stop line across ``lane`` at arc length ``s_m``, with an optional light."""
+
+    id: int
+    lane: int
+    s_m: float
+    light: LightDoc | None
+
+
+class ObjectDoc(TypedDict):
+    """A static object as an oriented box (centre, heading, size)."""
+
+    id: int
+    x: float
+    y: float
+    yaw: float
+    length_m: float
+    width_m: float
+
+
+class RoadUserDoc(TypedDict):
+    """Another road user: its size and recorded rows ``[t, x, y, yaw, v]``."""
+
+    id: int
+    length_m: float
+    width_m: float
+    trajectory: list[list[float]]
+
+
+class EgoDoc(TypedDict):
+    """The ego's start state (rear axle)."""
+
+    x: float
+    y: float
+    yaw: float
+    v: float
+
+
+class SegmentDoc(TypedDict, total=False):
+    """A labelled stretch of the route (``split``: set by the CommonRoad import)."""
+
+    id: int
+    s_start_m: float
+    s_end_m: float
+    situation: int
+    split: str
+
+
+class ScenarioDoc(TypedDict, total=False):
+    """A scenario document (docs/scenario-format.md, version 1) as :func:`read_scenario` returns
+    it and :func:`write_scenario` writes it: ``format``, ``version``, ``lanes``, ``route`` and
+    ``ego`` are required (checked by :func:`validate_scenario`), the rest optional. ``split``
+    and ``source`` are written by the CommonRoad import (the recording's split and origin),
+    ``generator`` by the course generator (its parameters)."""
+
+    format: str
+    version: int
+    name: str
+    lanes: list[LaneDoc]
+    boundaries: list[BoundaryDoc]
+    stop_lines: list[StopLineDoc]
+    objects: list[ObjectDoc]
+    road_users: list[RoadUserDoc]
+    route: list[int]
+    ego: EgoDoc
+    segments: list[SegmentDoc]
+    split: str
+    source: dict[str, Any]
+    generator: dict[str, Any]
+
 
 __all__ = [
     "FORMAT_NAME",
@@ -30,7 +127,15 @@ __all__ = [
     "SITUATION_SHARP_TURN",
     "SITUATION_STRAIGHT_AT_LIGHT",
     "SITUATION_TURN_AT_LIGHT",
+    "BoundaryDoc",
+    "EgoDoc",
+    "LaneDoc",
+    "LightDoc",
+    "ObjectDoc",
+    "RoadUserDoc",
     "ScenarioDoc",
+    "SegmentDoc",
+    "StopLineDoc",
     "light_state",
     "light_state_at",
     "read_scenario",
@@ -63,13 +168,13 @@ SITUATION_NAMES: dict[int, str] = {
 # --------------------------------------------------------------------------------------------
 
 
-def route_centerline(scenario: dict[str, Any]) -> np.ndarray:
+def route_centerline(scenario: ScenarioDoc) -> np.ndarray:
     """The route's concatenated centreline (N, 2) float64: the route lanes' centrelines in
     order, a start point that repeats the previous lane's end dropped (as the C++ ``Route``)."""
     return route_points_and_lanes(scenario)[0]
 
 
-def route_points_and_lanes(scenario: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+def route_points_and_lanes(scenario: ScenarioDoc) -> tuple[np.ndarray, np.ndarray]:
     """Route centreline (N, 2) and the lane id of each point (N,) int64."""
     by_id = {lane["id"]: lane for lane in scenario["lanes"]}
     parts: list[np.ndarray] = []
@@ -85,7 +190,7 @@ def route_points_and_lanes(scenario: dict[str, Any]) -> tuple[np.ndarray, np.nda
     return np.concatenate(parts, axis=0), np.concatenate(ids)
 
 
-def route_lane_starts(scenario: dict[str, Any]) -> dict[int, float]:
+def route_lane_starts(scenario: ScenarioDoc) -> dict[int, float]:
     """Route arc length (m) at which each route lane starts (like ``Route::lane_starts``)."""
     by_id = {lane["id"]: lane for lane in scenario["lanes"]}
     out: dict[int, float] = {}
@@ -101,7 +206,7 @@ def route_lane_starts(scenario: dict[str, Any]) -> dict[int, float]:
     return out
 
 
-def route_stop_lines(scenario: dict[str, Any]) -> list[tuple[float, dict[str, Any]]]:
+def route_stop_lines(scenario: ScenarioDoc) -> list[tuple[float, StopLineDoc]]:
     """Stop lines on route lanes as (route arc length in m, the stop-line dict), sorted by s."""
     starts = route_lane_starts(scenario)
     out = [
@@ -112,7 +217,7 @@ def route_stop_lines(scenario: dict[str, Any]) -> list[tuple[float, dict[str, An
     return sorted(out, key=lambda item: item[0])
 
 
-def traffic_light(stop_line: dict[str, Any]) -> _core.TrafficLight | None:
+def traffic_light(stop_line: StopLineDoc) -> _core.TrafficLight | None:
     """The stop line's light as the C++ core's ``TrafficLight`` (the one home of the schedule:
     green for ``(t + offset) mod cycle`` in [0, green), yellow in [green, green + yellow), red
     for the rest; defaults as the C++ scenario reader), or None for a stop line without one."""
@@ -127,14 +232,14 @@ def traffic_light(stop_line: dict[str, Any]) -> _core.TrafficLight | None:
     )
 
 
-def light_state_at(stop_line: dict[str, Any], time_s: float) -> int:
+def light_state_at(stop_line: StopLineDoc, time_s: float) -> int:
     """Light state of a stop line at ``time_s``: 0 green, 1 yellow, 2 red (``TrafficLight::
     state_at`` through the bindings); a stop line without a light is always green."""
     light = traffic_light(stop_line)
     return 0 if light is None else int(light.state_at(float(time_s)))
 
 
-def light_state(stop_line: dict[str, Any], time_s: float | np.ndarray) -> np.ndarray:
+def light_state(stop_line: StopLineDoc, time_s: float | np.ndarray) -> np.ndarray:
     """:func:`light_state_at` of every time in ``time_s`` (scalar or array), int64 of its shape."""
     t = np.asarray(time_s, dtype=np.float64)
     light = traffic_light(stop_line)
@@ -383,7 +488,7 @@ def _check_route_ego_segments(
             raise ck.fail(f"{p}.situation", "must be in 1..4", situation)
 
 
-def write_scenario(scenario: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+def write_scenario(scenario: ScenarioDoc, path: str | os.PathLike[str]) -> Path:
     """Validate `scenario` and write it as JSON to `path` (atomically: a temporary file in the
     same folder is renamed). Returns the path."""
     validate_scenario(scenario, where="write_scenario()")
@@ -391,7 +496,7 @@ def write_scenario(scenario: dict[str, Any], path: str | os.PathLike[str]) -> Pa
     return atomic_write_text(path, text + "\n")
 
 
-def read_scenario(path: str | os.PathLike[str]) -> dict[str, Any]:
+def read_scenario(path: str | os.PathLike[str]) -> ScenarioDoc:
     """Read and validate a scenario JSON file; ValueError names the file, the field and the bad
     value (``"read_scenario(course.json): lanes[0].width_m must be positive, got 0"``)."""
     p = Path(path)
@@ -401,7 +506,7 @@ def read_scenario(path: str | os.PathLike[str]) -> dict[str, Any]:
     except OSError as e:
         raise ValueError(f"{where}: cannot read the file: {e}") from e
     try:
-        doc: dict[str, Any] = json.loads(text)
+        doc: ScenarioDoc = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"{where}: malformed JSON: {e}") from e
     validate_scenario(doc, where=where)

@@ -177,7 +177,7 @@ def human_drives(
     return out
 
 
-def segment_scenario(scenario: dict[str, Any], human: Drive) -> dict[str, Any]:
+def segment_scenario(scenario: ScenarioDoc, human: Drive) -> ScenarioDoc:
     """The scenario started at the human's first state of a segment, its time shifted so that
     scenario time 0 is the human's ``t0`` (light offsets + t0, road-user times - t0)."""
     t0 = float(human.t[0])

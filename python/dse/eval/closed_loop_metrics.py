@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from dse.data.scenario import light_state, route_centerline, route_stop_lines
+from dse.data.scenario import ScenarioDoc, light_state, route_centerline, route_stop_lines
 from dse.data.trajectory import Drive
 from dse.util import polyline as pl
 
@@ -30,7 +30,7 @@ class Course:
     """The scenario geometry the metrics need: the route centreline, road boundary segments,
     the route's stop lines, the vehicle's dimensions."""
 
-    def __init__(self, scenario: dict[str, Any], vehicle: Any):
+    def __init__(self, scenario: ScenarioDoc, vehicle: Any):
         self.scenario = scenario
         self.route = route_centerline(scenario)
         self.route_s = pl.arc_length(self.route)

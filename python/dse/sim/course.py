@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -37,6 +37,12 @@ from dse.data.scenario import (
     SITUATION_LANE_FOLLOWING,
     SITUATION_SHARP_TURN,
     SITUATION_TURN_AT_LIGHT,
+    BoundaryDoc,
+    LaneDoc,
+    ObjectDoc,
+    ScenarioDoc,
+    SegmentDoc,
+    StopLineDoc,
     route_points_and_lanes,
     route_stop_lines,
     validate_scenario,
@@ -370,9 +376,7 @@ def _merge_polylines(lines: list[list[list[float]]], tol: float = 1e-3) -> list[
     return pool
 
 
-def _light_schedule(
-    scenario: dict[str, Any], rng: np.random.Generator, params: CourseParams
-) -> None:
+def _light_schedule(scenario: ScenarioDoc, rng: np.random.Generator, params: CourseParams) -> None:
     """Give every stop line a fixed-time light, timed against a nominal drive so that a car
     arriving meets red at about `red_arrival_probability` of them."""
     route_pts, lane_of = route_points_and_lanes(scenario)
@@ -415,7 +419,7 @@ def _light_schedule(
         }
 
 
-def generate_course(params: CourseParams) -> dict[str, Any]:
+def generate_course(params: CourseParams) -> ScenarioDoc:
     """Generate a course as a scenario dict (JSON-ready, ``docs/scenario-format.md``).
 
     Deterministic for `params`. The dict holds ``lanes`` (route lanes have ids 1..K in route
@@ -527,14 +531,15 @@ def generate_course(params: CourseParams) -> dict[str, Any]:
         s_route += length
     boundaries = [{"id": i + 1, "points": line} for i, line in enumerate(_merge_polylines(curbs))]
     first = lanes[0]["centerline"]
-    scenario: dict[str, Any] = {
+    scenario: ScenarioDoc = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "name": params.name,
-        "lanes": lanes,
-        "boundaries": boundaries,
-        "stop_lines": stop_lines,
-        "objects": objects,
+        # The pieces are built as plain dicts; validate_scenario checks the assembled document.
+        "lanes": cast(list[LaneDoc], lanes),
+        "boundaries": cast(list[BoundaryDoc], boundaries),
+        "stop_lines": cast(list[StopLineDoc], stop_lines),
+        "objects": cast(list[ObjectDoc], objects),
         "road_users": [],
         "route": route,
         "ego": {
@@ -543,7 +548,7 @@ def generate_course(params: CourseParams) -> dict[str, Any]:
             "yaw": round(math.atan2(first[1][1] - first[0][1], first[1][0] - first[0][0]), 6),
             "v": float(params.initial_speed_mps),
         },
-        "segments": segments,
+        "segments": cast(list[SegmentDoc], segments),
         "generator": {"module": "dse.sim.course", "params": params.to_dict()},
     }
     _light_schedule(scenario, gen.rng, params)
@@ -551,10 +556,10 @@ def generate_course(params: CourseParams) -> dict[str, Any]:
     return scenario
 
 
-_DEFAULT: dict[str, Any] | None = None
+_DEFAULT: ScenarioDoc | None = None
 
 
-def default_course() -> dict[str, Any]:
+def default_course() -> ScenarioDoc:
     """The built-in default suite: ``generate_course(CourseParams())`` (fixed seed 2020, about
     2.4 km, every situation at least twice). Returns a fresh copy each call."""
     global _DEFAULT

@@ -25,13 +25,12 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dse.data.odometry import FLOAT_COLUMNS, Odometry, validate_odometry
-from dse.data.scenario import light_state_at, validate_scenario
+from dse.data.scenario import ScenarioDoc, light_state_at, validate_scenario
 from dse.sim.driver_route import (
     BRAKE_SHARE,
     COAST_SHARE,
@@ -216,7 +215,7 @@ class _HumanDriver:
 
     def __init__(
         self,
-        scenario: dict[str, Any],
+        scenario: ScenarioDoc,
         route: DriverRoute,
         style: DriverStyle,
         vehicle: HumanVehicle,
@@ -438,7 +437,7 @@ class _HumanDriver:
 
 
 def drive(
-    scenario: dict[str, Any],
+    scenario: ScenarioDoc,
     style: DriverStyle,
     seed: int,
     dt_s: float = 0.1,
@@ -509,7 +508,7 @@ def drive(
     return odom
 
 
-def _label(scenario: dict[str, Any], s: FloatArray) -> tuple[IntArray, IntArray]:
+def _label(scenario: ScenarioDoc, s: FloatArray) -> tuple[IntArray, IntArray]:
     """Segment id and situation (N,) int64 of route arc lengths `s` (N,); -1 / 0 outside every
     segment."""
     segs = sorted(scenario.get("segments", []), key=lambda sg: sg["s_start_m"])

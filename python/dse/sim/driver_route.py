@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import bisect
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from dse.data.scenario import route_centerline, route_lane_starts, route_stop_lines
+from dse.data.scenario import ScenarioDoc, route_centerline, route_lane_starts, route_stop_lines
 from dse.util import polyline as pl
 
 __all__ = [
@@ -46,7 +45,7 @@ CUT_RADIUS_M = 20.0  # full curve cutting at radii up to this, less on gentler c
 class DriverRoute:
     """Route centreline with arc length, curvature, per-point lane data, and speed-plan grids."""
 
-    def __init__(self, scenario: dict[str, Any]) -> None:
+    def __init__(self, scenario: ScenarioDoc) -> None:
         pts = route_centerline(scenario)
         self.points: FloatArray = pts
         self.s_cum: FloatArray = pl.arc_length(pts)
@@ -128,7 +127,7 @@ class DriverRoute:
         return x0 + u * (x1 - x0), y0 + u * (y1 - y0), self.head_list[i]
 
 
-def in_lane_obstacles(scenario: dict[str, Any], route: DriverRoute) -> list[float]:
+def in_lane_obstacles(scenario: ScenarioDoc, route: DriverRoute) -> list[float]:
     """Route arc lengths (m) of the near ends of objects that reach into the route lane.
 
     An object blocks when any of its corners lies within the lane's half width of the route

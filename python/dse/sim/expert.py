@@ -10,6 +10,7 @@ import numpy as np
 
 from dse import _core
 from dse.data.odometry import Odometry
+from dse.data.scenario import ScenarioDoc, SegmentDoc
 
 __all__ = [
     "drive_expert",
@@ -62,7 +63,7 @@ def theta_star_from_manifest(manifest: dict[str, Any]) -> dict[int, np.ndarray] 
     return {int(k): np.asarray(v, dtype=np.float64) for k, v in expert["theta_star"].items()}
 
 
-def _situation_at(segments: list[dict[str, Any]], s: float) -> tuple[int, int]:
+def _situation_at(segments: list[SegmentDoc], s: float) -> tuple[int, int]:
     for seg in segments:
         if seg["s_start_m"] <= s < seg["s_end_m"]:
             return int(seg["id"]), int(seg["situation"])
@@ -70,7 +71,7 @@ def _situation_at(segments: list[dict[str, Any]], s: float) -> tuple[int, int]:
 
 
 def drive_expert(
-    scenario: dict[str, Any],
+    scenario: ScenarioDoc,
     scenario_path: str,
     *,
     theta_star: dict[int, np.ndarray] | None = None,

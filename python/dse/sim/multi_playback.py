@@ -17,7 +17,7 @@ import numpy as np
 
 from dse.data.buffer import create_or_check_manifest
 from dse.data.odometry import Odometry
-from dse.data.scenario import read_scenario
+from dse.data.scenario import ScenarioDoc, read_scenario
 from dse.sim.playback import (
     PLAYBACK_ADDED_FIELDS,
     SEGMENT_ID_STRIDE,
@@ -158,7 +158,7 @@ def build_multi_buffer(
         if reason not in ("too_short", "over_cap", "no_cycles"):
             emit(message)
 
-    loaded: list[tuple[DriveSource, dict[str, Any], Odometry, int]] = []
+    loaded: list[tuple[DriveSource, ScenarioDoc, Odometry, int]] = []
     for src in sorted(sources, key=lambda s: s.name):
         try:
             scenario = read_scenario(src.scenario)

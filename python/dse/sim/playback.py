@@ -26,6 +26,7 @@ from tqdm import tqdm
 from dse import _core
 from dse.data.buffer import ShardWriter, create_or_check_manifest
 from dse.data.odometry import Odometry
+from dse.data.scenario import ScenarioDoc
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest, theta_star_to_json
 
 __all__ = [
@@ -158,7 +159,7 @@ def code_version() -> str:
     return version
 
 
-def segment_splits(scenario: dict[str, Any]) -> dict[int, str]:
+def segment_splits(scenario: ScenarioDoc) -> dict[int, str]:
     """Train / test split by course segment, never by cycles of one segment: a segment's own
     ``"split"`` field wins (imported recordings split by file); otherwise, per situation, every
     third segment (in route order) is a test segment, so each situation is in both splits."""
@@ -196,7 +197,7 @@ class Unit:
 
 
 def plan_units(
-    scenario: dict[str, Any], drives: Sequence[Odometry], config: PlaybackConfig
+    scenario: ScenarioDoc, drives: Sequence[Odometry], config: PlaybackConfig
 ) -> list[Unit]:
     """Cuts every drive into units: contiguous runs of one segment, every ``cycle_stride``-th
     sample, keeping only samples with at least ``min_future_s`` of recorded future."""
@@ -424,7 +425,7 @@ def run_jobs(
 
 def build_buffer(
     scenario_path: str | Path,
-    scenario: dict[str, Any],
+    scenario: ScenarioDoc,
     drives: Sequence[Odometry],
     out: str | Path,
     config: PlaybackConfig,

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
 
-from dse.data.scenario import SITUATION_NAMES, route_centerline, validate_scenario
+from dse.data.scenario import SITUATION_NAMES, ScenarioDoc, route_centerline, validate_scenario
 from dse.util import polyline as pl
 from dse.viz.style import SITUATION_COLORS
 
@@ -28,7 +28,7 @@ __all__ = [
 
 
 def plot_course(
-    scenario: dict[str, Any],
+    scenario: ScenarioDoc,
     path: str | os.PathLike[str],
     odometry: Any = None,
     extent: tuple[float, float, float, float] | None = None,

@@ -56,7 +56,7 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,6 +66,12 @@ from dse.data.odometry import Odometry, validate_odometry
 from dse.data.scenario import (
     FORMAT_NAME,
     FORMAT_VERSION,
+    BoundaryDoc,
+    LaneDoc,
+    RoadUserDoc,
+    ScenarioDoc,
+    SegmentDoc,
+    StopLineDoc,
     light_state_at,
     route_stop_lines,
     validate_scenario,
@@ -202,7 +208,7 @@ def _road_users(
     return out
 
 
-def _write_scenario(sc: dict[str, Any], path: Path) -> None:
+def _write_scenario(sc: ScenarioDoc, path: Path) -> None:
     """Validate and write a scenario like :func:`dse.data.scenario.write_scenario`, but validate the
     road users' rows with numpy (they are most of the file: finite by construction, time
     strictly increasing) and the rest with :func:`validate_scenario`."""
@@ -251,7 +257,7 @@ class FileResult:
 
 
 def _drop_lights_run_at_red(
-    sc: dict[str, Any], odo: Odometry, track: TrackData, config: ImportConfig
+    sc: ScenarioDoc, odo: Odometry, track: TrackData, config: ImportConfig
 ) -> int:
     """Remove the light of every route stop line the recorded vehicle's front bumper crosses at
     red: the light schedule then does not match the recording (the ``with-traffic-lights``
@@ -375,15 +381,16 @@ def import_file(
         except ValueError as e:
             result.skipped.append(Skip(where, "track", oid, "bad_odometry", str(e)))
             continue
-        sc: dict[str, Any] = {
+        sc: ScenarioDoc = {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "name": f"{result.scenario_id} vehicle {oid}",
-            "lanes": map_data.lanes,
-            "boundaries": map_data.boundaries,
-            "stop_lines": route_stop_lines_of(map_data, route),
+            # Built as plain dicts; _write_scenario validates the assembled document.
+            "lanes": cast(list[LaneDoc], map_data.lanes),
+            "boundaries": cast(list[BoundaryDoc], map_data.boundaries),
+            "stop_lines": cast(list[StopLineDoc], route_stop_lines_of(map_data, route)),
             "objects": [],
-            "road_users": _road_users(tracks, rows_by_id, track, config),
+            "road_users": cast(list[RoadUserDoc], _road_users(tracks, rows_by_id, track, config)),
             "route": route,
             "ego": {
                 "x": round(float(odo.x[0]), DECIMALS),
@@ -391,7 +398,7 @@ def import_file(
                 "yaw": float(odo.yaw[0]),
                 "v": float(odo.v[0]),
             },
-            "segments": segments,
+            "segments": cast(list[SegmentDoc], segments),
             "split": result.split,
             "source": {
                 "format": "commonroad",
