@@ -3,7 +3,7 @@
 1. import the CommonRoad files (:func:`dse.importers.commonroad.import_commonroad`: one scenario
    JSON and one odometry CSV per recorded vehicle, kinematic situation labels, split by file);
 2. play every imported drive back into ONE multi-scenario buffer
-   (:func:`dse.sim.playback.build_multi_buffer`);
+   (:func:`dse.sim.multi_playback.build_multi_buffer`);
 3. train every inverse-RL method on the training files' cycles (:func:`dse.irl.train.train`);
 4. evaluate each on the held-out files (:func:`dse.eval.open_loop.evaluate_run`);
 5. write the report's real-data section (:func:`dse.report.real.write_real_report`).

@@ -38,7 +38,7 @@ def plot_course(
     """Write a PNG top view of the course: lane edges (grey), other lanes' centrelines (dashed),
     the route centreline coloured by the situation of its segment, curbs (black), parked cars,
     stop lines (red) and, given an odometry (anything with arrays ``x``, ``y``, e.g.
-    :class:`dse.sim.driver.Odometry`), the driven path. Uses matplotlib's Agg canvas (no display
+    :class:`dse.data.odometry.Odometry`), the driven path. Uses matplotlib's Agg canvas (no display
     needed). `extent` (x_min, x_max, y_min, y_max) in metres zooms in. `paths`: more driven
     paths, ``{label: (anything with x, y, matplotlib colour)}``, drawn over the human's.
     Returns the path."""

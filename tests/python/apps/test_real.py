@@ -1,6 +1,6 @@
 """Real driving end to end: many imported CommonRoad scenarios in ONE buffer
-(dse.sim.playback.build_multi_buffer), training and evaluation on it, the real-data report section
-and the one command ``dse real``.
+(dse.sim.multi_playback.build_multi_buffer), training and evaluation on it, the real-data report
+section and the one command ``dse real``.
 
 The CommonRoad files are written here with commonroad-io's writer (the helpers of
 test_commonroad.py); the tests marked ``needs_data`` read ../shared/data and skip without it.
