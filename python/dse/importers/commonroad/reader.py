@@ -141,6 +141,7 @@ def read_commonroad(path: str | os.PathLike[str]) -> tuple[Any, str]:
     """Read a CommonRoad file with commonroad-io. Returns (the ``Scenario``, the format version,
     e.g. "2018b", or "" where the reader does not say). Raises :class:`CommonRoadImportError`
     naming the file when it is not a readable CommonRoad file."""
+    # heavy optional dependency: commonroad-io, needed by the CommonRoad import only
     from commonroad.common.file_reader import CommonRoadFileReader
 
     p = Path(path)

@@ -59,6 +59,7 @@ def match_route(
     tie-break on the distance to the centreline; between two samples the route stays or moves
     up to ``max_route_hops`` successors on. Returns the lane ids in order ([] when no lanelet
     contains any sample)."""
+    # heavy optional dependency: shapely, needed by the CommonRoad import only
     import shapely
 
     n = len(x)

@@ -69,6 +69,7 @@ def read_tracks(scenario: Any, where: str) -> tuple[list[TrackData], list[Skip]]
     """Every dynamic obstacle with a trajectory, as :class:`TrackData` (centre of its shape).
     Obstacles without a trajectory (set-based or no prediction) are skipped; tracks with gaps
     or non-finite values are returned, :func:`check_track` reports them."""
+    # heavy optional dependency: commonroad-io, needed by the CommonRoad import only
     from commonroad.prediction.prediction import TrajectoryPrediction
 
     dt = float(scenario.dt)
