@@ -127,34 +127,11 @@ def _pick_cycles(ev: dict[str, Any], situations: list[int], count: int) -> list[
     return picks
 
 
-def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) -> str:
-    """The Markdown of the real-data section for ``real_dir`` (``dse real``'s output); plots go
-    to ``fig_dir``, linked as ``rel/<name>.png``. ``level``: heading level of the section."""
-
-    real_dir = Path(real_dir)
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    h = "#" * level
-    evals, runs = _evaluations(real_dir)
-    buffer = real_dir / "buffer"
-    buf = Buffer(buffer)
-    info = buf.info()
-    names = buf.situation_names()
-    features = list(buf.manifest.get("feature_names", [str(i) for i in range(15)]))
-    test = load_cycles(buf, "test")
-    base = evaluate_baseline(buffer, EvaluateConfig(), test)
-    zero = score_cycles(torch.zeros((len(test), 15)), test)
-    uniform_ed = float(zero["ed"][test.target].mean())
-    with_base = {"baseline θ0": {**base["summary"], "arrays": base["arrays"]}, **evals}
-    situations = sorted({int(s) for e in with_base.values() for s in e["per_situation"]})
-    imported = json.loads((real_dir / "import" / "summary.json").read_text())
-    summary_path = real_dir / "real_summary.json"
-    run_summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
-    playback = buf.manifest["playback"]
-
-    L: list[str] = [f"{h} Real human driving: NGSIM recordings (CommonRoad)\n"]
-    L.append(CREDITS + "\n")
+def _scenario_folders(scenarios: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per first path component of the scenario names: the number of drives, the set of files
+    (groups) and the set of held-out files."""
     by_folder: dict[str, dict[str, Any]] = {}
-    for d in buf.manifest.get("scenarios", []):
+    for d in scenarios:
         f = by_folder.setdefault(
             d["name"].split("/")[0], {"drives": 0, "files": set(), "test_files": set()}
         )
@@ -162,7 +139,14 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
         f["files"].add(d["group"])
         if d["split"] == "test":
             f["test_files"].add(d["group"])
-    L.append(
+    return by_folder
+
+
+def _import_lines(buf: Buffer, info: dict[str, Any], imported: dict[str, Any]) -> list[str]:
+    """The import and playback paragraph and the table of files per folder."""
+    playback = buf.manifest["playback"]
+    by_folder = _scenario_folders(buf.manifest.get("scenarios", []))
+    L = [
         f"Imported {imported['imported_files']} of {imported['files']} CommonRoad files "
         f"({imported['tracks']} recorded vehicles with a track of at least the minimum length; "
         f"skipped: {json.dumps(imported.get('skipped_counts', {}))}). Played back at "
@@ -173,22 +157,32 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
         f"({100 * info['filtered_rate']:.0f} % filtered: the human is farther than "
         f"{playback['filter_distance_m']:g} m from every valid policy). Split by file "
         "(Lankershim-2 by time window).\n"
-    )
+    ]
     L.append("| folder | files in the buffer | of them held out | drives |")
     L.append("|---|---|---|---|")
     for folder, f in sorted(by_folder.items()):
         L.append(f"| {folder} | {len(f['files'])} | {len(f['test_files'])} | {f['drives']} |")
-    L.append(
+    return L
+
+
+def _situation_count_lines(
+    names: dict[int, str],
+    info: dict[str, Any],
+    imported: dict[str, Any],
+    test_targets: dict[int, int],
+) -> list[str]:
+    """The table of cycles per kinematic situation: in the import, the buffer's splits and the
+    held-out cycles with a demonstration."""
+    L = [
         "\nKinematic situation labels (cycles; the import counts every sample with a full "
         "horizon of future, the buffer the played-back ones):\n"
-    )
+    ]
     L.append(
         "| situation | import, all samples at horizon | buffer train | buffer test "
         "| test with a demonstration |"
     )
     L.append("|---|---|---|---|---|")
     at_h = imported.get("situations_cycles_at_horizon", {})
-    test_targets = {s: int((base["arrays"]["situation"] == s).sum()) for s in situations}
     for sit, name in sorted(names.items()):
         L.append(
             f"| {sit} {name} | {at_h.get(name, 0)} | "
@@ -196,19 +190,24 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             f"{info['splits']['test']['by_situation'].get(name, 0)} | "
             f"{test_targets.get(sit, 0)} |"
         )
+    return L
 
-    plot_ed_curves(
-        runs,
-        fig_dir / "real_ed_curves.png",
-        "real drives: ED over epochs (solid: held-out files, dashed: train)",
-        legend_size=8,
-    )
-    L.append(f"\n{h}# ED reduction and distance to the human\n")
+
+def _ed_lines(
+    h: str,
+    rel: str,
+    with_base: dict[str, dict[str, Any]],
+    uniform_ed: float,
+    demo_distance: float,
+) -> list[str]:
+    """The ED-reduction subsection: its text, the curves' link and the per-method table
+    (``uniform_ed`` and ``demo_distance`` in m)."""
+    L = [f"\n{h}# ED reduction and distance to the human\n"]
     L.append(
         "ED = Σ p(π|θ) d(ζ, π) over the valid policies, mean over the cycles with a "
         "demonstration; reduction from epoch 0 (random initialisation) to the last epoch. "
         f"Held-out files: θ = 0 (uniform choice) has ED {uniform_ed:.3f} m; the demonstration "
-        f"(closest valid policy) lies {float(np.mean(base['arrays']['demo_distance'])):.3f} m "
+        f"(closest valid policy) lies {demo_distance:.3f} m "
         "from the human on average, the floor of d(ζ, π*).\n"
     )
     L.append(f"![ED curves]({rel}/real_ed_curves.png)\n")
@@ -231,8 +230,21 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             f"{fmt(c.get('test_ed_first'))} → {fmt(c.get('test_ed_last'))} | "
             f"{fmt(c.get('test_reduction_pct'), 0)} % | {fmt(e['optimal_distance']['mean'])} |"
         )
-    width = plot_histograms(with_base, situations, fig_dir / "real_optimal_hist.png", names)
-    L.append(f"\n{h}# Optimal-policy distance per situation\n")
+    return L
+
+
+def _distance_lines(
+    h: str,
+    rel: str,
+    with_base: dict[str, dict[str, Any]],
+    situations: list[int],
+    names: dict[int, str],
+    test_targets: dict[int, int],
+    width: float,
+) -> list[str]:
+    """The optimal-policy-distance subsection: text, histogram link (bins ``width`` m wide) and
+    the table of mean d(ζ, π*) per situation and method."""
+    L = [f"\n{h}# Optimal-policy distance per situation\n"]
     L.append(
         "π* = argmax −θ·f over the valid policies of the buffered set; mean d(ζ, π*) in m on the "
         f"held-out files (± std). Histograms: 200 bins of {width:g} m, Gaussian fits as lines.\n"
@@ -247,33 +259,49 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             + " | ".join(cells)
             + " |"
         )
+    return L
 
-    L.append(f"\n{h}# Reward weights\n")
-    _plot_weight_means(evals, situations, names, features, fig_dir / "real_weights.png")
-    L.append(
-        "Mean log10 θ (raw features) over the held-out cycles of each situation, per method; the "
-        "linear methods give one θ (per situation for piirl-situation, per inferred cluster for "
-        "pilirl), the encoders one per cycle.\n"
+
+def _weights_drive_lines(
+    rel: str,
+    evals: dict[str, dict[str, Any]],
+    buf: Buffer,
+    drives: np.ndarray,
+    features: list[str],
+    fig_dir: Path,
+) -> list[str]:
+    """Plots the weights per cycle along the held-out drive with most cycles (``drives``: the
+    drive id of each held-out cycle, shape (cycles,)) and returns its caption and link; nothing
+    without held-out cycles."""
+    if not len(drives):
+        return []
+    ids, counts = np.unique(drives, return_counts=True)
+    longest = int(ids[np.argmax(counts)])
+    plot_weights_per_cycle(
+        evals,
+        list(evals),
+        ("drive_id", longest),
+        features,
+        fig_dir / "real_weights_drive.png",
+        "time in the drive (s); filtered cycles left out",
+        f"log10 θ per cycle, held-out drive {longest}",
     )
-    L.append(f"![weights]({rel}/real_weights.png)\n")
-    drives = base["arrays"]["drive_id"]
-    if len(drives):
-        ids, counts = np.unique(drives, return_counts=True)
-        longest = int(ids[np.argmax(counts)])
-        plot_weights_per_cycle(
-            evals,
-            list(evals),
-            ("drive_id", longest),
-            features,
-            fig_dir / "real_weights_drive.png",
-            "time in the drive (s); filtered cycles left out",
-            f"log10 θ per cycle, held-out drive {longest}",
-        )
-        attrs = [d for d in buf.manifest.get("scenarios", []) if int(d["drive_id"]) == longest]
-        what = attrs[0]["name"] if attrs else str(longest)
-        L.append(f"Weights per cycle along the held-out drive with most cycles ({what}):\n")
-        L.append(f"![weights along a drive]({rel}/real_weights_drive.png)\n")
-    L.append("| feature | " + " | ".join(evals) + " |")
+    attrs = [d for d in buf.manifest.get("scenarios", []) if int(d["drive_id"]) == longest]
+    what = attrs[0]["name"] if attrs else str(longest)
+    return [
+        f"Weights per cycle along the held-out drive with most cycles ({what}):\n",
+        f"![weights along a drive]({rel}/real_weights_drive.png)\n",
+    ]
+
+
+def _weight_table_lines(
+    evals: dict[str, dict[str, Any]],
+    situations: list[int],
+    names: dict[int, str],
+    features: list[str],
+) -> list[str]:
+    """The tables of median log10 θ per feature and of its variability per situation."""
+    L = ["| feature | " + " | ".join(evals) + " |"]
     L.append("|" + "---|" * (1 + len(evals)))
     for i, fname in enumerate(features):
         cells = [
@@ -293,14 +321,34 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             for e in evals.values()
         ]
         L.append(f"| {sit} {names.get(sit, '')} | " + " | ".join(cells) + " |")
+    return L
 
-    count = (
+
+def _picture_count(real_dir: Path) -> int:
+    """How many real cycles to draw: ``pictures`` of the run's ``config.json`` (default 4)."""
+    return (
         int(json.loads((real_dir / "config.json").read_text())["config"].get("pictures", 4))
         if (real_dir / "config.json").exists()
         else 4
     )
+
+
+def _cycle_lines(
+    h: str,
+    rel: str,
+    real_dir: Path,
+    evals: dict[str, dict[str, Any]],
+    situations: list[int],
+    names: dict[int, str],
+    buf: Buffer,
+    fig_dir: Path,
+) -> list[str]:
+    """The real-cycles subsection: a few held-out cycles of the method with the lowest test
+    ED, each drawn in its scenario, with their captions."""
+    count = _picture_count(real_dir)
     best = min(evals, key=lambda n: evals[n]["ed"]["mean"])
     picks = _pick_cycles(evals[best], situations, count)
+    L: list[str] = []
     if picks:
         L.append(f"\n{h}# Real cycles\n")
         L.append(
@@ -322,35 +370,97 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
             f"({names.get(int(c['situation'][i]), '')}), d(ζ, π*) = "
             f"{float(c['optimal_distance'][i]):.2f} m.\n"
         )
+    return L
+
+
+def _run_time_lines(h: str, run_summary: dict[str, Any], buf: Buffer, methods: int) -> list[str]:
+    """The run-time subsection from ``real_summary.json`` (``buf``: the buffer, whose cycles are
+    counted when it was reused; ``methods``: how many were trained); nothing without timings."""
     t = run_summary.get("timings")
-    if t:
-        L.append(f"\n{h}# Run time\n")
-        build = run_summary.get("buffer", {})
-        imported_s = float(run_summary.get("import", {}).get("seconds") or math.nan)
-        import_s = float(t.get("import_s", math.nan))
-        # A rerun reuses finished stages: say so rather than report their near-zero times.
-        import_txt = (
-            f"reused from an earlier run (it took {imported_s:.0f} s)"
-            if import_s < 0.5 * imported_s
-            else f"{import_s:.0f} s"
+    if not t:
+        return []
+    L = [f"\n{h}# Run time\n"]
+    build = run_summary.get("buffer", {})
+    imported_s = float(run_summary.get("import", {}).get("seconds") or math.nan)
+    import_s = float(t.get("import_s", math.nan))
+    # A rerun reuses finished stages: say so rather than report their near-zero times.
+    import_txt = (
+        f"reused from an earlier run (it took {imported_s:.0f} s)"
+        if import_s < 0.5 * imported_s
+        else f"{import_s:.0f} s"
+    )
+    buffer_txt = (
+        f"reused from an earlier run ({len(buf)} cycles)"
+        if not build.get("cycles")
+        else f"{t.get('buffer_s', math.nan):.0f} s ({build.get('cycles', 0)} cycles, "
+        f"{build.get('cycles_per_s', math.nan):.1f} cycles/s with {build.get('workers')} "
+        "workers)"
+    )
+    L.append(
+        f"Import {import_txt}, buffer build {buffer_txt}, training and evaluation of "
+        f"{methods} methods {t.get('train_evaluate_s', math.nan):.0f} s"
+        + (
+            " (a finished training run is reused too)"
+            if "reused" in import_txt + buffer_txt
+            else ""
         )
-        buffer_txt = (
-            f"reused from an earlier run ({len(buf)} cycles)"
-            if not build.get("cycles")
-            else f"{t.get('buffer_s', math.nan):.0f} s ({build.get('cycles', 0)} cycles, "
-            f"{build.get('cycles_per_s', math.nan):.1f} cycles/s with {build.get('workers')} "
-            "workers)"
-        )
-        L.append(
-            f"Import {import_txt}, buffer build {buffer_txt}, training and evaluation of "
-            f"{len(evals)} methods {t.get('train_evaluate_s', math.nan):.0f} s"
-            + (
-                " (a finished training run is reused too)"
-                if "reused" in import_txt + buffer_txt
-                else ""
-            )
-            + ".\n"
-        )
+        + ".\n"
+    )
+    return L
+
+
+def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) -> str:
+    """The Markdown of the real-data section for ``real_dir`` (``dse real``'s output); plots go
+    to ``fig_dir``, linked as ``rel/<name>.png``. ``level``: heading level of the section."""
+
+    real_dir = Path(real_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    h = "#" * level
+    evals, runs = _evaluations(real_dir)
+    buffer = real_dir / "buffer"
+    buf = Buffer(buffer)
+    info = buf.info()
+    names = buf.situation_names()
+    features = list(buf.manifest.get("feature_names", [str(i) for i in range(15)]))
+    test = load_cycles(buf, "test")
+    base = evaluate_baseline(buffer, EvaluateConfig(), test)
+    zero = score_cycles(torch.zeros((len(test), 15)), test)
+    uniform_ed = float(zero["ed"][test.target].mean())
+    with_base = {"baseline θ0": {**base["summary"], "arrays": base["arrays"]}, **evals}
+    situations = sorted({int(s) for e in with_base.values() for s in e["per_situation"]})
+    imported = json.loads((real_dir / "import" / "summary.json").read_text())
+    summary_path = real_dir / "real_summary.json"
+    run_summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+
+    L: list[str] = [f"{h} Real human driving: NGSIM recordings (CommonRoad)\n"]
+    L.append(CREDITS + "\n")
+    L += _import_lines(buf, info, imported)
+    test_targets = {s: int((base["arrays"]["situation"] == s).sum()) for s in situations}
+    L += _situation_count_lines(names, info, imported, test_targets)
+
+    plot_ed_curves(
+        runs,
+        fig_dir / "real_ed_curves.png",
+        "real drives: ED over epochs (solid: held-out files, dashed: train)",
+        legend_size=8,
+    )
+    demo_distance = float(np.mean(base["arrays"]["demo_distance"]))
+    L += _ed_lines(h, rel, with_base, uniform_ed, demo_distance)
+    width = plot_histograms(with_base, situations, fig_dir / "real_optimal_hist.png", names)
+    L += _distance_lines(h, rel, with_base, situations, names, test_targets, width)
+
+    L.append(f"\n{h}# Reward weights\n")
+    _plot_weight_means(evals, situations, names, features, fig_dir / "real_weights.png")
+    L.append(
+        "Mean log10 θ (raw features) over the held-out cycles of each situation, per method; the "
+        "linear methods give one θ (per situation for piirl-situation, per inferred cluster for "
+        "pilirl), the encoders one per cycle.\n"
+    )
+    L.append(f"![weights]({rel}/real_weights.png)\n")
+    L += _weights_drive_lines(rel, evals, buf, base["arrays"]["drive_id"], features, fig_dir)
+    L += _weight_table_lines(evals, situations, names, features)
+    L += _cycle_lines(h, rel, real_dir, evals, situations, names, buf, fig_dir)
+    L += _run_time_lines(h, run_summary, buf, len(evals))
     return "\n".join(L) + "\n"
 
 
