@@ -89,23 +89,28 @@ class ReportConfig:
             )
 
 
-def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
-    """Writes the report of the runs in ``root``; returns the Markdown path."""
-    config = config or ReportConfig()
-    root = Path(root)
-    run_paths = find_runs(root)
-    eval_cfg = EvaluateConfig(expert=config.expert, match_threshold_m=config.match_threshold_m)
+def _evaluation_is_current(run: Path, config: ReportConfig) -> bool:
+    """Whether ``run``'s stored evaluation can be used: it exists, no re-evaluation is asked
+    for, it is not older than the model and it has the expert comparison iff the report does."""
+    return (
+        (run / EVAL_DIR / "summary.json").exists()
+        and not config.reevaluate
+        and (run / EVAL_DIR / "summary.json").stat().st_mtime >= (run / "model.pt").stat().st_mtime
+        and ("expert" in json.loads((run / EVAL_DIR / "summary.json").read_text())) == config.expert
+    )
+
+
+def _run_evaluations(
+    run_paths: list[Path], config: ReportConfig, eval_cfg: EvaluateConfig
+) -> tuple[dict[str, dict[str, Any]], dict[str, Path]]:
+    """Every run's evaluation (evaluated now unless current) and folder, keyed by method name
+    (``"name (folder)"`` for a second run of a method), in the order of ``run_paths``."""
     evals: dict[str, dict[str, Any]] = {}
     runs: dict[str, Path] = {}
     for run in run_paths:
         ev = (
             load_evaluation(run)
-            if (run / EVAL_DIR / "summary.json").exists()
-            and not config.reevaluate
-            and (run / EVAL_DIR / "summary.json").stat().st_mtime
-            >= (run / "model.pt").stat().st_mtime
-            and ("expert" in json.loads((run / EVAL_DIR / "summary.json").read_text()))
-            == config.expert
+            if _evaluation_is_current(run, config)
             else evaluate_run(run, eval_cfg)
         )
         name = str(ev["method"])
@@ -113,27 +118,23 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
             name = f"{name} ({run.name})"
         evals[name] = ev
         runs[name] = run
-    buffers = {str(ev["buffer"]) for ev in evals.values()}
-    buffer = sorted(buffers)[0]
-    test_data = load_cycles(buffer, eval_cfg.split)
-    base = evaluate_baseline(buffer, eval_cfg, test_data)
-    zero = score_cycles(torch.zeros((len(test_data), 15)), test_data)
-    uniform_ed = float(zero["ed"][test_data.target].mean())
-    ordered = {n: evals[n] for n in sort_methods(evals)}
-    with_base = {"baseline": {**base["summary"], "arrays": base["arrays"]}, **ordered}
+    return evals, runs
 
-    md_path = Path(config.out) if config.out is not None else root / "report.md"
-    fig_dir = md_path.parent / (md_path.stem + "_files")
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    rel = fig_dir.name
-    buf = Buffer(buffer)
-    names = list(buf.manifest.get("feature_names", [str(i) for i in range(15)]))
-    info = buf.info()
-    situations = sorted({int(s) for e in ordered.values() for s in e["per_situation"]})
+
+def _draw_plots(
+    ordered: dict[str, dict[str, Any]],
+    with_base: dict[str, dict[str, Any]],
+    runs: dict[str, Path],
+    situations: list[int],
+    segments: list[int],
+    names: list[str],
+    fig_dir: Path,
+) -> float:
+    """Draws the report's plots into ``fig_dir``: ED curves, distance histograms, per-segment
+    bars and the weights of every test segment; returns the histograms' bin width in m."""
     plot_ed_curves({n: runs[n] for n in ordered}, fig_dir / "ed_curves.png")
     width = plot_histograms(with_base, situations, fig_dir / "optimal_distance_hist.png")
     plot_segment_bars(with_base, fig_dir / "optimal_distance_segments.png")
-    segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})
     for s in segments:
         plot_weights_per_cycle(
             ordered,
@@ -144,9 +145,21 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
             "time in segment (s); cycles in order, filtered ones left out",
             f"log10 θ (raw features) per cycle, test segment {s}",
         )
+    return width
 
-    L: list[str] = []
-    L.append("# dse inverse-RL report\n")
+
+def _overview_lines(
+    buffer: str,
+    buffers: set[str],
+    info: dict[str, Any],
+    uniform_ed: float,
+    floor: float,
+    with_base: dict[str, dict[str, Any]],
+    runs: dict[str, Path],
+) -> list[str]:
+    """The title, the buffer's description, the two reference distances (``uniform_ed``: ED of
+    θ = 0, ``floor``: mean demonstration distance, both in m) and the table of methods."""
+    L = ["# dse inverse-RL report\n"]
     L.append(
         f"Buffer `{buffer}`: {info['policies']} policies per cycle, "
         f"{info['splits']['train']['cycles']} train / {info['splits']['test']['cycles']} test "
@@ -156,7 +169,6 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
         + (f" Runs on other buffers: {sorted(buffers - {buffer})}." if len(buffers) > 1 else "")
         + "\n"
     )
-    floor = float(np.mean(base["arrays"]["demo_distance"]))
     L.append(
         f"On the test split a uniform choice among the valid policies (θ = 0) has ED "
         f"{uniform_ed:.3f} m; the demonstration itself (the closest valid policy) lies "
@@ -170,7 +182,15 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
             f"{e.get('epoch', '-')} | {e['cycles']} | {fmt(e['ed']['mean'])} | "
             f"{fmt(e['nll']['mean'], 2)} | {fmt(e['optimal_distance']['mean'])} |"
         )
-    L.append("\n## 1. Training convergence: expected distance (paper Fig. 2)\n")
+    return L
+
+
+def _convergence_lines(
+    rel: str, ordered: dict[str, dict[str, Any]], runs: dict[str, Path]
+) -> list[str]:
+    """Section 1: the ED curves and the table of ED reductions and seconds per epoch, plus the
+    posterior-cluster figures of the runs that log them."""
+    L = ["\n## 1. Training convergence: expected distance (paper Fig. 2)\n"]
     L.append(
         "ED = Σ p(π|θ) d(ζ, π) over the valid policies, mean over cycles with a demonstration. "
         "Epoch 0 is the random initialisation (the first point of the paper's curve); the "
@@ -206,10 +226,21 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
                 f"{last.get('test_nll_posterior', math.nan):.2f}: the gap to the online figures "
                 "above is the cost of inferring the cluster from the previous optimal policy.\n"
             )
+    return L
+
+
+def _style_lines(
+    rel: str,
+    width: float,
+    ordered: dict[str, dict[str, Any]],
+    with_base: dict[str, dict[str, Any]],
+    segments: list[int],
+    situations: list[int],
+) -> list[str]:
+    """Section 2: the optimal-policy distance to the human (histograms with bins ``width`` m
+    wide, per-segment bars) and its tables per test segment and per situation."""
     paper_bins = abs(width - PAPER_BIN_M) < 1e-12
-    L.append(
-        "\n## 2. Driving style: distance of the optimal policy to the human (paper Fig. 3b-f)\n"
-    )
+    L = ["\n## 2. Driving style: distance of the optimal policy to the human (paper Fig. 3b-f)\n"]
     L.append(
         "π* = argmax of −θ·f over the valid policies of the buffered set (reward-independent, so "
         "no replanning); d(ζ, π*) is its buffered distance to the human. Histograms with "
@@ -247,7 +278,14 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
             + " | ".join(cells)
             + " |"
         )
-    L.append("\n## 3. Reward weights per cycle (paper Fig. 3h-k)\n")
+    return L
+
+
+def _weight_lines(
+    rel: str, ordered: dict[str, dict[str, Any]], segments: list[int], situations: list[int]
+) -> list[str]:
+    """Section 3: the weight plots per test segment and the variability table per situation."""
+    L = ["\n## 3. Reward weights per cycle (paper Fig. 3h-k)\n"]
     L.append(
         "log10 of the raw weights θ the planner would use at every test cycle (features in the "
         "paper's table order 0-14). Variability: the mean over features of the standard "
@@ -264,37 +302,84 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
             for e in ordered.values()
         ]
         L.append(f"| {sit} {SITUATIONS.get(sit, '')} | " + " | ".join(cells) + " |")
-    if config.expert:
-        L.append("\n## 4. Expert demonstrator (known θ*)\n")
-        L.append(
-            "The buffer's drives come from `dse.sim.expert.drive_expert` under the hidden θ*"
-            "(situation). Match: the method's optimal policy lies within "
-            f"{config.match_threshold_m:g} m (d(ζ, π)) of the expert's recorded trajectory; "
-            "argmax agreement: it is the very policy θ* would choose; EVD = V*(π*_θ*) − "
-            "V*(π*_method) ≥ 0 under θ* (raw features); cos: cosine similarity of the weights "
-            "to θ*(situation), mean over cycles (raw features). "
-            + _expert_demo_note(buf.manifest)
-            + "\n"
-        )
-        L.append("| method | match rate | argmax agreement | EVD mean | EVD median | cos(θ, θ*) |")
-        L.append("|---|---|---|---|---|---|")
-        for n, e in with_base.items():
-            x = e.get("expert")
-            if x is None:
-                continue
-            L.append(
-                f"| {n} | {100 * x['match_rate']:.1f} % | {100 * x['argmax_agreement']:.1f} % | "
-                f"{fmt(x['evd']['mean'])} | {fmt(x['evd']['median'])} | "
-                f"{fmt(x.get('theta_cos'))} |"
-            )
-    L.append("\n## Beside the paper\n")
-    L.append(_paper_table(ordered))
+    return L
+
+
+def _expert_lines(
+    match_threshold_m: float, manifest: dict[str, Any], with_base: dict[str, dict[str, Any]]
+) -> list[str]:
+    """Section 4 (expert buffers): match rate (within ``match_threshold_m`` m), argmax
+    agreement, EVD and weight similarity to θ* per method."""
+    L = ["\n## 4. Expert demonstrator (known θ*)\n"]
     L.append(
+        "The buffer's drives come from `dse.sim.expert.drive_expert` under the hidden θ*"
+        "(situation). Match: the method's optimal policy lies within "
+        f"{match_threshold_m:g} m (d(ζ, π)) of the expert's recorded trajectory; "
+        "argmax agreement: it is the very policy θ* would choose; EVD = V*(π*_θ*) − "
+        "V*(π*_method) ≥ 0 under θ* (raw features); cos: cosine similarity of the weights "
+        "to θ*(situation), mean over cycles (raw features). " + _expert_demo_note(manifest) + "\n"
+    )
+    L.append("| method | match rate | argmax agreement | EVD mean | EVD median | cos(θ, θ*) |")
+    L.append("|---|---|---|---|---|---|")
+    for n, e in with_base.items():
+        x = e.get("expert")
+        if x is None:
+            continue
+        L.append(
+            f"| {n} | {100 * x['match_rate']:.1f} % | {100 * x['argmax_agreement']:.1f} % | "
+            f"{fmt(x['evd']['mean'])} | {fmt(x['evd']['median'])} | "
+            f"{fmt(x.get('theta_cos'))} |"
+        )
+    return L
+
+
+def _beside_paper_lines(ordered: dict[str, dict[str, Any]]) -> list[str]:
+    """The comparison with the paper's figures and the note on what differs."""
+    return [
+        "\n## Beside the paper\n",
+        _paper_table(ordered),
         "\nThe paper's numbers come from real drives in Hamburg with one test segment per "
         "situation; ours from the procedural course and the simulated human of this buffer, "
         "several test segments per situation (aggregated per situation above). Relative "
-        "differences compare mean d(ζ, π*) (negative: the first method is closer to the human).\n"
-    )
+        "differences compare mean d(ζ, π*) (negative: the first method is closer to the human).\n",
+    ]
+
+
+def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
+    """Writes the report of the runs in ``root``; returns the Markdown path."""
+    config = config or ReportConfig()
+    root = Path(root)
+    run_paths = find_runs(root)
+    eval_cfg = EvaluateConfig(expert=config.expert, match_threshold_m=config.match_threshold_m)
+    evals, runs = _run_evaluations(run_paths, config, eval_cfg)
+    buffers = {str(ev["buffer"]) for ev in evals.values()}
+    buffer = sorted(buffers)[0]
+    test_data = load_cycles(buffer, eval_cfg.split)
+    base = evaluate_baseline(buffer, eval_cfg, test_data)
+    zero = score_cycles(torch.zeros((len(test_data), 15)), test_data)
+    uniform_ed = float(zero["ed"][test_data.target].mean())
+    ordered = {n: evals[n] for n in sort_methods(evals)}
+    with_base = {"baseline": {**base["summary"], "arrays": base["arrays"]}, **ordered}
+
+    md_path = Path(config.out) if config.out is not None else root / "report.md"
+    fig_dir = md_path.parent / (md_path.stem + "_files")
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    rel = fig_dir.name
+    buf = Buffer(buffer)
+    names = list(buf.manifest.get("feature_names", [str(i) for i in range(15)]))
+    info = buf.info()
+    situations = sorted({int(s) for e in ordered.values() for s in e["per_situation"]})
+    segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})
+    width = _draw_plots(ordered, with_base, runs, situations, segments, names, fig_dir)
+
+    floor = float(np.mean(base["arrays"]["demo_distance"]))
+    L = _overview_lines(buffer, buffers, info, uniform_ed, floor, with_base, runs)
+    L += _convergence_lines(rel, ordered, runs)
+    L += _style_lines(rel, width, ordered, with_base, segments, situations)
+    L += _weight_lines(rel, ordered, segments, situations)
+    if config.expert:
+        L += _expert_lines(config.match_threshold_m, buf.manifest, with_base)
+    L += _beside_paper_lines(ordered)
     if config.real is not None:
         L.append("\n" + real_section(config.real, fig_dir, rel))
 
