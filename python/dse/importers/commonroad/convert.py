@@ -70,7 +70,7 @@ from dse.data.scenario import (
     route_stop_lines,
     validate_scenario,
 )
-from dse.importers.commonroad.map import convert_map
+from dse.importers.commonroad.map import MapData, convert_map
 from dse.importers.commonroad.reader import (
     CREDITS,
     DECIMALS,
@@ -269,6 +269,207 @@ def _drop_lights_run_at_red(
     return dropped
 
 
+def _track_skip(where: str, oid: int, reason: str, message: str) -> Skip:
+    """The :class:`Skip` of one recorded obstacle of file ``where``."""
+    return Skip(where, "track", oid, reason, message)
+
+
+def _route_of_track(
+    track: TrackData, map_data: MapData, config: ImportConfig, dt: float, where: str
+) -> Skip | tuple[list[int], FloatArray, float, float]:
+    """The checks a recorded vehicle must pass before it becomes a scenario: a vehicle type, a
+    clean track of at least ``min_track_s``, a route on the map that it stays close to. Returns
+    the :class:`Skip` of the first check it fails, else its route (lane ids, extended ahead),
+    the route's chained centreline points (P, 2) and the median and maximum distance (m) of the
+    track from it."""
+    oid = track.obstacle_id
+    if track.obstacle_type not in VEHICLE_TYPES:
+        return _track_skip(
+            where,
+            oid,
+            "not_a_vehicle",
+            f"{where}: obstacle {oid}: a {track.obstacle_type}, not a vehicle (kept as "
+            f"a road user)",
+        )
+    try:
+        check_track(track, dt, where)
+    except CommonRoadImportError as e:
+        reason = "track_gap" if "gap" in str(e) else "track_nan"
+        return _track_skip(where, oid, reason, str(e))
+    if track.duration_s + 1e-9 < config.min_track_s:
+        return _track_skip(
+            where,
+            oid,
+            "too_short",
+            f"{where}: obstacle {oid}: track lasts {track.duration_s:.1f} s, shorter "
+            f"than min_track_s = {config.min_track_s} s",
+        )
+    route = match_route(map_data, track.x, track.y, track.yaw, config)
+    if not route:
+        return _track_skip(
+            where,
+            oid,
+            "off_map",
+            f"{where}: obstacle {oid}: no lanelet contains the track in its direction",
+        )
+    route = extend_route(route, map_data, config.route_extension_m)
+    points = pl.chain([map_data.geoms[lid].centerline for lid in route])
+    _, d_centre = pl.project_many(points, np.column_stack([track.x, track.y]))
+    median_off = float(np.median(np.abs(d_centre)))
+    max_off = float(np.max(np.abs(d_centre)))
+    if median_off > config.max_median_offset_m or max_off > config.max_offset_m:
+        return _track_skip(
+            where,
+            oid,
+            "off_route",
+            f"{where}: obstacle {oid}: the track is off its best route {route} "
+            f"(median {median_off:.2f} m, max {max_off:.2f} m from the centreline; "
+            f"limits {config.max_median_offset_m} / {config.max_offset_m} m)",
+        )
+    return route, points, median_off, max_off
+
+
+def _vehicle_scenario(
+    p: Path,
+    result: FileResult,
+    map_data: MapData,
+    route: list[int],
+    road_users: list[dict[str, Any]],
+    track: TrackData,
+    odo: Odometry,
+    segments: list[dict[str, Any]],
+    dt: float,
+) -> dict[str, Any]:
+    """The dse scenario of one recorded vehicle of file ``p``: the file's map, the vehicle's
+    route and first state, its situation segments, the other road users and the source."""
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "name": f"{result.scenario_id} vehicle {track.obstacle_id}",
+        "lanes": map_data.lanes,
+        "boundaries": map_data.boundaries,
+        "stop_lines": route_stop_lines_of(map_data, route),
+        "objects": [],
+        "road_users": road_users,
+        "route": route,
+        "ego": {
+            "x": round(float(odo.x[0]), DECIMALS),
+            "y": round(float(odo.y[0]), DECIMALS),
+            "yaw": float(odo.yaw[0]),
+            "v": float(odo.v[0]),
+        },
+        "segments": segments,
+        "split": result.split,
+        "source": {
+            "format": "commonroad",
+            "file": str(p),
+            "commonroad_version": result.commonroad_version,
+            "scenario_id": result.scenario_id,
+            "obstacle_id": track.obstacle_id,
+            "obstacle_type": track.obstacle_type,
+            "length_m": track.length_m,
+            "width_m": track.width_m,
+            "dt_s": dt,
+            "credits": CREDITS,
+        },
+    }
+
+
+def _record_track(
+    result: FileResult,
+    target: Path,
+    odo: Odometry,
+    sc: dict[str, Any],
+    offsets: tuple[float, float],
+    standing: int,
+    dropped: int,
+    config: ImportConfig,
+) -> None:
+    """Counts a written vehicle (scenario and odometry in ``target``) into ``result``: its
+    situation labels (all samples, and those with a full label horizon ahead), standing
+    samples, and its entry in ``result.tracks`` (``offsets``: median and maximum distance of the
+    track from its route, m)."""
+    oid = sc["source"]["obstacle_id"]
+    labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation)
+    t_end = float(odo.t[-1])
+    at_h = odo.t + config.label_horizon_s <= t_end + 1e-9
+    horizon_labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation[at_h])
+    result.situations.update(labels)
+    result.cycles_at_horizon.update(horizon_labels)
+    result.standing += standing
+    result.tracks.append(
+        {
+            "obstacle_id": oid,
+            "scenario": str(target / f"{oid}.json"),
+            "odometry": str(target / f"{oid}.csv"),
+            "samples": len(odo),
+            "duration_s": round(odo.duration_s, 3),
+            "route": sc["route"],
+            "median_route_offset_m": round(offsets[0], 3),
+            "max_route_offset_m": round(offsets[1], 3),
+            "situations": dict(labels),
+            "road_users": len(sc["road_users"]),
+            "lights_dropped": dropped,
+        }
+    )
+
+
+def _import_track(
+    p: Path,
+    target: Path,
+    result: FileResult,
+    map_data: MapData,
+    tracks: list[TrackData],
+    rows_by_id: dict[int, FloatArray],
+    track: TrackData,
+    config: ImportConfig,
+    dt: float,
+) -> None:
+    """Imports one recorded obstacle of file ``p`` as ``target/<id>.json`` and ``<id>.csv`` and
+    records it in ``result``, or records in ``result.skipped`` why it is left out."""
+    where = p.name
+    oid = track.obstacle_id
+    got = _route_of_track(track, map_data, config, dt, where)
+    if isinstance(got, Skip):
+        result.skipped.append(got)
+        return
+    route, points, median_off, max_off = got
+    odo, segments, extra = _odometry(track, points, config, dt, result.split)
+    try:
+        validate_odometry(odo, where=f"{where}: obstacle {oid}")
+    except ValueError as e:
+        result.skipped.append(_track_skip(where, oid, "bad_odometry", str(e)))
+        return
+    road_users = _road_users(tracks, rows_by_id, track, config)
+    sc = _vehicle_scenario(p, result, map_data, route, road_users, track, odo, segments, dt)
+    dropped = _drop_lights_run_at_red(sc, odo, track, config)
+    result.lights_dropped += dropped
+    target.mkdir(parents=True, exist_ok=True)
+    try:
+        _write_scenario(sc, target / f"{oid}.json")
+    except ValueError as e:
+        result.skipped.append(_track_skip(where, oid, "bad_scenario", f"{where}: {e}"))
+        return
+    odo.to_csv(target / f"{oid}.csv")
+    _record_track(
+        result, target, odo, sc, (median_off, max_off), int(extra["standing"]), dropped, config
+    )
+
+
+def _no_vehicle_skip(result: FileResult, where: str) -> Skip:
+    """The file-level skip of a file none of whose obstacles became a scenario, with the
+    reasons counted."""
+    counts = Counter(s.reason for s in result.skipped if s.kind == "track")
+    why = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) or "no obstacles"
+    return Skip(
+        where,
+        "file",
+        None,
+        "no_drivable_vehicle",
+        f"{where}: no drivable vehicle among {result.tracks_total} obstacles ({why})",
+    )
+
+
 def import_file(
     path: str | os.PathLike[str], out_dir: str | os.PathLike[str], config: ImportConfig
 ) -> FileResult:
@@ -308,147 +509,9 @@ def import_file(
     target = Path(out_dir) / folder / p.stem
     rows_by_id = {tr.obstacle_id: _user_rows(tr) for tr in tracks}
     for track in tracks:
-        oid = track.obstacle_id
-        if track.obstacle_type not in VEHICLE_TYPES:
-            result.skipped.append(
-                Skip(
-                    where,
-                    "track",
-                    oid,
-                    "not_a_vehicle",
-                    f"{where}: obstacle {oid}: a {track.obstacle_type}, not a vehicle (kept as "
-                    f"a road user)",
-                )
-            )
-            continue
-        try:
-            check_track(track, dt, where)
-        except CommonRoadImportError as e:
-            reason = "track_gap" if "gap" in str(e) else "track_nan"
-            result.skipped.append(Skip(where, "track", oid, reason, str(e)))
-            continue
-        if track.duration_s + 1e-9 < config.min_track_s:
-            result.skipped.append(
-                Skip(
-                    where,
-                    "track",
-                    oid,
-                    "too_short",
-                    f"{where}: obstacle {oid}: track lasts {track.duration_s:.1f} s, shorter "
-                    f"than min_track_s = {config.min_track_s} s",
-                )
-            )
-            continue
-        route = match_route(map_data, track.x, track.y, track.yaw, config)
-        if not route:
-            result.skipped.append(
-                Skip(
-                    where,
-                    "track",
-                    oid,
-                    "off_map",
-                    f"{where}: obstacle {oid}: no lanelet contains the track in its direction",
-                )
-            )
-            continue
-        route = extend_route(route, map_data, config.route_extension_m)
-        points = pl.chain([map_data.geoms[lid].centerline for lid in route])
-        _, d_centre = pl.project_many(points, np.column_stack([track.x, track.y]))
-        median_off = float(np.median(np.abs(d_centre)))
-        max_off = float(np.max(np.abs(d_centre)))
-        if median_off > config.max_median_offset_m or max_off > config.max_offset_m:
-            result.skipped.append(
-                Skip(
-                    where,
-                    "track",
-                    oid,
-                    "off_route",
-                    f"{where}: obstacle {oid}: the track is off its best route {route} "
-                    f"(median {median_off:.2f} m, max {max_off:.2f} m from the centreline; "
-                    f"limits {config.max_median_offset_m} / {config.max_offset_m} m)",
-                )
-            )
-            continue
-        odo, segments, extra = _odometry(track, points, config, dt, result.split)
-        try:
-            validate_odometry(odo, where=f"{where}: obstacle {oid}")
-        except ValueError as e:
-            result.skipped.append(Skip(where, "track", oid, "bad_odometry", str(e)))
-            continue
-        sc: dict[str, Any] = {
-            "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
-            "name": f"{result.scenario_id} vehicle {oid}",
-            "lanes": map_data.lanes,
-            "boundaries": map_data.boundaries,
-            "stop_lines": route_stop_lines_of(map_data, route),
-            "objects": [],
-            "road_users": _road_users(tracks, rows_by_id, track, config),
-            "route": route,
-            "ego": {
-                "x": round(float(odo.x[0]), DECIMALS),
-                "y": round(float(odo.y[0]), DECIMALS),
-                "yaw": float(odo.yaw[0]),
-                "v": float(odo.v[0]),
-            },
-            "segments": segments,
-            "split": result.split,
-            "source": {
-                "format": "commonroad",
-                "file": str(p),
-                "commonroad_version": version,
-                "scenario_id": result.scenario_id,
-                "obstacle_id": oid,
-                "obstacle_type": track.obstacle_type,
-                "length_m": track.length_m,
-                "width_m": track.width_m,
-                "dt_s": dt,
-                "credits": CREDITS,
-            },
-        }
-        dropped = _drop_lights_run_at_red(sc, odo, track, config)
-        result.lights_dropped += dropped
-        target.mkdir(parents=True, exist_ok=True)
-        try:
-            _write_scenario(sc, target / f"{oid}.json")
-        except ValueError as e:
-            result.skipped.append(Skip(where, "track", oid, "bad_scenario", f"{where}: {e}"))
-            continue
-        odo.to_csv(target / f"{oid}.csv")
-        labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation)
-        t_end = float(odo.t[-1])
-        at_h = odo.t + config.label_horizon_s <= t_end + 1e-9
-        horizon_labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation[at_h])
-        result.situations.update(labels)
-        result.cycles_at_horizon.update(horizon_labels)
-        result.standing += int(extra["standing"])
-        result.tracks.append(
-            {
-                "obstacle_id": oid,
-                "scenario": str(target / f"{oid}.json"),
-                "odometry": str(target / f"{oid}.csv"),
-                "samples": len(odo),
-                "duration_s": round(odo.duration_s, 3),
-                "route": route,
-                "median_route_offset_m": round(median_off, 3),
-                "max_route_offset_m": round(max_off, 3),
-                "situations": dict(labels),
-                "road_users": len(sc["road_users"]),
-                "lights_dropped": dropped,
-            }
-        )
+        _import_track(p, target, result, map_data, tracks, rows_by_id, track, config, dt)
     if not result.tracks:
-        counts = Counter(s.reason for s in result.skipped if s.kind == "track")
-        why = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) or "no obstacles"
-        result.skipped.append(
-            Skip(
-                where,
-                "file",
-                None,
-                "no_drivable_vehicle",
-                f"{where}: no drivable vehicle among {result.tracks_total} obstacles ({why})",
-            )
-        )
+        result.skipped.append(_no_vehicle_skip(result, where))
     result.seconds = time.perf_counter() - start
     return result
 
