@@ -291,6 +291,151 @@ def _tensorboard(run_dir: Path, enabled: bool) -> Any:
     return SummaryWriter(str(run_dir / "tensorboard"))
 
 
+def _existing_checkpoints(out: Path, resume: bool) -> list[Path]:
+    """The checkpoints already in the run folder ``out``, oldest first; raises ValueError when
+    there are some and ``resume`` is off."""
+    existing = checkpoints(out) if out.exists() else []
+    if existing and not resume:
+        raise ValueError(
+            f"train(): {out} already holds a run ({existing[-1].name}); pass --resume to continue "
+            "it or choose another --out"
+        )
+    return existing
+
+
+def _load_split_data(buf: Buffer, config: TrainConfig) -> tuple[CycleData, CycleData | None]:
+    """The train split of ``buf`` and ``config.test_split`` (None without one); the deep models
+    read ``config.subset`` cycles of each."""
+    subset = config.subset if config.deep else None
+    train_data = load_cycles(buf, "train", subset=subset, progress=config.progress)
+    test_data = (
+        load_cycles(buf, config.test_split, subset=subset, progress=config.progress)
+        if config.test_split is not None
+        else None
+    )
+    return train_data, test_data
+
+
+def _check_resumable(
+    payload: dict[str, Any], config: TrainConfig, buffer: str | Path, out: Path
+) -> None:
+    """Raises ValueError unless the checkpoint ``payload`` of ``out`` was made with the same
+    options as ``config`` (but for :data:`RESUMABLE_CHANGES`) on the same buffer."""
+    saved = TrainConfig(**payload["config"])
+    diff = [
+        f.name
+        for f in dataclasses.fields(TrainConfig)
+        if f.name not in RESUMABLE_CHANGES and getattr(saved, f.name) != getattr(config, f.name)
+    ]
+    if diff:
+        raise ValueError(
+            f"train(): cannot resume {out}: the options {diff} differ from its checkpoint "
+            f"(saved {[getattr(saved, k) for k in diff]}, given "
+            f"{[getattr(config, k) for k in diff]})"
+        )
+    if payload.get("buffer") != str(Path(buffer).resolve()):
+        raise ValueError(
+            f"train(): cannot resume {out}: it was trained on {payload.get('buffer')}, "
+            f"not {Path(buffer).resolve()}"
+        )
+
+
+def _resume(
+    checkpoint: Path, config: TrainConfig, buffer: str | Path, out: Path
+) -> tuple[RewardModel, Any, int, list[dict[str, float]]]:
+    """The state saved in ``checkpoint`` (checked against ``config`` and ``buffer``): the model,
+    the optimiser state, the epoch and the metric rows so far."""
+    payload = load_checkpoint(checkpoint)
+    _check_resumable(payload, config, buffer, out)
+    model = _model_from_payload(payload, checkpoint)
+    return model, payload["optimizer"], int(payload["epoch"]), list(payload["metrics"])
+
+
+def _write_run_config(
+    config: TrainConfig,
+    out: Path,
+    buffer: str | Path,
+    model: RewardModel,
+    train_data: CycleData,
+    test_data: CycleData | None,
+) -> None:
+    """Writes the run's config.json: the resolved config, the buffer, the feature scale and
+    the numbers of train and test cycles."""
+    write_config(
+        config,
+        out,
+        command="train",
+        buffer=str(Path(buffer).resolve()),
+        feature_scale=list(model.scale().scale),
+        train_cycles=int(train_data.target.sum()),
+        test_cycles=int(test_data.target.sum()) if test_data is not None else 0,
+        model_schema_version=MODEL_SCHEMA_VERSION,
+    )
+
+
+def _metrics_row(
+    model: RewardModel,
+    train_data: CycleData,
+    test_data: CycleData | None,
+    epoch: int,
+    seconds: float,
+    extra: dict[str, float],
+    started: float,
+) -> dict[str, float]:
+    """One metrics row: the epoch, its training ``seconds`` and ``extra`` metrics, train (and
+    test) ED and NLL, the evaluation's seconds and the wall time since ``started``
+    (``time.perf_counter()`` at the start of :func:`train`)."""
+    row: dict[str, float] = {"epoch": float(epoch), "seconds": seconds, **extra}
+    t0 = time.perf_counter()
+    row.update(evaluate_split(model, train_data, "train"))
+    if test_data is not None:
+        row.update(evaluate_split(model, test_data, "test"))
+    row["eval_seconds"] = time.perf_counter() - t0
+    # Wall time since this train() call began (data loading included), at the row's logging.
+    row["elapsed_s"] = time.perf_counter() - started
+    return row
+
+
+def _log_row(row: dict[str, float], rows: list[dict[str, float]], out: Path, writer: Any) -> None:
+    """Appends ``row`` to ``rows``, rewrites the metrics files and logs the finite values to
+    tensorboard (``writer``; None: off)."""
+    rows.append(row)
+    _write_metrics(out, rows)
+    if writer is not None:
+        for k, v in row.items():
+            if k != "epoch" and math.isfinite(v):
+                writer.add_scalar(k, v, int(row["epoch"]))
+
+
+def _save_checkpoint(
+    model: RewardModel,
+    optimizer: torch.optim.Optimizer,
+    config: TrainConfig,
+    epoch: int,
+    rows: list[dict[str, float]],
+    buffer: str | Path,
+    out: Path,
+) -> None:
+    """Writes ``out/checkpoints/epoch_NNNN.pt`` (model, optimiser, metrics) and deletes all
+    but the newest ``config.keep_checkpoints``."""
+    _atomic_save(
+        {
+            "kind": CHECKPOINT_KIND,
+            "schema_version": MODEL_SCHEMA_VERSION,
+            "method": config.method,
+            "config": dataclasses.asdict(config),
+            "epoch": epoch,
+            "state_dict": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "metrics": rows,
+            "buffer": str(Path(buffer).resolve()),
+        },
+        out / "checkpoints" / f"epoch_{epoch:04d}.pt",
+    )
+    for old in checkpoints(out)[: -config.keep_checkpoints]:
+        old.unlink()
+
+
 def train(
     buffer: str | Path,
     config: TrainConfig,
@@ -308,88 +453,29 @@ def train(
     config = config.resolved()
     out = Path(run_dir)
     ckpt_dir = out / "checkpoints"
-    existing = checkpoints(out) if out.exists() else []
-    if existing and not resume:
-        raise ValueError(
-            f"train(): {out} already holds a run ({existing[-1].name}); pass --resume to continue "
-            "it or choose another --out"
-        )
+    existing = _existing_checkpoints(out, resume)
     torch.set_num_threads(config.threads)
     buf = Buffer(buffer)
-    subset = config.subset if config.deep else None
-    train_data = load_cycles(buf, "train", subset=subset, progress=config.progress)
-    test_data = (
-        load_cycles(buf, config.test_split, subset=subset, progress=config.progress)
-        if config.test_split is not None
-        else None
-    )
+    train_data, test_data = _load_split_data(buf, config)
     start_epoch = 0
     rows: list[dict[str, float]] = []
     opt_state = None
     if existing:
-        payload = load_checkpoint(existing[-1])
-        saved = TrainConfig(**payload["config"])
-        diff = [
-            f.name
-            for f in dataclasses.fields(TrainConfig)
-            if f.name not in RESUMABLE_CHANGES and getattr(saved, f.name) != getattr(config, f.name)
-        ]
-        if diff:
-            raise ValueError(
-                f"train(): cannot resume {out}: the options {diff} differ from its checkpoint "
-                f"(saved {[getattr(saved, k) for k in diff]}, given "
-                f"{[getattr(config, k) for k in diff]})"
-            )
-        if payload.get("buffer") != str(Path(buffer).resolve()):
-            raise ValueError(
-                f"train(): cannot resume {out}: it was trained on {payload.get('buffer')}, "
-                f"not {Path(buffer).resolve()}"
-            )
-        model = _model_from_payload(payload, existing[-1])
-        opt_state = payload["optimizer"]
-        start_epoch = int(payload["epoch"])
-        rows = list(payload["metrics"])
+        model, opt_state, start_epoch, rows = _resume(existing[-1], config, buffer, out)
     else:
         scale = FeatureScale.from_features(train_data.features, train_data.valid)
         model = build_model(config, scale, action_scale(train_data) if config.deep else None)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_dir.mkdir(exist_ok=True)
-    write_config(
-        config,
-        out,
-        command="train",
-        buffer=str(Path(buffer).resolve()),
-        feature_scale=list(model.scale().scale),
-        train_cycles=int(train_data.target.sum()),
-        test_cycles=int(test_data.target.sum()) if test_data is not None else 0,
-        model_schema_version=MODEL_SCHEMA_VERSION,
-    )
+    _write_run_config(config, out, buffer, model, train_data, test_data)
     optimizer = make_optimizer(model, float(config.lr or 0.0), config.weight_decay)
     if opt_state is not None:
         optimizer.load_state_dict(opt_state)
     writer = _tensorboard(out, config.tensorboard)
 
-    def log_row(row: dict[str, float]) -> None:
-        rows.append(row)
-        _write_metrics(out, rows)
-        if writer is not None:
-            for k, v in row.items():
-                if k != "epoch" and math.isfinite(v):
-                    writer.add_scalar(k, v, int(row["epoch"]))
-
-    def evaluate(epoch: int, seconds: float, extra: dict[str, float]) -> dict[str, float]:
-        row: dict[str, float] = {"epoch": float(epoch), "seconds": seconds, **extra}
-        t0 = time.perf_counter()
-        row.update(evaluate_split(model, train_data, "train"))
-        if test_data is not None:
-            row.update(evaluate_split(model, test_data, "test"))
-        row["eval_seconds"] = time.perf_counter() - t0
-        # Wall time since this train() call began (data loading included), at the row's logging.
-        row["elapsed_s"] = time.perf_counter() - started
-        return row
-
     if start_epoch == 0 and not rows:
-        log_row(evaluate(0, 0.0, {"train_loss": math.nan}))
+        row = _metrics_row(model, train_data, test_data, 0, 0.0, {"train_loss": math.nan}, started)
+        _log_row(row, rows, out, writer)
     bar = tqdm(
         range(start_epoch + 1, config.epochs + 1),
         desc=f"train {config.method}",
@@ -410,24 +496,10 @@ def train(
             desc=f"epoch {epoch}",
         )
         seconds = time.perf_counter() - t0
-        row = evaluate(epoch, seconds, {"train_loss": loss, **extra})
-        log_row(row)
-        _atomic_save(
-            {
-                "kind": CHECKPOINT_KIND,
-                "schema_version": MODEL_SCHEMA_VERSION,
-                "method": config.method,
-                "config": dataclasses.asdict(config),
-                "epoch": epoch,
-                "state_dict": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "metrics": rows,
-                "buffer": str(Path(buffer).resolve()),
-            },
-            ckpt_dir / f"epoch_{epoch:04d}.pt",
-        )
-        for old in checkpoints(out)[: -config.keep_checkpoints]:
-            old.unlink()
+        extra = {"train_loss": loss, **extra}
+        row = _metrics_row(model, train_data, test_data, epoch, seconds, extra, started)
+        _log_row(row, rows, out, writer)
+        _save_checkpoint(model, optimizer, config, epoch, rows, buffer, out)
         bar.set_postfix(
             {k: f"{row[k]:.3f}" for k in ("train_ed", "test_ed") if k in row}, refresh=False
         )
