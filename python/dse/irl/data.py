@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -115,6 +116,118 @@ def _prev_links(drive: np.ndarray, time_s: np.ndarray) -> np.ndarray:
     return prev
 
 
+def _split_positions(buf: Buffer, split: str, situations: Sequence[int] | None) -> np.ndarray:
+    """Buffer positions (n,) int64 of the cycles of ``split`` (filtered ones included, only
+    ``situations`` if given); raises ValueError for a bad split name, an empty buffer or an
+    empty selection."""
+    if split not in SPLITS:
+        raise ValueError(f"load_cycles(): split must be one of {sorted(SPLITS)}, got {split!r}")
+    if len(buf) == 0:
+        raise ValueError(f"load_cycles(): buffer {buf.root} is empty (no cycles)")
+    positions = buf.select(split, situations, include_filtered=True)
+    if len(positions) == 0:
+        raise ValueError(
+            f"load_cycles(): buffer {buf.root} has no cycles in split {split!r}"
+            + (f" for situations {list(situations)}" if situations is not None else "")
+            + f" (it holds {len(buf)} cycles in all)"
+        )
+    return positions
+
+
+def _check_finite(
+    buf: Buffer,
+    split: str,
+    positions: np.ndarray,
+    time_s: np.ndarray,
+    lo: int,
+    f: np.ndarray,
+    d: np.ndarray,
+    v: np.ndarray,
+) -> None:
+    """Raises ValueError naming the first cycle of the chunk starting at ``lo`` with non-finite
+    features ``f`` (c, P, 15) or distances ``d`` (c, P) at a valid policy (``v`` (c, P) bool)."""
+    bad_f = ~np.isfinite(f).all(-1) & v
+    bad_d = ~np.isfinite(d) & v
+    for bad, what in ((bad_f, "features"), (bad_d, "distances")):
+        if bad.any():
+            k, pol = np.argwhere(bad)[0]
+            at = int(positions[lo + k])
+            raise ValueError(
+                f"load_cycles(): buffer {buf.root}, split {split!r}: non-finite {what} at a "
+                f"valid policy (cycle position {at}, drive {int(buf.index['drive_id'][at])}, "
+                f"segment {int(buf.index['segment_id'][at])}, t={time_s[lo + k]:.2f} s, "
+                f"policy {int(pol)}); rebuild the buffer"
+            )
+
+
+@dataclass
+class _PolicyArrays:
+    """The per-policy tensors :func:`load_cycles` fills chunk by chunk (shapes as in
+    :class:`CycleData`; the ``enc_*`` ones None without an encoder subset ``sub`` (K,))."""
+
+    features: torch.Tensor
+    valid: torch.Tensor
+    distance: torch.Tensor
+    sub: np.ndarray | None = None
+    enc_features: torch.Tensor | None = None
+    enc_actions: torch.Tensor | None = None
+    enc_valid: torch.Tensor | None = None
+
+    @classmethod
+    def empty(cls, n: int, num_policies: int, sub: np.ndarray | None) -> _PolicyArrays:
+        """Uninitialised tensors for ``n`` cycles of ``num_policies`` policies."""
+        out = cls(
+            features=torch.empty((n, num_policies, NUM_FEATURES), dtype=torch.float32),
+            valid=torch.empty((n, num_policies), dtype=torch.bool),
+            distance=torch.empty((n, num_policies), dtype=torch.float32),
+            sub=sub,
+        )
+        if sub is not None:
+            out.enc_features = torch.empty((n, len(sub), NUM_FEATURES), dtype=torch.float32)
+            out.enc_actions = torch.empty((n, len(sub), NUM_ACTIONS), dtype=torch.float32)
+            out.enc_valid = torch.empty((n, len(sub)), dtype=torch.bool)
+        return out
+
+    def fill(
+        self, lo: int, hi: int, f: np.ndarray, v: np.ndarray, d: np.ndarray, actions: Any
+    ) -> None:
+        """Stores cycles ``lo:hi`` (features ``f`` (c, P, 15), validity ``v`` (c, P), distances
+        ``d`` (c, P) in m, ``actions`` (c, P, 8) when there is a subset), zero at invalid
+        policies."""
+        f = np.where(v[..., None], f, 0.0).astype(np.float32)
+        self.features[lo:hi] = torch.from_numpy(f)
+        self.valid[lo:hi] = torch.from_numpy(v)
+        self.distance[lo:hi] = torch.from_numpy(np.where(v, d, 0.0).astype(np.float32))
+        sub = self.sub
+        enc_f, enc_a, enc_v = self.enc_features, self.enc_actions, self.enc_valid
+        if sub is not None and enc_f is not None and enc_a is not None and enc_v is not None:
+            enc_f[lo:hi] = torch.from_numpy(np.ascontiguousarray(f[:, sub]))
+            a = np.where(v[..., None], actions, 0.0).astype(np.float32)
+            enc_a[lo:hi] = torch.from_numpy(np.ascontiguousarray(a[:, sub]))
+            enc_v[lo:hi] = torch.from_numpy(np.ascontiguousarray(v[:, sub]))
+
+
+def _demonstration_targets(
+    buf: Buffer, split: str, meta: dict[str, np.ndarray], valid: torch.Tensor
+) -> tuple[np.ndarray, np.ndarray]:
+    """The demonstration index of every cycle (n,) int64 (0 where there is none) and which
+    cycles are targets (n,) bool: an unfiltered demonstration at a valid policy. Raises
+    ValueError when there is none."""
+    n = len(meta["demo_index"])
+    demo = meta["demo_index"].astype(np.int64)
+    has_demo = (demo >= 0) & ~meta["filtered"].astype(bool)
+    demo_safe = np.where(has_demo, demo, 0)
+    rows = np.arange(n)
+    has_demo &= valid.numpy()[rows, demo_safe]
+    if not has_demo.any():
+        raise ValueError(
+            f"load_cycles(): buffer {buf.root}, split {split!r} has {n} cycles but no valid "
+            "demonstration (all filtered: the human is farther than filter_distance_m from every "
+            "valid policy); build the buffer with more policies or drives"
+        )
+    return demo_safe, has_demo
+
+
 def load_cycles(
     buffer: str | Path | Buffer,
     split: str = "train",
@@ -128,28 +241,11 @@ def load_cycles(
     Raises ValueError for an empty buffer or split, a split without any valid demonstration,
     or non-finite features / distances at valid policies (naming the cycle)."""
     buf = buffer if isinstance(buffer, Buffer) else Buffer(buffer)
-    if split not in SPLITS:
-        raise ValueError(f"load_cycles(): split must be one of {sorted(SPLITS)}, got {split!r}")
-    if len(buf) == 0:
-        raise ValueError(f"load_cycles(): buffer {buf.root} is empty (no cycles)")
-    positions = buf.select(split, situations, include_filtered=True)
-    if len(positions) == 0:
-        raise ValueError(
-            f"load_cycles(): buffer {buf.root} has no cycles in split {split!r}"
-            + (f" for situations {list(situations)}" if situations is not None else "")
-            + f" (it holds {len(buf)} cycles in all)"
-        )
+    positions = _split_positions(buf, split, situations)
     positions, time_s = _order(buf, positions)
     n, num_policies = len(positions), buf.policies
     sub = subset_indices(num_policies, subset) if subset is not None else None
-    features = torch.empty((n, num_policies, NUM_FEATURES), dtype=torch.float32)
-    valid = torch.empty((n, num_policies), dtype=torch.bool)
-    distance = torch.empty((n, num_policies), dtype=torch.float32)
-    enc_f = enc_a = enc_v = None
-    if sub is not None:
-        enc_f = torch.empty((n, len(sub), NUM_FEATURES), dtype=torch.float32)
-        enc_a = torch.empty((n, len(sub), NUM_ACTIONS), dtype=torch.float32)
-        enc_v = torch.empty((n, len(sub)), dtype=torch.bool)
+    arrays = _PolicyArrays.empty(n, num_policies, sub)
     # The per-cycle labels the buffer's index already holds are taken from it; only the rest is
     # read from the shards (every per-cycle field read costs one zarr call per 8-cycle chunk).
     indexed = ("situation", "segment_id", "drive_id", "filtered")
@@ -164,49 +260,18 @@ def load_cycles(
         hi = min(lo + READ_CHUNK, n)
         block = buf.read(positions[lo:hi], fields)
         v = block["valid"].astype(bool)
-        f = block["features"]
-        d = block["distance"]
-        bad_f = ~np.isfinite(f).all(-1) & v
-        bad_d = ~np.isfinite(d) & v
-        for bad, what in ((bad_f, "features"), (bad_d, "distances")):
-            if bad.any():
-                k, pol = np.argwhere(bad)[0]
-                at = int(positions[lo + k])
-                raise ValueError(
-                    f"load_cycles(): buffer {buf.root}, split {split!r}: non-finite {what} at a "
-                    f"valid policy (cycle position {at}, drive {int(buf.index['drive_id'][at])}, "
-                    f"segment {int(buf.index['segment_id'][at])}, t={time_s[lo + k]:.2f} s, "
-                    f"policy {int(pol)}); rebuild the buffer"
-                )
-        f = np.where(v[..., None], f, 0.0).astype(np.float32)
-        features[lo:hi] = torch.from_numpy(f)
-        valid[lo:hi] = torch.from_numpy(v)
-        distance[lo:hi] = torch.from_numpy(np.where(v, d, 0.0).astype(np.float32))
-        if sub is not None and enc_f is not None and enc_a is not None and enc_v is not None:
-            enc_f[lo:hi] = torch.from_numpy(np.ascontiguousarray(f[:, sub]))
-            a = np.where(v[..., None], block["actions"], 0.0).astype(np.float32)
-            enc_a[lo:hi] = torch.from_numpy(np.ascontiguousarray(a[:, sub]))
-            enc_v[lo:hi] = torch.from_numpy(np.ascontiguousarray(v[:, sub]))
+        _check_finite(buf, split, positions, time_s, lo, block["features"], block["distance"], v)
+        arrays.fill(lo, hi, block["features"], v, block["distance"], block.get("actions"))
         for k in per_cycle:
             per_cycle[k].append(block[k])
     meta = {k: np.concatenate(v) for k, v in per_cycle.items()}
     meta.update({k: buf.index[k][positions] for k in indexed})
-    demo = meta["demo_index"].astype(np.int64)
-    has_demo = (demo >= 0) & ~meta["filtered"].astype(bool)
-    demo_safe = np.where(has_demo, demo, 0)
-    rows = np.arange(n)
-    has_demo &= valid.numpy()[rows, demo_safe]
-    if not has_demo.any():
-        raise ValueError(
-            f"load_cycles(): buffer {buf.root}, split {split!r} has {n} cycles but no valid "
-            "demonstration (all filtered: the human is farther than filter_distance_m from every "
-            "valid policy); build the buffer with more policies or drives"
-        )
+    demo_safe, has_demo = _demonstration_targets(buf, split, meta, arrays.valid)
     drive = meta["drive_id"].astype(np.int64)
     return CycleData(
-        features=features,
-        valid=valid,
-        distance=distance,
+        features=arrays.features,
+        valid=arrays.valid,
+        distance=arrays.distance,
         demo_index=torch.from_numpy(demo_safe),
         target=torch.from_numpy(has_demo),
         situation=torch.from_numpy(meta["situation"].astype(np.int64)),
@@ -218,9 +283,9 @@ def load_cycles(
         prev=torch.from_numpy(_prev_links(drive, time_s)),
         split=split,
         buffer=str(buf.root),
-        enc_features=enc_f,
-        enc_actions=enc_a,
-        enc_valid=enc_v,
+        enc_features=arrays.enc_features,
+        enc_actions=arrays.enc_actions,
+        enc_valid=arrays.enc_valid,
     )
 
 
