@@ -8,8 +8,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -116,58 +116,45 @@ def _group_seed(seed: int, group: str) -> int:
     return (seed * 1_000_003 + sum((i + 1) * ord(c) for i, c in enumerate(group))) % 2**32
 
 
-def build_multi_buffer(
-    sources: Sequence[DriveSource],
-    out: str | Path,
-    config: PlaybackConfig,
-    selection: SelectionConfig | None = None,
-    workers: int | None = None,
-    progress: bool = True,
-    report: Any = None,
-    situation_names: dict[int, str] | None = None,
-) -> dict[str, Any]:
-    """Plays back many drives, each in its own scenario, into ONE buffer at ``out``.
+_Loaded = tuple[DriveSource, dict[str, Any], Odometry, int]
 
-    Drive ids are unique across scenarios (their order in the sorted ``sources`` after the
-    selection); segment ids are ``drive_id * SEGMENT_ID_STRIDE + the scenario's segment id``,
-    unique too. The manifest lists every drive under ``"scenarios"`` (drive id, name, group,
-    scenario, odometry, split); every shard carries ``scenario``, ``source`` (the name),
-    ``group`` and ``local_segment_id``. Splits come from the scenarios' segments (the import
-    splits by file); ``situation_names`` (e.g. the import's kinematic labels) go into the
-    manifest and name the situations in ``Buffer.info``. A source that cannot be read is
-    skipped with a message (``report``: a callable taking it, default: ignored; all of them are
-    in the summary's ``skipped``) and the batch goes on; short drives and drives over the
-    per-group cap are counted. Idempotent and resumable like :func:`build_buffer`; resuming
-    with another selection is refused."""
 
-    if config.demonstrations != "projected":
-        raise ValueError(
-            "build_multi_buffer(): recorded drives have no hidden theta*; demonstrations must be "
-            f"'projected', got {config.demonstrations!r}"
-        )
-    selection = selection or SelectionConfig()
-    workers = workers or os.cpu_count() or 1
-    out = Path(out)
-    emit = report or (lambda message: None)
-    skipped: list[dict[str, Any]] = []
-    counts: dict[str, int] = {}
+@dataclass
+class _Skips:
+    """The drives left out of a multi-scenario build: each as a summary entry, counted by
+    reason; the unexpected ones (not short, over the cap or without cycles) also go to
+    ``emit``."""
 
-    def skip(src: DriveSource, reason: str, message: str) -> None:
-        counts[reason] = counts.get(reason, 0) + 1
-        skipped.append({"name": src.name, "reason": reason, "message": message})
+    emit: Callable[[str], Any]
+    skipped: list[dict[str, Any]] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def add(self, src: DriveSource, reason: str, message: str) -> None:
+        """Records that ``src`` is left out for ``reason``."""
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        self.skipped.append({"name": src.name, "reason": reason, "message": message})
         if reason not in ("too_short", "over_cap", "no_cycles"):
-            emit(message)
+            self.emit(message)
 
-    loaded: list[tuple[DriveSource, dict[str, Any], Odometry, int]] = []
+
+def _load_sources(
+    sources: Sequence[DriveSource],
+    config: PlaybackConfig,
+    selection: SelectionConfig,
+    skips: _Skips,
+) -> list[_Loaded]:
+    """Reads every source in name order: (source, scenario, odometry, number of cycles) of
+    those that can be read, last at least ``min_track_s`` and have a cycle to play back."""
+    loaded: list[_Loaded] = []
     for src in sorted(sources, key=lambda s: s.name):
         try:
             scenario = read_scenario(src.scenario)
             odo = Odometry.from_csv(src.odometry)
         except (ValueError, OSError, KeyError) as err:
-            skip(src, "bad_input", f"{src.name}: cannot be read: {err}")
+            skips.add(src, "bad_input", f"{src.name}: cannot be read: {err}")
             continue
         if odo.duration_s < selection.min_track_s:
-            skip(
+            skips.add(
                 src,
                 "too_short",
                 f"{src.name}: track of {odo.duration_s:.1f} s is shorter than "
@@ -176,30 +163,39 @@ def build_multi_buffer(
             continue
         n_cycles = sum(len(u.samples) for u in plan_units(scenario, [odo], config))
         if n_cycles == 0:
-            skip(src, "no_cycles", f"{src.name}: no cycle with {config.min_future_s} s of future")
+            skips.add(
+                src, "no_cycles", f"{src.name}: no cycle with {config.min_future_s} s of future"
+            )
             continue
         loaded.append((src, scenario, odo, n_cycles))
-    if selection.max_cycles_per_group:
-        by_group: dict[str, list[int]] = {}
-        for k, (src, *_rest) in enumerate(loaded):
-            by_group.setdefault(src.group, []).append(k)
-        keep: set[int] = set()
-        for group, members in by_group.items():
-            order = np.random.default_rng(_group_seed(selection.seed, group)).permutation(members)
-            total = 0
-            for k in order:
-                n = loaded[int(k)][3]
-                if total + n <= selection.max_cycles_per_group or total == 0:
-                    keep.add(int(k))
-                    total += n
-                else:
-                    skip(loaded[int(k)][0], "over_cap", f"{loaded[int(k)][0].name}: over the cap")
-        loaded = [x for k, x in enumerate(loaded) if k in keep]
-    if len(loaded) > np.iinfo(np.int16).max:
-        raise ValueError(
-            f"build_multi_buffer(): {len(loaded)} drives exceed the buffer's int16 drive ids; "
-            "lower max_cycles_per_group or split the sources"
-        )
+    return loaded
+
+
+def _cap_groups(loaded: list[_Loaded], selection: SelectionConfig, skips: _Skips) -> list[_Loaded]:
+    """The drives kept under ``max_cycles_per_group``: per group, in an order drawn from the
+    group's seed, every drive that still fits (the first always), in their original order."""
+    by_group: dict[str, list[int]] = {}
+    for k, (src, *_rest) in enumerate(loaded):
+        by_group.setdefault(src.group, []).append(k)
+    keep: set[int] = set()
+    for group, members in by_group.items():
+        order = np.random.default_rng(_group_seed(selection.seed, group)).permutation(members)
+        total = 0
+        for k in order:
+            n = loaded[int(k)][3]
+            if total + n <= selection.max_cycles_per_group or total == 0:
+                keep.add(int(k))
+                total += n
+            else:
+                skips.add(loaded[int(k)][0], "over_cap", f"{loaded[int(k)][0].name}: over the cap")
+    return [x for k, x in enumerate(loaded) if k in keep]
+
+
+def _plan_jobs(
+    loaded: list[_Loaded], config: PlaybackConfig, out: Path, workers: int
+) -> tuple[list[dict[str, Any]], list[Unit], list[tuple[Any, ...]]]:
+    """The manifest's drive table, the playback units (drive ids in ``loaded`` order, segment
+    ids ``drive_id * SEGMENT_ID_STRIDE + local id``) and one worker job per unit."""
     drives_table = []
     units: list[Unit] = []
     jobs: list[tuple[Any, ...]] = []
@@ -235,6 +231,51 @@ def build_multi_buffer(
             }
             jobs.append((len(units), src.scenario, odo, unit, str(out), config, threads, attrs))
             units.append(unit)
+    return drives_table, units, jobs
+
+
+def build_multi_buffer(
+    sources: Sequence[DriveSource],
+    out: str | Path,
+    config: PlaybackConfig,
+    selection: SelectionConfig | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    report: Any = None,
+    situation_names: dict[int, str] | None = None,
+) -> dict[str, Any]:
+    """Plays back many drives, each in its own scenario, into ONE buffer at ``out``.
+
+    Drive ids are unique across scenarios (their order in the sorted ``sources`` after the
+    selection); segment ids are ``drive_id * SEGMENT_ID_STRIDE + the scenario's segment id``,
+    unique too. The manifest lists every drive under ``"scenarios"`` (drive id, name, group,
+    scenario, odometry, split); every shard carries ``scenario``, ``source`` (the name),
+    ``group`` and ``local_segment_id``. Splits come from the scenarios' segments (the import
+    splits by file); ``situation_names`` (e.g. the import's kinematic labels) go into the
+    manifest and name the situations in ``Buffer.info``. A source that cannot be read is
+    skipped with a message (``report``: a callable taking it, default: ignored; all of them are
+    in the summary's ``skipped``) and the batch goes on; short drives and drives over the
+    per-group cap are counted. Idempotent and resumable like :func:`build_buffer`; resuming
+    with another selection is refused."""
+
+    if config.demonstrations != "projected":
+        raise ValueError(
+            "build_multi_buffer(): recorded drives have no hidden theta*; demonstrations must be "
+            f"'projected', got {config.demonstrations!r}"
+        )
+    selection = selection or SelectionConfig()
+    workers = workers or os.cpu_count() or 1
+    out = Path(out)
+    skips = _Skips(report or (lambda message: None))
+    loaded = _load_sources(sources, config, selection, skips)
+    if selection.max_cycles_per_group:
+        loaded = _cap_groups(loaded, selection, skips)
+    if len(loaded) > np.iinfo(np.int16).max:
+        raise ValueError(
+            f"build_multi_buffer(): {len(loaded)} drives exceed the buffer's int16 drive ids; "
+            "lower max_cycles_per_group or split the sources"
+        )
+    drives_table, units, jobs = _plan_jobs(loaded, config, out, workers)
     manifest = create_or_check_manifest(
         out,
         playback_manifest(
@@ -254,7 +295,7 @@ def build_multi_buffer(
         **result,
         "drives": len(loaded),
         "sources": len(sources),
-        "skipped_counts": counts,
-        "skipped": skipped,
+        "skipped_counts": skips.counts,
+        "skipped": skips.skipped,
         "manifest": manifest.get("code_version"),
     }
