@@ -226,6 +226,103 @@ def plan_units(
     return units
 
 
+def _open_shard(
+    buffer_dir: str, unit: Unit, config: PlaybackConfig, attrs: dict[str, Any] | None
+) -> ShardWriter:
+    """The writer of ``unit``'s shard (resuming a partial one), with the unit's labels and
+    ``attrs`` as shard attributes."""
+    return ShardWriter(
+        Path(buffer_dir),
+        unit.drive_id,
+        unit.segment_id,
+        config.policies,
+        round(config.horizon_s / config.dt_s),
+        attrs={
+            "drive_id": unit.drive_id,
+            "segment_id": unit.segment_id,
+            "situation": unit.situation,
+            "split": unit.split,
+            "planned_cycles": len(unit.samples),
+            **(attrs or {}),
+        },
+    )
+
+
+@dataclass(frozen=True)
+class _PlannedCycle:
+    """One cycle's policy set and demonstration: features (P, 15), actions (P, 8), valid (P,),
+    distance (P,) d(zeta, pi) in m, the demonstration's index (-1: none) and distance (m), the
+    planner status and optimal index."""
+
+    features: np.ndarray
+    actions: np.ndarray
+    valid: np.ndarray
+    distance: np.ndarray
+    demo_index: int
+    demo_distance: float
+    status: int
+    optimal: int
+
+
+def _plan_cycle(
+    planner: Any,
+    demo: Any,
+    state: list[float],
+    theta0: np.ndarray,
+    t_i: float,
+    zeta: np.ndarray,
+    unit: Unit,
+    i: int,
+    config: PlaybackConfig,
+    theta_star: dict[int, np.ndarray] | None,
+) -> _PlannedCycle:
+    """Plans sample ``i`` (time ``t_i`` s, ``state`` [x, y, yaw, v, a, steer]) under ``theta0``
+    and projects the recorded future ``zeta`` (M, 5) into the set; an expert buffer takes the
+    expert's own choice as the demonstration. A state off the map gives an empty, OFF_MAP cycle."""
+    try:
+        ps = planner.plan(state, theta0, t_i)
+        res = demo.project(planner, zeta)
+        distance = res.distance
+        demo_index, demo_distance = res.index, res.min_distance
+        features, actions, valid = ps.features, ps.actions, ps.valid
+        status, optimal = int(ps.status), ps.optimal_index
+        if theta_star is not None and config.demonstrations != "projected":
+            # The expert's own choice from this very set; d(zeta, pi) stays the distance to
+            # its recorded drive (ED and the match rate measure against what it drove).
+            seed = (config.demonstration_seed, unit.drive_id, unit.segment_id, i)
+            demo_index = expert_demonstration(
+                features,
+                valid,
+                theta_for(theta_star, unit.situation),
+                config.demonstrations,
+                config.demonstration_beta,
+                np.random.default_rng(seed),
+            )
+            demo_distance = float(distance[demo_index]) if demo_index >= 0 else math.inf
+    except ValueError:
+        # The recorded state is off the map: keep the cycle, flagged, so counts stay honest.
+        features = np.zeros((config.policies, 15), np.float32)
+        actions = np.zeros((config.policies, 8), np.float32)
+        valid = np.zeros(config.policies, bool)
+        distance = np.full(config.policies, np.inf, np.float32)
+        demo_index, demo_distance = -1, math.inf
+        status, optimal = int(_core.PlanStatus.OFF_MAP), -1
+    return _PlannedCycle(
+        features, actions, valid, distance, demo_index, demo_distance, status, optimal
+    )
+
+
+def _human_path(t_i: float, zeta: np.ndarray, dt_s: float, steps: int) -> np.ndarray:
+    """The recorded future ``zeta`` (M, 5: t, x, y, ...) at the planner's ``steps + 1`` time
+    steps from ``t_i`` (s), (steps + 1, 2) float32 x, y in m; NaN past its end."""
+    t_steps = t_i + dt_s * np.arange(steps + 1)
+    inside = t_steps <= zeta[-1, 0] + 1e-9
+    human = np.full((steps + 1, 2), np.nan, np.float32)
+    human[inside, 0] = np.interp(t_steps[inside], zeta[:, 0], zeta[:, 1])
+    human[inside, 1] = np.interp(t_steps[inside], zeta[:, 0], zeta[:, 2])
+    return human
+
+
 def run_unit(
     scenario_path: str,
     odo: Odometry,
@@ -244,21 +341,7 @@ def run_unit(
         raise ValueError(
             f"run_unit(): demonstrations={config.demonstrations!r} needs the expert's theta_star"
         )
-    writer = ShardWriter(
-        Path(buffer_dir),
-        unit.drive_id,
-        unit.segment_id,
-        config.policies,
-        round(config.horizon_s / config.dt_s),
-        attrs={
-            "drive_id": unit.drive_id,
-            "segment_id": unit.segment_id,
-            "situation": unit.situation,
-            "split": unit.split,
-            "planned_cycles": len(unit.samples),
-            **(attrs or {}),
-        },
-    )
+    writer = _open_shard(buffer_dir, unit, config, attrs)
     if writer.complete:
         return {"cycles": 0, "skipped": len(unit.samples), "filtered": 0}
     scenario = _core.Scenario.load(scenario_path)
@@ -277,52 +360,23 @@ def run_unit(
         state = [odo.x[i], odo.y[i], odo.yaw[i], odo.v[i], odo.a[i], steer[i]]
         hi = int(np.searchsorted(t, t[i] + config.horizon_s + 1e-9, side="right"))
         zeta = zeta_all[i : max(hi, i + 2)]
-        try:
-            ps = planner.plan(state, theta0, float(t[i]))
-            res = demo.project(planner, zeta)
-            distance = res.distance
-            demo_index, demo_distance = res.index, res.min_distance
-            features, actions, valid = ps.features, ps.actions, ps.valid
-            status, optimal = int(ps.status), ps.optimal_index
-            if theta_star is not None and config.demonstrations != "projected":
-                # The expert's own choice from this very set; d(zeta, pi) stays the distance to
-                # its recorded drive (ED and the match rate measure against what it drove).
-                seed = (config.demonstration_seed, unit.drive_id, unit.segment_id, i)
-                demo_index = expert_demonstration(
-                    features,
-                    valid,
-                    theta_for(theta_star, unit.situation),
-                    config.demonstrations,
-                    config.demonstration_beta,
-                    np.random.default_rng(seed),
-                )
-                demo_distance = float(distance[demo_index]) if demo_index >= 0 else math.inf
-        except ValueError:
-            # The recorded state is off the map: keep the cycle, flagged, so counts stay honest.
-            features = np.zeros((config.policies, 15), np.float32)
-            actions = np.zeros((config.policies, 8), np.float32)
-            valid = np.zeros(config.policies, bool)
-            distance = np.full(config.policies, np.inf, np.float32)
-            demo_index, demo_distance = -1, math.inf
-            status, optimal = int(_core.PlanStatus.OFF_MAP), -1
+        c = _plan_cycle(
+            planner, demo, state, theta0, float(t[i]), zeta, unit, i, config, theta_star
+        )
         if config.demonstrations == "projected":
-            filtered = demo_index < 0 or not demo_distance <= config.filter_distance_m
+            filtered = c.demo_index < 0 or not c.demo_distance <= config.filter_distance_m
         else:  # an exact choice from the set: only a cycle without a valid policy lacks one
-            filtered = demo_index < 0
-        t_steps = t[i] + config.dt_s * np.arange(steps + 1)
-        inside = t_steps <= zeta[-1, 0] + 1e-9
-        human = np.full((steps + 1, 2), np.nan, np.float32)
-        human[inside, 0] = np.interp(t_steps[inside], zeta[:, 0], zeta[:, 1])
-        human[inside, 1] = np.interp(t_steps[inside], zeta[:, 0], zeta[:, 2])
+            filtered = c.demo_index < 0
+        human = _human_path(t[i], zeta, config.dt_s, steps)
         filtered_count += int(filtered)
         writer.append(
             {
-                "features": features,
-                "actions": actions,
-                "valid": valid,
-                "distance": distance,
-                "demo_index": demo_index,
-                "demo_distance": demo_distance,
+                "features": c.features,
+                "actions": c.actions,
+                "valid": c.valid,
+                "distance": c.distance,
+                "demo_index": c.demo_index,
+                "demo_distance": c.demo_distance,
                 "filtered": filtered,
                 "situation": unit.situation,
                 "segment_id": unit.segment_id,
@@ -331,8 +385,8 @@ def run_unit(
                 "ego_state": state,
                 "time_s": t[i],
                 "route_s": odo.s[i],
-                "status": status,
-                "optimal_index": optimal,
+                "status": c.status,
+                "optimal_index": c.optimal,
                 "human_path": human,
             }
         )
