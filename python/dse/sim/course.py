@@ -415,6 +415,125 @@ def _light_schedule(
         }
 
 
+def _neighbour_id(k: int) -> int:
+    """The id of the second same-direction lane of piece ``k`` (0-based)."""
+    return 1000 + k + 1
+
+
+def _opposite_id(k: int, j: int) -> int:
+    """The id of opposite-direction lane ``j`` (0: next to the divider) of piece ``k``."""
+    return 2000 + 1000 * j + k + 1
+
+
+def _has_neighbour(pc: Piece) -> bool:
+    """Whether the piece has a second lane in the route's direction (two lanes at both ends)."""
+    return pc.road_a.n == 2 and pc.road_e.n == 2
+
+
+def _has_opposite(pc: Piece) -> bool:
+    """Whether the piece has opposite-direction lanes (the same lane count at both ends)."""
+    return pc.road_a.n == pc.road_e.n
+
+
+def _piece_lanes(
+    k: int,
+    pc: Piece,
+    prv: Piece | None,
+    nxt: Piece | None,
+    centre: list[list[float]],
+    width: float,
+    limit: float,
+) -> list[dict[str, Any]]:
+    """The scenario lanes of piece ``k``: its route lane (id ``k + 1``, ``centre`` its rounded
+    centreline), the second same-direction lane and the opposite-direction lanes where the
+    piece has them (``width`` m, ``limit`` m/s; ``prv`` / ``nxt``: the neighbouring pieces)."""
+    ra, re_ = pc.road_a, pc.road_e
+    lane_id = k + 1
+    lanes: list[dict[str, Any]] = [
+        {
+            "id": lane_id,
+            "centerline": centre,
+            "width_m": round(width, 4),
+            "speed_limit_mps": limit,
+            "successors": [lane_id + 1] if nxt is not None else [],
+            "left": _neighbour_id(k) if _has_neighbour(pc) else None,
+            "right": None,
+        }
+    ]
+    if _has_neighbour(pc):
+        pts = sample_path(pc.start, pc.prims, blended(ra.w, re_.w, pc.blend))
+        lanes.append(
+            {
+                "id": _neighbour_id(k),
+                "centerline": _round_points(pts),
+                "width_m": round(width, 4),
+                "speed_limit_mps": limit,
+                "successors": [_neighbour_id(k + 1)]
+                if nxt is not None and _has_neighbour(nxt)
+                else [],
+                "left": None,
+                "right": lane_id,
+            }
+        )
+    if _has_opposite(pc):
+        n = ra.n
+        for j in range(n):
+            off = blended((n + j) * ra.w, (n + j) * re_.w, pc.blend)
+            pts = sample_path(pc.start, pc.prims, off)[::-1]
+            succ = (
+                [_opposite_id(k - 1, j)]
+                if prv is not None and _has_opposite(prv) and prv.road_e.n == n
+                else []
+            )
+            lanes.append(
+                {
+                    "id": _opposite_id(k, j),
+                    "centerline": _round_points(pts),
+                    "width_m": round(width, 4),
+                    "speed_limit_mps": limit,
+                    "successors": succ,
+                    # Seen from the opposite direction the lane nearer the divider is left.
+                    "left": _opposite_id(k, j - 1) if j > 0 else None,
+                    "right": _opposite_id(k, j + 1) if j + 1 < n else None,
+                }
+            )
+    return lanes
+
+
+def _course_scenario(
+    params: CourseParams,
+    lanes: list[dict[str, Any]],
+    curbs: list[list[list[float]]],
+    stop_lines: list[dict[str, Any]],
+    objects: list[dict[str, Any]],
+    route: list[int],
+    segments: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """The scenario dict of a generated course (before its light schedules): the curbs merged
+    into boundaries, the ego at the start of the first lane."""
+    boundaries = [{"id": i + 1, "points": line} for i, line in enumerate(_merge_polylines(curbs))]
+    first = lanes[0]["centerline"]
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "name": params.name,
+        "lanes": lanes,
+        "boundaries": boundaries,
+        "stop_lines": stop_lines,
+        "objects": objects,
+        "road_users": [],
+        "route": route,
+        "ego": {
+            "x": first[0][0],
+            "y": first[0][1],
+            "yaw": round(math.atan2(first[1][1] - first[0][1], first[1][0] - first[0][0]), 6),
+            "v": float(params.initial_speed_mps),
+        },
+        "segments": segments,
+        "generator": {"module": "dse.sim.course", "params": params.to_dict()},
+    }
+
+
 def generate_course(params: CourseParams) -> dict[str, Any]:
     """Generate a course as a scenario dict (JSON-ready, ``docs/scenario-format.md``).
 
@@ -436,19 +555,6 @@ def generate_course(params: CourseParams) -> dict[str, Any]:
     segments: list[dict[str, Any]] = []
     s_route = 0.0
     n_pieces = len(pieces)
-
-    def neighbour_id(k: int) -> int:
-        return 1000 + k + 1
-
-    def opposite_id(k: int, j: int) -> int:
-        return 2000 + 1000 * j + k + 1
-
-    def has_neighbour(pc: Piece) -> bool:
-        return pc.road_a.n == 2 and pc.road_e.n == 2
-
-    def has_opposite(pc: Piece) -> bool:
-        return pc.road_a.n == pc.road_e.n
-
     for k, pc in enumerate(pieces):
         ra, re_ = pc.road_a, pc.road_e
         width = min(ra.w, re_.w)
@@ -458,54 +564,7 @@ def generate_course(params: CourseParams) -> dict[str, Any]:
         prv = pieces[k - 1] if k > 0 else None
         lane_id = k + 1
         route.append(lane_id)
-        lanes.append(
-            {
-                "id": lane_id,
-                "centerline": centre,
-                "width_m": round(width, 4),
-                "speed_limit_mps": limit,
-                "successors": [lane_id + 1] if nxt is not None else [],
-                "left": neighbour_id(k) if has_neighbour(pc) else None,
-                "right": None,
-            }
-        )
-        if has_neighbour(pc):
-            pts = sample_path(pc.start, pc.prims, blended(ra.w, re_.w, pc.blend))
-            lanes.append(
-                {
-                    "id": neighbour_id(k),
-                    "centerline": _round_points(pts),
-                    "width_m": round(width, 4),
-                    "speed_limit_mps": limit,
-                    "successors": [neighbour_id(k + 1)]
-                    if nxt is not None and has_neighbour(nxt)
-                    else [],
-                    "left": None,
-                    "right": lane_id,
-                }
-            )
-        if has_opposite(pc):
-            n = ra.n
-            for j in range(n):
-                off = blended((n + j) * ra.w, (n + j) * re_.w, pc.blend)
-                pts = sample_path(pc.start, pc.prims, off)[::-1]
-                succ = (
-                    [opposite_id(k - 1, j)]
-                    if prv is not None and has_opposite(prv) and prv.road_e.n == n
-                    else []
-                )
-                lanes.append(
-                    {
-                        "id": opposite_id(k, j),
-                        "centerline": _round_points(pts),
-                        "width_m": round(width, 4),
-                        "speed_limit_mps": limit,
-                        "successors": succ,
-                        # Seen from the opposite direction the lane nearer the divider is left.
-                        "left": opposite_id(k, j - 1) if j > 0 else None,
-                        "right": opposite_id(k, j + 1) if j + 1 < n else None,
-                    }
-                )
+        lanes += _piece_lanes(k, pc, prv, nxt, centre, width, limit)
         curbs.extend(_round_points(c) for c in pc.curbs)
         length = float(pl.arc_length(np.array(centre))[-1])
         if pc.stop_s is not None:
@@ -525,27 +584,7 @@ def generate_course(params: CourseParams) -> dict[str, Any]:
             }
         )
         s_route += length
-    boundaries = [{"id": i + 1, "points": line} for i, line in enumerate(_merge_polylines(curbs))]
-    first = lanes[0]["centerline"]
-    scenario: dict[str, Any] = {
-        "format": FORMAT_NAME,
-        "version": FORMAT_VERSION,
-        "name": params.name,
-        "lanes": lanes,
-        "boundaries": boundaries,
-        "stop_lines": stop_lines,
-        "objects": objects,
-        "road_users": [],
-        "route": route,
-        "ego": {
-            "x": first[0][0],
-            "y": first[0][1],
-            "yaw": round(math.atan2(first[1][1] - first[0][1], first[1][0] - first[0][0]), 6),
-            "v": float(params.initial_speed_mps),
-        },
-        "segments": segments,
-        "generator": {"module": "dse.sim.course", "params": params.to_dict()},
-    }
+    scenario = _course_scenario(params, lanes, curbs, stop_lines, objects, route, segments)
     _light_schedule(scenario, gen.rng, params)
     validate_scenario(scenario, where="generate_course()")
     return scenario
