@@ -258,6 +258,75 @@ def plain_curbs(piece: Piece) -> None:
     ]
 
 
+_Layout = tuple[list[Primitive], list[np.ndarray], list[np.ndarray], tuple[float, float]]
+
+
+def _straight_layout(la: float, road_a: Road, road_e: Road, crossing: Road) -> _Layout:
+    """Straight on across ``crossing`` after ``la`` m of approach, in the piece's local frame:
+    the route primitives, the four corner curbs and their stubs ((N, 2) m each) and the blend
+    interval (m along the route)."""
+    rc, ls = CORNER_RADIUS_M, STUB_LENGTH_M
+    hc = crossing.half_width
+    x0 = la + STOP_SETBACK_M + rc + hc
+    x_end = x0 + hc + rc + EXIT_LENGTH_M
+    prims: list[Primitive] = [("line", x_end)]
+    sw = _corner((x0 - hc, -road_a.br), (1, 0), (0, -1), rc, x0 - hc - rc, ls)
+    nw = _corner((x0 - hc, road_a.bl), (1, 0), (0, 1), rc, x0 - hc - rc, ls)
+    ne = _corner((x0 + hc, road_e.bl), (0, -1), (1, 0), rc, ls, x_end - x0 - hc - rc)
+    se = _corner((x0 + hc, -road_e.br), (0, 1), (1, 0), rc, ls, x_end - x0 - hc - rc)
+    corners = [sw, nw, ne, se]
+    stubs = [sw[-30:], nw[-30:], ne[:30], se[:30]]
+    return prims, corners, stubs, (la, x_end - EXIT_LENGTH_M)
+
+
+def _right_layout(la: float, r: float, road_a: Road, road_e: Road) -> _Layout:
+    """A right turn of radius ``r`` m onto ``road_e`` after ``la`` m of approach (local frame;
+    returns as :func:`_straight_layout`)."""
+    rc, ls = CORNER_RADIUS_M, STUB_LENGTH_M
+    r_fillet = r - max(road_a.br, road_e.br)
+    xs = la + STOP_SETBACK_M
+    xe = xs + r
+    x0 = xe + (road_e.n - 0.5) * road_e.w
+    y_south = -(road_a.br_stub + rc)
+    y_end = min(-r, y_south) - EXIT_LENGTH_M
+    prims: list[Primitive] = [("line", xs), ("arc", -1.0 / r, HALF_PI * r), ("line", -y_end - r)]
+    c_sw = (xe - road_e.br, -road_a.br)
+    sw = _corner(c_sw, (1, 0), (0, -1), r_fillet, c_sw[0] - r_fillet, c_sw[1] - r_fillet - y_end)
+    c_nw = (x0 - road_e.half_width, road_a.bl)
+    nw = _corner(c_nw, (1, 0), (0, 1), rc, c_nw[0] - rc, ls)
+    c_ne = (x0 + road_e.half_width, road_a.bl)
+    ne = _corner(c_ne, (0, -1), (1, 0), rc, ls, ls)
+    c_se = (xe + road_e.bl, -road_a.br_stub)
+    se = _corner(c_se, (0, 1), (1, 0), rc, c_se[1] - rc - y_end, ls)
+    corners = [sw, nw, ne, se]
+    stubs = [nw[-30:], ne, se[-30:]]
+    return prims, corners, stubs, (la, xs + HALF_PI * r)
+
+
+def _left_layout(la: float, r: float, road_a: Road, road_e: Road) -> _Layout:
+    """A left turn of radius ``r`` m onto ``road_e`` after ``la`` m of approach (local frame;
+    returns as :func:`_straight_layout`)."""
+    rc, ls = CORNER_RADIUS_M, STUB_LENGTH_M
+    r_fillet = r - max(road_a.bl, road_e.bl)
+    xs = la + STOP_SETBACK_M + max(0.0, rc - r_fillet)
+    xe = xs + r
+    x0 = xe - (road_e.n - 0.5) * road_e.w
+    y_north = max(road_a.bl + r_fillet, road_a.bl + rc)
+    y_end = max(r, y_north) + EXIT_LENGTH_M
+    prims: list[Primitive] = [("line", xs), ("arc", 1.0 / r, HALF_PI * r), ("line", y_end - r)]
+    c_nw = (xe - road_e.bl, road_a.bl)
+    nw = _corner(c_nw, (1, 0), (0, 1), r_fillet, c_nw[0] - r_fillet, y_end - c_nw[1] - r_fillet)
+    c_sw = (x0 - road_e.half_width, -road_a.br)
+    sw = _corner(c_sw, (1, 0), (0, -1), rc, c_sw[0] - rc, ls)
+    c_ne = (xe + road_e.br, road_a.bl)
+    ne = _corner(c_ne, (0, -1), (1, 0), rc, y_end - c_ne[1] - rc, ls)
+    c_se = (x0 + road_e.half_width, -road_a.br_stub)
+    se = _corner(c_se, (0, 1), (1, 0), rc, ls, ls)
+    corners = [sw, nw, ne, se]
+    stubs = [sw[-30:], ne[-30:], se]
+    return prims, corners, stubs, (la, xs + HALF_PI * r)
+
+
 def intersection_piece(
     start: Pose,
     turn: str,
@@ -273,61 +342,12 @@ def intersection_piece(
     straight on it continues the approach road and `crossing` gives the crossing road.
     """
     la, r = approach_m, turn_radius_m
-    rc, ls = CORNER_RADIUS_M, STUB_LENGTH_M
-    corners: list[np.ndarray] = []
-    stubs: list[np.ndarray] = []
     if turn == "straight":
-        hc = crossing.half_width
-        x0 = la + STOP_SETBACK_M + rc + hc
-        x_end = x0 + hc + rc + EXIT_LENGTH_M
-        prims: list[Primitive] = [("line", x_end)]
-        sw = _corner((x0 - hc, -road_a.br), (1, 0), (0, -1), rc, x0 - hc - rc, ls)
-        nw = _corner((x0 - hc, road_a.bl), (1, 0), (0, 1), rc, x0 - hc - rc, ls)
-        ne = _corner((x0 + hc, road_e.bl), (0, -1), (1, 0), rc, ls, x_end - x0 - hc - rc)
-        se = _corner((x0 + hc, -road_e.br), (0, 1), (1, 0), rc, ls, x_end - x0 - hc - rc)
-        corners = [sw, nw, ne, se]
-        stubs = [sw[-30:], nw[-30:], ne[:30], se[:30]]
-        blend = (la, x_end - EXIT_LENGTH_M)
+        prims, corners, stubs, blend = _straight_layout(la, road_a, road_e, crossing)
     elif turn == "right":
-        r_fillet = r - max(road_a.br, road_e.br)
-        xs = la + STOP_SETBACK_M
-        xe = xs + r
-        x0 = xe + (road_e.n - 0.5) * road_e.w
-        y_south = -(road_a.br_stub + rc)
-        y_end = min(-r, y_south) - EXIT_LENGTH_M
-        prims = [("line", xs), ("arc", -1.0 / r, HALF_PI * r), ("line", -y_end - r)]
-        c_sw = (xe - road_e.br, -road_a.br)
-        sw = _corner(
-            c_sw, (1, 0), (0, -1), r_fillet, c_sw[0] - r_fillet, c_sw[1] - r_fillet - y_end
-        )
-        c_nw = (x0 - road_e.half_width, road_a.bl)
-        nw = _corner(c_nw, (1, 0), (0, 1), rc, c_nw[0] - rc, ls)
-        c_ne = (x0 + road_e.half_width, road_a.bl)
-        ne = _corner(c_ne, (0, -1), (1, 0), rc, ls, ls)
-        c_se = (xe + road_e.bl, -road_a.br_stub)
-        se = _corner(c_se, (0, 1), (1, 0), rc, c_se[1] - rc - y_end, ls)
-        corners = [sw, nw, ne, se]
-        stubs = [nw[-30:], ne, se[-30:]]
-        blend = (la, xs + HALF_PI * r)
+        prims, corners, stubs, blend = _right_layout(la, r, road_a, road_e)
     elif turn == "left":
-        r_fillet = r - max(road_a.bl, road_e.bl)
-        xs = la + STOP_SETBACK_M + max(0.0, rc - r_fillet)
-        xe = xs + r
-        x0 = xe - (road_e.n - 0.5) * road_e.w
-        y_north = max(road_a.bl + r_fillet, road_a.bl + rc)
-        y_end = max(r, y_north) + EXIT_LENGTH_M
-        prims = [("line", xs), ("arc", 1.0 / r, HALF_PI * r), ("line", y_end - r)]
-        c_nw = (xe - road_e.bl, road_a.bl)
-        nw = _corner(c_nw, (1, 0), (0, 1), r_fillet, c_nw[0] - r_fillet, y_end - c_nw[1] - r_fillet)
-        c_sw = (x0 - road_e.half_width, -road_a.br)
-        sw = _corner(c_sw, (1, 0), (0, -1), rc, c_sw[0] - rc, ls)
-        c_ne = (xe + road_e.br, road_a.bl)
-        ne = _corner(c_ne, (0, -1), (1, 0), rc, y_end - c_ne[1] - rc, ls)
-        c_se = (x0 + road_e.half_width, -road_a.br_stub)
-        se = _corner(c_se, (0, 1), (1, 0), rc, ls, ls)
-        corners = [sw, nw, ne, se]
-        stubs = [sw[-30:], ne[-30:], se]
-        blend = (la, xs + HALF_PI * r)
+        prims, corners, stubs, blend = _left_layout(la, r, road_a, road_e)
     else:
         raise ValueError(f"intersection_piece(): unknown turn {turn!r}")
     situation = SITUATION_STRAIGHT_AT_LIGHT if turn == "straight" else SITUATION_TURN_AT_LIGHT
