@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
 
 from dse._core import Planner, PolicySet
 
@@ -51,6 +52,83 @@ def _map_background(ax: plt.Axes, planner: Planner) -> tuple[float, float, float
     return extent
 
 
+def _shown_policies(policy_set: PolicySet, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the valid (at most ``_MAX_DRAWN``) and invalid (at most a third of that)
+    policies to draw, drawn at random with ``seed``."""
+    rng = np.random.default_rng(seed)
+    valid = np.flatnonzero(policy_set.valid)
+    invalid = np.flatnonzero(~policy_set.valid & (policy_set.invalid_reason < 32))
+    shown_valid = (
+        rng.choice(valid, min(len(valid), _MAX_DRAWN), replace=False) if len(valid) else valid
+    )
+    shown_invalid = (
+        rng.choice(invalid, min(len(invalid), _MAX_DRAWN // 3), replace=False)
+        if len(invalid)
+        else invalid
+    )
+    return shown_valid, shown_invalid
+
+
+def _draw_policies(
+    fig: Figure,
+    ax: plt.Axes,
+    planner: Planner,
+    policy_set: PolicySet,
+    shown_valid: np.ndarray,
+    shown_invalid: np.ndarray,
+) -> None:
+    """The invalid policies in light grey, the valid ones coloured by value (best on top) with
+    a colour bar."""
+    if len(shown_invalid):
+        states = planner.policy_states(shown_invalid.tolist())
+        ax.add_collection(
+            LineCollection(list(states[:, :, :2]), colors="lightgray", linewidths=0.3, alpha=0.5)
+        )
+    if len(shown_valid):
+        # Draw the best last so they are on top.
+        order = shown_valid[np.argsort(policy_set.value[shown_valid])]
+        states = planner.policy_states(order.tolist())
+        values = policy_set.value[order]
+        lc = LineCollection(list(states[:, :, :2]), cmap="viridis", linewidths=0.5, alpha=0.8)
+        lc.set_array(values)
+        ax.add_collection(lc)
+        fig.colorbar(lc, ax=ax, label="value  -θ·f", shrink=0.8)
+
+
+def _draw_markers(
+    ax: plt.Axes,
+    planner: Planner,
+    policy_set: PolicySet,
+    human: np.ndarray | None,
+    demo_index: int | None,
+    others: np.ndarray | None,
+) -> None:
+    """The optimal policy, the human's path (rows t, x, y, ...), the demonstration's
+    projection, the other road users (U, 2) and the ego."""
+    opt = policy_set.optimal_index
+    if opt >= 0:
+        s = planner.policy_states([opt])[0]
+        ax.plot(s[:, 0], s[:, 1], color="black", lw=2.2, label="optimal policy")
+    if human is not None:
+        ax.plot(human[:, 1], human[:, 2], color="limegreen", lw=2.2, label="human demonstration")
+    if demo_index is not None and demo_index >= 0:
+        s = planner.policy_states([demo_index])[0]
+        ax.plot(s[:, 0], s[:, 1], color="red", lw=1.8, ls="--", label="projection into the set")
+    if others is not None and len(others):
+        ax.plot(others[:, 0], others[:, 1], "s", color="0.35", ms=5, label="other road users")
+    st = policy_set.state
+    ax.plot(st.x, st.y, "o", color="orange", ms=6, label="ego")
+
+
+def _frame_policies(ax: plt.Axes, planner: Planner, shown_valid: np.ndarray, opt: int) -> None:
+    """Limits 8 m around the drawn valid policies and the optimal one (not the whole map)."""
+    all_states = planner.policy_states(np.concatenate([shown_valid, [max(opt, 0)]]).tolist())
+    xs, ys = all_states[:, :, 0], all_states[:, :, 1]
+    pad = 8.0
+    ax.set_xlim(xs.min() - pad, xs.max() + pad)
+    ax.set_ylim(ys.min() - pad, ys.max() + pad)
+
+
 def plot_policy_set(
     planner: Planner,
     policy_set: PolicySet,
@@ -71,52 +149,12 @@ def plot_policy_set(
     states are read from the planner).
     """
     path = Path(path)
-    rng = np.random.default_rng(seed)
-    valid = np.flatnonzero(policy_set.valid)
-    invalid = np.flatnonzero(~policy_set.valid & (policy_set.invalid_reason < 32))
-    shown_valid = (
-        rng.choice(valid, min(len(valid), _MAX_DRAWN), replace=False) if len(valid) else valid
-    )
-    shown_invalid = (
-        rng.choice(invalid, min(len(invalid), _MAX_DRAWN // 3), replace=False)
-        if len(invalid)
-        else invalid
-    )
+    shown_valid, shown_invalid = _shown_policies(policy_set, seed)
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
     _map_background(ax, planner)
-    if len(shown_invalid):
-        states = planner.policy_states(shown_invalid.tolist())
-        ax.add_collection(
-            LineCollection(list(states[:, :, :2]), colors="lightgray", linewidths=0.3, alpha=0.5)
-        )
-    if len(shown_valid):
-        # Draw the best last so they are on top.
-        order = shown_valid[np.argsort(policy_set.value[shown_valid])]
-        states = planner.policy_states(order.tolist())
-        values = policy_set.value[order]
-        lc = LineCollection(list(states[:, :, :2]), cmap="viridis", linewidths=0.5, alpha=0.8)
-        lc.set_array(values)
-        ax.add_collection(lc)
-        fig.colorbar(lc, ax=ax, label="value  -θ·f", shrink=0.8)
-    opt = policy_set.optimal_index
-    if opt >= 0:
-        s = planner.policy_states([opt])[0]
-        ax.plot(s[:, 0], s[:, 1], color="black", lw=2.2, label="optimal policy")
-    if human is not None:
-        ax.plot(human[:, 1], human[:, 2], color="limegreen", lw=2.2, label="human demonstration")
-    if demo_index is not None and demo_index >= 0:
-        s = planner.policy_states([demo_index])[0]
-        ax.plot(s[:, 0], s[:, 1], color="red", lw=1.8, ls="--", label="projection into the set")
-    if others is not None and len(others):
-        ax.plot(others[:, 0], others[:, 1], "s", color="0.35", ms=5, label="other road users")
-    st = policy_set.state
-    ax.plot(st.x, st.y, "o", color="orange", ms=6, label="ego")
-    # Frame the policies, not the whole window.
-    all_states = planner.policy_states(np.concatenate([shown_valid, [max(opt, 0)]]).tolist())
-    xs, ys = all_states[:, :, 0], all_states[:, :, 1]
-    pad = 8.0
-    ax.set_xlim(xs.min() - pad, xs.max() + pad)
-    ax.set_ylim(ys.min() - pad, ys.max() + pad)
+    _draw_policies(fig, ax, planner, policy_set, shown_valid, shown_invalid)
+    _draw_markers(ax, planner, policy_set, human, demo_index, others)
+    _frame_policies(ax, planner, shown_valid, policy_set.optimal_index)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
