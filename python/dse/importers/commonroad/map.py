@@ -284,52 +284,48 @@ def round_points(points: FloatArray) -> list[list[float]]:
     return [[round(float(x), DECIMALS), round(float(y), DECIMALS)] for x, y in points]
 
 
-def convert_map(network: Any, dt: float, config: ImportConfig, where: str) -> MapData:
-    """Convert a CommonRoad ``LaneletNetwork`` (see the module docstring for the rules).
-    Degenerate lanelets are skipped (listed in ``skipped``) and links to them dropped."""
+def _lane_geom(network: Any, lanelet: Any, config: ImportConfig, where: str) -> LaneGeom:
+    """The dse lane of one lanelet with its geometry (centreline without repeated points after
+    rounding, polygon, bounds); raises :class:`CommonRoadImportError` for degenerate bounds."""
     import shapely
 
-    skipped: list[Skip] = []
-    geoms: dict[int, LaneGeom] = {}
-    for lanelet in sorted(network.lanelets, key=lambda ll: ll.lanelet_id):
-        lid = int(lanelet.lanelet_id)
-        try:
-            line, width, left, right = _lane_geometry(lanelet, config, where)
-        except CommonRoadImportError as e:
-            skipped.append(Skip(where, "lanelet", lid, "degenerate_lanelet", str(e)))
-            continue
-        polygon = shapely.Polygon(np.vstack([left, right[::-1]]))
-        if not polygon.is_valid:
-            polygon = polygon.buffer(0)
-        lane = {
-            "id": lid,
-            "centerline": round_points(line),
-            "width_m": round(width, 4),
-            "speed_limit_mps": round(
-                _speed_limit(network, lanelet, config.default_speed_limit_mps), 4
-            ),
-            "successors": [int(s) for s in (lanelet.successor or [])],
-            "left": int(lanelet.adj_left)
-            if lanelet.adj_left is not None and lanelet.adj_left_same_direction
-            else None,
-            "right": int(lanelet.adj_right)
-            if lanelet.adj_right is not None and lanelet.adj_right_same_direction
-            else None,
-        }
-        # JSON rounding may merge points: the lane must keep distinct consecutive points.
-        pts = np.asarray(lane["centerline"])
-        keep = np.concatenate(([True], np.hypot(*np.diff(pts, axis=0).T) > 0.0))
-        lane["centerline"] = pts[keep].tolist()
-        geoms[lid] = LaneGeom(
-            lane=lane,
-            centerline=pts[keep],
-            s_cum=pl.arc_length(pts[keep]),
-            polygon=polygon,
-            adj_left=lanelet.adj_left,
-            adj_right=lanelet.adj_right,
-            left=left,
-            right=right,
-        )
+    lid = int(lanelet.lanelet_id)
+    line, width, left, right = _lane_geometry(lanelet, config, where)
+    polygon = shapely.Polygon(np.vstack([left, right[::-1]]))
+    if not polygon.is_valid:
+        polygon = polygon.buffer(0)
+    lane = {
+        "id": lid,
+        "centerline": round_points(line),
+        "width_m": round(width, 4),
+        "speed_limit_mps": round(_speed_limit(network, lanelet, config.default_speed_limit_mps), 4),
+        "successors": [int(s) for s in (lanelet.successor or [])],
+        "left": int(lanelet.adj_left)
+        if lanelet.adj_left is not None and lanelet.adj_left_same_direction
+        else None,
+        "right": int(lanelet.adj_right)
+        if lanelet.adj_right is not None and lanelet.adj_right_same_direction
+        else None,
+    }
+    # JSON rounding may merge points: the lane must keep distinct consecutive points.
+    pts = np.asarray(lane["centerline"])
+    keep = np.concatenate(([True], np.hypot(*np.diff(pts, axis=0).T) > 0.0))
+    lane["centerline"] = pts[keep].tolist()
+    return LaneGeom(
+        lane=lane,
+        centerline=pts[keep],
+        s_cum=pl.arc_length(pts[keep]),
+        polygon=polygon,
+        adj_left=lanelet.adj_left,
+        adj_right=lanelet.adj_right,
+        left=left,
+        right=right,
+    )
+
+
+def _drop_dangling_links(geoms: dict[int, LaneGeom]) -> None:
+    """Removes successors (and self-loops), neighbours and adjacencies that point to lanelets
+    not in ``geoms`` (skipped ones)."""
     known = set(geoms)
     for g in geoms.values():
         g.lane["successors"] = [s for s in g.lane["successors"] if s in known and s != g.lane["id"]]
@@ -341,11 +337,13 @@ def convert_map(network: Any, dt: float, config: ImportConfig, where: str) -> Ma
             g.adj_left = None
         if g.adj_right is not None and g.adj_right not in known:
             g.adj_right = None
-    predecessors: dict[int, list[int]] = {lid: [] for lid in geoms}
-    for lid, g in geoms.items():
-        for s in g.lane["successors"]:
-            predecessors[s].append(lid)
 
+
+def _stop_candidates(
+    network: Any, geoms: dict[int, LaneGeom], dt: float
+) -> tuple[list[StopCandidate], int]:
+    """The stop lines of the kept lanelets (at the projection of their midpoint, m along the
+    lane) with their traffic lights' schedules, and how many schedules are approximate."""
     stops: list[StopCandidate] = []
     approximate = 0
     for lanelet in sorted(network.lanelets, key=lambda ll: ll.lanelet_id):
@@ -369,6 +367,26 @@ def convert_map(network: Any, dt: float, config: ImportConfig, where: str) -> Ma
             direction = getattr(tl.direction, "value", "all")
             lights.append((direction, schedule))
         stops.append(StopCandidate(lane=lid, s_m=math.floor(s_m * 1e4) / 1e4, lights=lights))
+    return stops, approximate
+
+
+def convert_map(network: Any, dt: float, config: ImportConfig, where: str) -> MapData:
+    """Convert a CommonRoad ``LaneletNetwork`` (see the module docstring for the rules).
+    Degenerate lanelets are skipped (listed in ``skipped``) and links to them dropped."""
+    skipped: list[Skip] = []
+    geoms: dict[int, LaneGeom] = {}
+    for lanelet in sorted(network.lanelets, key=lambda ll: ll.lanelet_id):
+        lid = int(lanelet.lanelet_id)
+        try:
+            geoms[lid] = _lane_geom(network, lanelet, config, where)
+        except CommonRoadImportError as e:
+            skipped.append(Skip(where, "lanelet", lid, "degenerate_lanelet", str(e)))
+    _drop_dangling_links(geoms)
+    predecessors: dict[int, list[int]] = {lid: [] for lid in geoms}
+    for lid, g in geoms.items():
+        for s in g.lane["successors"]:
+            predecessors[s].append(lid)
+    stops, approximate = _stop_candidates(network, geoms, dt)
     lanes = [geoms[lid].lane for lid in sorted(geoms)]
     return MapData(
         lanes=lanes,
