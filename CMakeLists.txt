@@ -27,6 +27,7 @@ find_package(Threads REQUIRED)
 # --- the core library: everything the planner is ---
 add_library(dse_core STATIC
   cpp/src/types.cpp
+  cpp/src/check.cpp
   cpp/src/geometry.cpp
   cpp/src/road_model.cpp
   cpp/src/scenario.cpp

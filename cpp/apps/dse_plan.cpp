@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "dse/check.hpp"
 #include "dse/closed_loop.hpp"
 #include "dse/planner.hpp"
 #include "dse/reward_loader.hpp"
@@ -64,13 +65,7 @@ Eigen::VectorXd load_theta(const std::string& path) {
     throw std::invalid_argument("--theta " + path +
                                 ": expected a list of 15 weights or {\"name\": weight}");
   }
-  for (int i = 0; i < dse::kNumFeatures; ++i) {
-    if (!std::isfinite(theta[i]) || theta[i] < 0.0) {
-      throw std::invalid_argument("--theta " + path + ": theta[" + std::to_string(i) + "] (" +
-                                  dse::feature_names()[i] + ") must be finite and >= 0, got " +
-                                  dse::format_value(theta[i]));
-    }
-  }
+  dse::check_theta(theta, "--theta " + path);
   return theta;
 }
 

@@ -4,22 +4,17 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "dse/check.hpp"
+
 namespace dse {
 
 void ClosedLoopParams::validate(double dt_s) const {
-  if (cycles < 1) {
-    throw std::invalid_argument("ClosedLoopParams: cycles must be >= 1, got " +
-                                std::to_string(cycles));
-  }
+  constexpr const char* kWhere = "ClosedLoopParams";
+  require_int(cycles >= 1, kWhere, "cycles", "be >= 1", cycles);
   const double steps = cycle_s / dt_s;
-  if (!(cycle_s > 0.0) || std::abs(steps - std::round(steps)) > 1e-6) {
-    throw std::invalid_argument("ClosedLoopParams: cycle_s must be a positive multiple of dt_s = " +
-                                format_value(dt_s) + ", got " + format_value(cycle_s));
-  }
-  if (!std::isfinite(start_time_s)) {
-    throw std::invalid_argument("ClosedLoopParams: start_time_s must be finite, got " +
-                                format_value(start_time_s));
-  }
+  require(cycle_s > 0.0 && std::abs(steps - std::round(steps)) <= 1e-6, kWhere, "cycle_s",
+          "be a positive multiple of dt_s = " + format_value(dt_s), cycle_s);
+  require(true, kWhere, "start_time_s", "be finite", start_time_s);
 }
 
 std::vector<CycleRecord> drive_closed_loop(

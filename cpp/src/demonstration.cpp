@@ -5,21 +5,17 @@
 #include <stdexcept>
 #include <string>
 
+#include "dse/check.hpp"
+
 namespace dse {
 
 void DemonstrationParams::validate() const {
-  const std::pair<const char*, double> weights[] = {
-      {"weight_lon", weight_lon}, {"weight_lat", weight_lat}, {"weight_yaw", weight_yaw}};
-  for (const auto& [name, value] : weights) {
-    if (!(value >= 0.0) || !std::isfinite(value)) {
-      throw std::invalid_argument(std::string("DemonstrationParams: ") + name +
-                                  " must be >= 0, got " + format_value(value));
-    }
-  }
-  if (!(discount_per_s > 0.0 && discount_per_s <= 1.0)) {
-    throw std::invalid_argument("DemonstrationParams: discount_per_s must be in (0, 1], got " +
-                                format_value(discount_per_s));
-  }
+  constexpr const char* kWhere = "DemonstrationParams";
+  require(weight_lon >= 0.0, kWhere, "weight_lon", "be >= 0", weight_lon);
+  require(weight_lat >= 0.0, kWhere, "weight_lat", "be >= 0", weight_lat);
+  require(weight_yaw >= 0.0, kWhere, "weight_yaw", "be >= 0", weight_yaw);
+  require(discount_per_s > 0.0 && discount_per_s <= 1.0, kWhere, "discount_per_s", "be in (0, 1]",
+          discount_per_s);
 }
 
 Demonstration::Demonstration(DemonstrationParams params) : params_(params) { params_.validate(); }

@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "dse/check.hpp"
 #include "dse/types.hpp"
 
 namespace dse {
@@ -17,10 +18,7 @@ constexpr float kFar = 1000.0f;  // distance used where nothing of a kind lies i
 
 void FeatureMapParams::validate() const {
   auto require = [](bool ok, const char* field, const char* rule, double value) {
-    if (!ok || !std::isfinite(value)) {
-      throw std::invalid_argument(std::string("FeatureMapParams: ") + field + " must " + rule +
-                                  ", got " + format_value(value));
-    }
+    dse::require(ok, "FeatureMapParams", field, rule, value);
   };
   require(resolution_m > 0.0, "resolution_m", "be positive", resolution_m);
   require(size_m >= 10.0 * resolution_m, "size_m", "be at least 10 resolutions", size_m);

@@ -5,6 +5,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "dse/check.hpp"
+
 namespace dse {
 
 namespace {
@@ -37,39 +39,25 @@ void intersect(double& lo, double& hi, double lim_lo, double lim_hi) {
 }  // namespace
 
 void PolicyTreeParams::validate() const {
+  constexpr const char* kWhere = "PolicyTreeParams";
   for (int k = 0; k < kNumControlPoints; ++k) {
-    if (branching[k] < 1) {
-      throw std::invalid_argument("PolicyTreeParams: branching[" + std::to_string(k) +
-                                  "] must be >= 1, got " + std::to_string(branching[k]));
-    }
+    require_int(branching[k] >= 1, kWhere, "branching[" + std::to_string(k) + "]", "be >= 1",
+                branching[k]);
   }
-  if (!(horizon_s > 0.0) || !std::isfinite(horizon_s)) {
-    throw std::invalid_argument("PolicyTreeParams: horizon_s must be positive, got " +
-                                format_value(horizon_s));
-  }
-  if (!(dt_s > 0.0) || !std::isfinite(dt_s)) {
-    throw std::invalid_argument("PolicyTreeParams: dt_s must be positive, got " +
-                                format_value(dt_s));
-  }
-  if (!(steer_concentration >= 1.0) || !std::isfinite(steer_concentration)) {
-    throw std::invalid_argument("PolicyTreeParams: steer_concentration must be >= 1, got " +
-                                format_value(steer_concentration));
-  }
-  if (!(accel_concentration >= 1.0) || !std::isfinite(accel_concentration)) {
-    throw std::invalid_argument("PolicyTreeParams: accel_concentration must be >= 1, got " +
-                                format_value(accel_concentration));
-  }
-  if (num_steps() < kNumControlPoints) {
-    throw std::invalid_argument(
-        "PolicyTreeParams: horizon_s / dt_s must give at least 4 steps, "
-        "got " +
-        std::to_string(num_steps()));
-  }
-  const double p = static_cast<double>(branching[0]) * branching[1] * branching[2] * branching[3];
-  if (p > (1 << 22)) {
-    throw std::invalid_argument("PolicyTreeParams: at most 4194304 policies, got " +
-                                format_value(p));
-  }
+  require(horizon_s > 0.0, kWhere, "horizon_s", "be positive", horizon_s);
+  require(dt_s > 0.0, kWhere, "dt_s", "be positive", dt_s);
+  require(steer_concentration >= 1.0, kWhere, "steer_concentration", "be >= 1",
+          steer_concentration);
+  require(accel_concentration >= 1.0, kWhere, "accel_concentration", "be >= 1",
+          accel_concentration);
+  require_int(num_steps() >= kNumControlPoints, kWhere, "horizon_s / dt_s",
+              "give at least " + std::to_string(kNumControlPoints) + " steps", num_steps());
+  // In double: four ints can overflow any integer type.
+  double policies = 1.0;
+  for (int b : branching) policies *= b;
+  require_int(policies <= kMaxPolicies, kWhere, "branching",
+              "give at most " + std::to_string(kMaxPolicies) + " policies",
+              static_cast<long long>(std::min(policies, 9e18)));
 }
 
 int PolicyTreeParams::num_policies() const {

@@ -10,6 +10,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "dse/check.hpp"
+
 namespace dse {
 
 using nlohmann::json;
@@ -18,22 +20,6 @@ namespace {
 
 [[noreturn]] void fail(const std::string& path, const std::string& what) {
   throw std::invalid_argument("reward model " + path + ": " + what);
-}
-
-bool usable_theta(const Eigen::Ref<const Eigen::VectorXd>& theta, std::string* why) {
-  if (theta.size() != kNumFeatures) {
-    *why = "theta has " + std::to_string(theta.size()) + " values, expected " +
-           std::to_string(kNumFeatures);
-    return false;
-  }
-  for (int i = 0; i < kNumFeatures; ++i) {
-    if (!std::isfinite(theta[i]) || theta[i] < 0.0) {
-      *why = "theta[" + std::to_string(i) + "] (" + feature_names()[i] +
-             ") must be finite and >= 0, got " + format_value(theta[i]);
-      return false;
-    }
-  }
-  return true;
 }
 
 Eigen::VectorXd read_weights(const json& value, const std::string& path, const std::string& field) {
@@ -47,11 +33,9 @@ Eigen::VectorXd read_weights(const json& value, const std::string& path, const s
       fail(path, field + "[" + std::to_string(i) + "] must be a number, got " + value[i].dump());
     }
     theta[i] = value[i].get<double>();
-    if (!std::isfinite(theta[i]) || theta[i] < 0.0) {
-      fail(path, field + "[" + std::to_string(i) + "] (" + feature_names()[i] +
-                     ") must be finite and >= 0, got " + format_value(theta[i]));
-    }
   }
+  const std::string why = theta_error(theta, field);
+  if (!why.empty()) fail(path, why);
   return theta;
 }
 
@@ -410,7 +394,10 @@ OnlineReward::OnlineReward(std::unique_ptr<RewardModel> model, const Eigen::Vect
 
 void OnlineReward::accept_or_fall_back(bool ok, const std::string& error) {
   std::string why = error;
-  if (ok && !usable_theta(candidate_, &why)) ok = false;
+  if (ok) {
+    why = theta_error(candidate_);
+    ok = why.empty();
+  }
   if (ok) {
     theta_ = candidate_;
     has_good_ = true;

@@ -1,19 +1,13 @@
 #include "dse/vehicle_model.hpp"
 
-#include <stdexcept>
+#include "dse/check.hpp"
 
 namespace dse {
 
-namespace {
-void require(bool ok, const char* field, const char* rule, double value) {
-  if (!ok || !std::isfinite(value)) {
-    throw std::invalid_argument(std::string("VehicleParams: ") + field + " must " + rule +
-                                ", got " + format_value(value));
-  }
-}
-}  // namespace
-
 void VehicleParams::validate() const {
+  auto require = [](bool ok, const char* field, const char* rule, double value) {
+    dse::require(ok, "VehicleParams", field, rule, value);
+  };
   require(wheelbase_m > 0.0, "wheelbase_m", "be positive", wheelbase_m);
   require(length_m > 0.0, "length_m", "be positive", length_m);
   require(width_m > 0.0, "width_m", "be positive", width_m);

@@ -12,6 +12,10 @@
 
 namespace dse {
 
+/// Most policies a tree may hold: a sanity cap on memory (the leaf level's states alone are
+/// ~1.2 GB at this size with a 5 s / 0.1 s horizon: P x 12 steps x 6 floats).
+inline constexpr int kMaxPolicies = 1 << 22;
+
 struct PolicyTreeParams {
   /// Children per node at each of the 4 levels; P = product. Each must be >= 1.
   std::array<int, kNumControlPoints> branching{16, 16, 8, 8};

@@ -1,0 +1,30 @@
+// One way to check user input: parameters and reward weights. Every check throws
+// std::invalid_argument with a message that names where, the field, the rule and the value:
+// "<where>: <field> must <rule>, got <value>" (CONVENTIONS.md, errors in two tiers).
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <string_view>
+
+namespace dse {
+
+/// Throws "<where>: <field> must <rule>, got <value>" unless `ok` holds and `value` is finite
+/// (a NaN fails every rule, whatever `ok` says).
+void require(bool ok, std::string_view where, std::string_view field, std::string_view rule,
+             double value);
+/// The same for integer fields (counts, thread numbers): no finiteness test, the value printed
+/// as an integer.
+void require_int(bool ok, std::string_view where, std::string_view field, std::string_view rule,
+                 long long value);
+
+/// Why `theta` is no usable weight vector, or "" when it is: 15 entries, each finite and >= 0.
+/// The reason reads "<name> must have 15 entries, got 14" or
+/// "<name>[3] (lat_acceleration) must be finite and >= 0, got -1". Allocates only on failure.
+std::string theta_error(const Eigen::Ref<const Eigen::VectorXd>& theta,
+                        std::string_view name = "theta");
+/// Throws "<where>: " + theta_error(theta, name) when theta is not usable.
+void check_theta(const Eigen::Ref<const Eigen::VectorXd>& theta, std::string_view where,
+                 std::string_view name = "theta");
+
+}  // namespace dse
