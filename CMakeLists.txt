@@ -36,6 +36,7 @@ add_library(dse_core STATIC
   cpp/src/vehicle_model.cpp
   cpp/src/policy_tree.cpp
   cpp/src/thread_pool.cpp
+  cpp/src/features.cpp
   cpp/src/planner.cpp
   cpp/src/demonstration.cpp
   cpp/src/closed_loop.cpp
@@ -131,6 +132,8 @@ if(DSE_BUILD_TESTS)
     get_filename_component(name ${source} NAME_WE)
     add_executable(${name} ${source})
     target_link_libraries(${name} PRIVATE dse_reward GTest::gtest GTest::gmock GTest::gtest_main)
+    # Unit tests of internal headers (cpp/src/*_internal.hpp) include them from the sources.
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src)
     target_compile_definitions(${name} PRIVATE
       DSE_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
       DSE_PLAN_EXE="$<TARGET_FILE:dse-plan>"

@@ -67,12 +67,12 @@ lint: $(VENV)/.stamp
 	$(VENV)/bin/ruff check python tests/python benchmarks
 	$(VENV)/bin/ruff format --check python tests/python benchmarks
 	$(VENV)/bin/mypy
-	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
+	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
 
 format: $(VENV)/.stamp
 	$(VENV)/bin/ruff format python tests/python benchmarks
 	$(VENV)/bin/ruff check --fix python tests/python benchmarks
-	clang-format -i cpp/include/dse/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
+	clang-format -i cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
 
 # Regenerates python/dse/_core.pyi from the built extension.
 stubs: install

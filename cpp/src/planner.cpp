@@ -6,13 +6,36 @@
 #include <limits>
 #include <stdexcept>
 
+#include "dse/check.hpp"
+#include "features_internal.hpp"
+
 namespace dse {
 
 namespace {
-constexpr int kMaxStops = 4;
-constexpr uint8_t kStopRequired = 1;  // light not green
-constexpr uint8_t kStopRed = 2;
+using internal::kMaxStops;
+using internal::kStopRed;
+using internal::kStopRequired;
 using Clock = std::chrono::steady_clock;
+
+// A cycle projects the ego onto the route near the last cycle's arc length, from this far behind
+// it to this far ahead: wide enough for any motion between two cycles (and a replay's step back),
+// narrow enough that a route passing close by itself (a hairpin, a loop) is not mistaken for
+// the ego's part of it. A projection farther than max_route_offset_m retries on the whole route.
+constexpr double kHintBehindM = 50.0;
+constexpr double kHintAheadM = 100.0;
+// Stop lines count this far beyond the distance the ego can reach in the horizon (at full
+// acceleration): the front bumper is ahead of the centre, and a stop line just out of reach still
+// caps min_progress and adds the tail of its proximity.
+constexpr double kStopReachMarginM = 10.0;
+// A stop line up to this far behind the front bumper is not yet passed: a car that stopped with
+// its bumper just over the line keeps its light (and min_progress' cap) instead of being pushed
+// through a red light.
+constexpr double kPassedStopToleranceM = 0.5;
+// Room for this many road users' obstacles beyond the static objects, reserved once, so that a
+// cycle with up to that many users does not allocate.
+constexpr size_t kReservedUserObstacles = 64;
+// The sampling key changes with each millisecond of scenario time (cycles 0.1 s apart differ).
+constexpr double kCycleKeyPerS = 1000.0;
 
 // -theta . f, summed in feature order (plan and revalue must agree bit for bit).
 inline float policy_value(const float* f, const float* theta) {
@@ -42,43 +65,14 @@ const char* to_string(PlanStatus status) {
   return "unknown";
 }
 
-void FeatureParams::validate() const {
-  auto require = [](bool ok, const char* field, const char* rule, double value) {
-    if (!ok || !std::isfinite(value)) {
-      throw std::invalid_argument(std::string("FeatureParams: ") + field + " must " + rule +
-                                  ", got " + format_value(value));
-    }
-  };
-  require(discount_per_s > 0.0 && discount_per_s <= 1.0, "discount_per_s", "be in (0, 1]",
-          discount_per_s);
-  require(proximity_sigma_m > 0.0, "proximity_sigma_m", "be positive", proximity_sigma_m);
-  require(stop_sigma_m > 0.0, "stop_sigma_m", "be positive", stop_sigma_m);
-  require(curb_margin_m >= 0.0, "curb_margin_m", "be >= 0", curb_margin_m);
-  require(overshoot_deadband_m >= 0.0, "overshoot_deadband_m", "be >= 0", overshoot_deadband_m);
-  require(space_min_m > 0.0, "space_min_m", "be positive", space_min_m);
-  require(headway_s >= 0.0, "headway_s", "be >= 0", headway_s);
-  require(progress_fraction >= 0.0 && progress_fraction <= 1.0, "progress_fraction", "be in [0, 1]",
-          progress_fraction);
-  require(stop_standoff_m >= 0.0, "stop_standoff_m", "be >= 0", stop_standoff_m);
-  require(max_route_offset_m > 0.0, "max_route_offset_m", "be positive", max_route_offset_m);
-  require(ref_lat_accel_mps2 > 0.0, "ref_lat_accel_mps2", "be positive", ref_lat_accel_mps2);
-  require(ref_decel_mps2 > 0.0, "ref_decel_mps2", "be positive", ref_decel_mps2);
-  require(ref_accel_mps2 > 0.0, "ref_accel_mps2", "be positive", ref_accel_mps2);
-}
-
 void PlannerParams::validate() const {
   tree.validate();
   vehicle.validate();
   features.validate();
   maps.validate();
-  if (num_threads < 1 || num_threads > 64) {
-    throw std::invalid_argument("PlannerParams: num_threads must be in [1, 64], got " +
-                                std::to_string(num_threads));
-  }
-  if (!(deadline_ms >= 0.0) || !std::isfinite(deadline_ms)) {
-    throw std::invalid_argument("PlannerParams: deadline_ms must be >= 0 (0 = none), got " +
-                                format_value(deadline_ms));
-  }
+  require_int(num_threads >= 1 && num_threads <= 64, "PlannerParams", "num_threads",
+              "be in [1, 64]", num_threads);
+  require(deadline_ms >= 0.0, "PlannerParams", "deadline_ms", "be >= 0 (0 = none)", deadline_ms);
 }
 
 // What a node hands to its children: the state and command at the end of its segment and the
@@ -94,13 +88,8 @@ struct Planner::Carry {
 
 // Per-cycle quantities shared by all rollouts; buffers sized once.
 struct Planner::Context {
-  std::vector<float> weight;        // gamma^(k dt) * dt, k = 0..N
-  std::vector<uint8_t> stop_flags;  // (N + 1) x kMaxStops
-  std::array<float, kMaxStops> stop_s{};
-  int num_stops{0};
-  std::vector<float> obstacles;  // route s of obstacle rears at the end of the horizon, sorted
-  float s0{0}, s_front0{0}, lat0{0}, side{0}, p_min{0};
-  float half_length{0}, radius{0}, center_offset{0};
+  internal::FeatureContext features;  // what the feature formulas read
+  float center_offset{0};
   float theta[kNumFeatures]{};
   uint64_t cycle_key{0};
   bool has_deadline{false};
@@ -129,15 +118,10 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
   result_.value.assign(P, 0.0f);
   result_.message.reserve(256);
   level0_.resize(tree_.level_size(0));
-  ctx_->weight.resize(N + 1);
-  const double dt = params_.tree.dt_s;
-  for (int k = 0; k <= N; ++k) {
-    ctx_->weight[k] = static_cast<float>(std::pow(params_.features.discount_per_s, k * dt) * dt);
-  }
-  ctx_->stop_flags.assign(static_cast<size_t>(N + 1) * kMaxStops, 0);
-  ctx_->obstacles.reserve(scenario_.road.objects().size() + 64);
-  ctx_->half_length = static_cast<float>(0.5 * params_.vehicle.length_m);
-  ctx_->radius = static_cast<float>(0.5 * params_.vehicle.width_m);
+  internal::FeatureContext& fc = ctx_->features;
+  fc.configure(params_.features, params_.vehicle, params_.tree.dt_s, N);
+  fc.obstacles.reserve(scenario_.road.objects().size() + kReservedUserObstacles);
+  fc.predictor = &predictor_;
   ctx_->center_offset = static_cast<float>(params_.vehicle.center_offset_m());
 }
 
@@ -156,17 +140,10 @@ bool Planner::check_inputs(const VehicleState& state,
     result_.message = e.what();
     return false;
   }
-  if (theta.size() != kNumFeatures) {
-    result_.message =
-        "Planner::plan(): theta must have 15 entries, got " + std::to_string(theta.size());
+  std::string why = theta_error(theta);
+  if (!why.empty()) {
+    result_.message = "Planner::plan(): " + why;
     return false;
-  }
-  for (int i = 0; i < kNumFeatures; ++i) {
-    if (!std::isfinite(theta[i]) || theta[i] < 0.0) {
-      result_.message = "Planner::plan(): theta[" + std::to_string(i) + "] (" + feature_names()[i] +
-                        ") must be finite and >= 0, got " + format_value(theta[i]);
-      return false;
-    }
   }
   return true;
 }
@@ -194,9 +171,9 @@ const PolicySet& Planner::plan(const VehicleState& state,
   theta_ = theta;
   const double c = params_.vehicle.center_offset_m();
   const Point2 centre(state.x + c * std::cos(state.yaw), state.y + c * std::sin(state.yaw));
-  FrenetPoint fp = s_hint_ < 0.0
-                       ? route_.project(centre)
-                       : route_.centerline().project(centre, s_hint_ - 50.0, s_hint_ + 100.0);
+  FrenetPoint fp = s_hint_ < 0.0 ? route_.project(centre)
+                                 : route_.centerline().project(centre, s_hint_ - kHintBehindM,
+                                                               s_hint_ + kHintAheadM);
   // Far from the hinted part of the route: a jump along it, not necessarily off the map.
   if (s_hint_ >= 0.0 && std::abs(fp.d) > params_.features.max_route_offset_m) {
     fp = route_.project(centre);
@@ -235,10 +212,11 @@ const PolicySet& Planner::plan(const VehicleState& state,
       std::clamp(state.steer, -params_.vehicle.max_steer_rad, params_.vehicle.max_steer_rad);
   root.cmd_accel =
       std::clamp(state.a, params_.vehicle.min_accel_mps2, params_.vehicle.max_accel_mps2);
-  ctx_->s0 = root.ch[kChRouteS];
-  ctx_->s_front0 = ctx_->s0 + ctx_->half_length;
-  root.s_front = ctx_->s_front0;
-  prepare_context(time_s);
+  ctx_->features.set_start(root.ch[kChRouteS], root.ch[kChLateral]);
+  root.s_front = ctx_->features.s_front0;
+  // min_progress' target reads the reference speed at the root, whose sample succeeded above
+  // (there is no second lookup of the same point that could fail).
+  prepare_context(time_s, root.ch[kChSpeedLimit]);
 
   // Level 0 and the sampling of level 1 are serial (few nodes); the rest runs in parallel units
   // of one level-1 node with its subtree.
@@ -261,48 +239,46 @@ const PolicySet& Planner::plan(const VehicleState& state,
   return r;
 }
 
-void Planner::prepare_context(double time_s) {
+void Planner::prepare_context(double time_s, float speed_limit0) {
   Context& ctx = *ctx_;
+  internal::FeatureContext& fc = ctx.features;
   const int N = tree_.num_steps();
   const double dt = params_.tree.dt_s;
-  const FeatureParams& fp = params_.features;
   for (int i = 0; i < kNumFeatures; ++i) ctx.theta[i] = static_cast<float>(theta_[i]);
-  ctx.cycle_key = static_cast<uint64_t>(std::llround(time_s * 1000.0));
+  ctx.cycle_key = static_cast<uint64_t>(std::llround(time_s * kCycleKeyPerS));
   ctx.has_deadline = params_.deadline_ms > 0.0;
   ctx.deadline =
       Clock::now() + std::chrono::microseconds(static_cast<int64_t>(params_.deadline_ms * 1000.0));
-  // The start's lateral side decides what overshooting means.
-  ctx.lat0 = static_cast<float>(result_.lateral_m);
-  ctx.side = std::abs(ctx.lat0) > fp.overshoot_deadband_m ? (ctx.lat0 > 0 ? 1.0f : -1.0f) : 0.0f;
 
   // Stop lines ahead within reach, with their light state per step.
   const double reach =
       result_.state.v * params_.tree.horizon_s +
-      0.5 * params_.vehicle.max_accel_mps2 * params_.tree.horizon_s * params_.tree.horizon_s + 10.0;
-  ctx.num_stops = 0;
-  std::fill(ctx.stop_flags.begin(), ctx.stop_flags.end(), 0);
+      0.5 * params_.vehicle.max_accel_mps2 * params_.tree.horizon_s * params_.tree.horizon_s +
+      kStopReachMarginM;
+  fc.num_stops = 0;
+  std::fill(fc.stop_flags.begin(), fc.stop_flags.end(), 0);
   for (const RouteStopLine& stop : route_.stop_lines()) {
-    if (stop.s_m <= ctx.s_front0 - 0.5) continue;  // already passed
-    if (stop.s_m > ctx.s0 + reach || ctx.num_stops == kMaxStops) break;
-    const int i = ctx.num_stops++;
-    ctx.stop_s[i] = static_cast<float>(stop.s_m);
+    if (stop.s_m <= fc.s_front0 - kPassedStopToleranceM) continue;  // already passed
+    if (stop.s_m > fc.s0 + reach || fc.num_stops == kMaxStops) break;
+    const int i = fc.num_stops++;
+    fc.stop_s[i] = static_cast<float>(stop.s_m);
     for (int k = 0; k <= N; ++k) {
       const LightState light = stop.stop_line.state_at(time_s + k * dt);
       uint8_t flags = 0;
       if (light != LightState::kGreen) flags |= kStopRequired;
       if (light == LightState::kRed) flags |= kStopRed;
-      ctx.stop_flags[k * kMaxStops + i] = flags;
+      fc.stop_flags[k * kMaxStops + i] = flags;
     }
   }
 
   // Obstacles in the route lane at the end of the horizon, in route arc length.
   predictor_.predict(scenario_.road_users, time_s, dt, N);
-  ctx.obstacles.clear();
+  fc.obstacles.clear();
   float ch[kNumChannels];
   for (const StaticObject& obj : scenario_.road.objects()) {
     if (!maps_.sample(obj.x, obj.y, ch)) continue;
     if (std::abs(ch[kChLateral]) < ch[kChHalfWidth] + 0.5 * obj.width_m) {
-      ctx.obstacles.push_back(ch[kChRouteS] - static_cast<float>(0.5 * obj.length_m));
+      fc.obstacles.push_back(ch[kChRouteS] - static_cast<float>(0.5 * obj.length_m));
     }
   }
   for (int u = 0; u < predictor_.num_users(); ++u) {
@@ -310,36 +286,18 @@ void Planner::prepare_context(double time_s) {
     if (!p.allFinite() || !maps_.sample(p.x(), p.y(), ch)) continue;
     const float r = static_cast<float>(predictor_.radius(u));
     if (std::abs(ch[kChLateral]) < ch[kChHalfWidth] + r) {
-      ctx.obstacles.push_back(ch[kChRouteS] - r);
+      fc.obstacles.push_back(ch[kChRouteS] - r);
     }
   }
-  std::sort(ctx.obstacles.begin(), ctx.obstacles.end());
-
-  // Minimum progress: a fraction of what the speed limit allows, capped where a stop is due.
-  float ch0[kNumChannels];
-  const double c = params_.vehicle.center_offset_m();
-  const VehicleState& s = result_.state;
-  maps_.sample(s.x + c * std::cos(s.yaw), s.y + c * std::sin(s.yaw), ch0);
-  double p_min = fp.progress_fraction * ch0[kChSpeedLimit] * params_.tree.horizon_s;
-  for (int i = 0; i < ctx.num_stops; ++i) {
-    if (ctx.stop_flags[i] & kStopRequired) {
-      p_min = std::min(p_min, std::max(0.0, ctx.stop_s[i] - ctx.s_front0 - fp.stop_standoff_m));
-    }
-  }
-  for (float obs : ctx.obstacles) {
-    if (obs > ctx.s_front0) {
-      p_min = std::min(p_min, std::max(0.0, obs - ctx.s_front0 - fp.space_min_m));
-      break;
-    }
-  }
-  ctx.p_min = static_cast<float>(p_min);
+  std::sort(fc.obstacles.begin(), fc.obstacles.end());
+  fc.set_min_progress(speed_limit0, params_.tree.horizon_s);
 }
 
 void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
-  const Context& ctx = *ctx_;
-  const VehicleParams& vp = params_.vehicle;
-  const FeatureParams& fp = params_.features;
+  const internal::FeatureContext& fc = ctx_->features;
+  const double center_offset = ctx_->center_offset;
   const double dt = params_.tree.dt_s;
+  const double L = params_.vehicle.wheelbase_m;
   const int steps = tree_.segment_steps(level);
   const int k0 = tree_.segment_begin(level);
   const float* ctrl = tree_.controls(level) + 2 * static_cast<size_t>(node);
@@ -348,11 +306,6 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   const double T = steps * dt;
   const double steer_rate = (steer1 - steer0) / T;
   const double jerk = (accel1 - accel0) / T;
-  const double L = vp.wheelbase_m;
-  const float inv_sigma = static_cast<float>(1.0 / fp.proximity_sigma_m);
-  const float inv_sigma_stop = static_cast<float>(1.0 / fp.stop_sigma_m);
-  const float curb_margin = static_cast<float>(fp.curb_margin_m);
-  const float max_lat = static_cast<float>(vp.max_lat_accel_mps2);
 
   to = from;
   to.cmd_steer = steer1;
@@ -365,7 +318,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   double x = from.x, y = from.y, yaw = from.yaw, v = from.v;
   double a = from.a, steer = from.steer;
   for (int j = 0; j < steps; ++j) {
-    const int k = k0 + j;
+    // Step the vehicle.
     const double mid = (j + 0.5) / steps, end = (j + 1.0) / steps;
     const double steer_mid = steer0 + (steer1 - steer0) * mid;
     const double accel_mid = accel0 + (accel1 - accel0) * mid;
@@ -385,79 +338,16 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     out += kStateDim;
     if (invalid & kOffMap) continue;  // nothing to look up any more
 
-    double sy, cy;
-    ::sincos(yaw, &sy, &cy);
-    const double px = x + ctx.center_offset * cy, py = y + ctx.center_offset * sy;
-    float* ch = to.ch;
-    if (!maps_.sample(px, py, ch)) {
+    // Look the vehicle centre up in the feature map.
+    const double sy = std::sin(yaw), cy = std::cos(yaw);
+    const double px = x + center_offset * cy, py = y + center_offset * sy;
+    if (!maps_.sample(px, py, to.ch)) {
       invalid |= kOffMap;
       continue;
     }
-    const float w = ctx.weight[k];
-    // Kinematics, with the step's curvature (mid-step steering): d kappa / dt =
-    // steer_rate * (1 + tan^2) / L.
-    const double kappa = st.kappa;
-    const double tan_s = kappa * L;
-    const double a_lat = v * v * kappa;
-    const double j_lat = 2.0 * v * a * kappa + v * v * steer_rate * (1.0 + tan_s * tan_s) / L;
-    // Applied jerk is zero while standing still.
-    const double j_lon = (v > 0.0 || a != 0.0) ? jerk : 0.0;
-    if (std::abs(a_lat) > max_lat) invalid |= kLatAccelLimit;
-    const float dv = static_cast<float>(v) - ch[kChSpeedLimit];
-    f[kLonAcceleration] += w * static_cast<float>(a * a);
-    f[kLonJerk] += w * static_cast<float>(j_lon * j_lon);
-    f[kLonVelocity] += w * dv * dv;
-    f[kLatAcceleration] += w * static_cast<float>(a_lat * a_lat);
-    f[kLatJerk] += w * static_cast<float>(j_lat * j_lat);
-    // Lane geometry.
-    const float lat = ch[kChLateral];
-    f[kCenterline] += w * lat * lat;
-    const float dnorm = std::sqrt(ch[kChDirCos] * ch[kChDirCos] + ch[kChDirSin] * ch[kChDirSin]);
-    if (dnorm > 1e-3f) {
-      const float cosd = static_cast<float>(cy * ch[kChDirCos] + sy * ch[kChDirSin]) / dnorm;
-      f[kDirection] += w * (1.0f - cosd);
-    }
-    // Proximity: static objects, predicted road users, stop lines that demand a stop.
-    float prox = 0.0f;
-    const float c_obj = ch[kChObject] - ctx.radius;
-    if (c_obj <= 0.0f) invalid |= kObjectContact;
-    if (c_obj < 8.0f * fp.proximity_sigma_m) prox += std::exp(-std::max(0.0f, c_obj) * inv_sigma);
-    for (int u = 0; u < predictor_.num_users(); ++u) {
-      const Point2& q = predictor_.position(k, u);
-      const double dx = q.x() - px, dy = q.y() - py;  // NaN where the user has left
-      const double d2 = dx * dx + dy * dy;
-      if (!(d2 < 2500.0)) continue;
-      const float c_user = static_cast<float>(std::sqrt(d2) - predictor_.radius(u)) - ctx.radius;
-      prox += std::exp(-std::max(0.0f, c_user) * inv_sigma);
-    }
-    const float s_front = ch[kChRouteS] + ctx.half_length;
-    const bool near_route = std::abs(lat) < 2.0f * ch[kChHalfWidth];
-    if (near_route) {
-      bool next_counted = false;  // proximity sees only the next stop line ahead
-      for (int i = 0; i < ctx.num_stops; ++i) {
-        const uint8_t flags = ctx.stop_flags[k * kMaxStops + i];
-        const float s_stop = ctx.stop_s[i];
-        if (!next_counted && s_front < s_stop) {
-          next_counted = true;
-          if (flags & kStopRequired) prox += std::exp(-(s_stop - s_front) * inv_sigma_stop);
-        }
-        if ((flags & kStopRed) && s_front_prev < s_stop && s_front >= s_stop) {
-          invalid |= kRedLight;
-        }
-      }
-    }
-    s_front_prev = s_front;
-    f[kProximity] += w * prox;
-    // Curbs.
-    const float c_curb = ch[kChCurb] - ctx.radius;
-    if (c_curb <= 0.0f) invalid |= kCurbContact;
-    const float curb = std::max(0.0f, curb_margin - c_curb);
-    f[kCurbs] += w * curb * curb;
-    // Overshooting past the centreline, away from the start side.
-    const float over = std::max(0.0f, -ctx.side * lat);
-    f[kLatOvershooting] += w * over * over;
-    f[kLaneChangeDelay] += (std::abs(lat) > ch[kChHalfWidth]) ? w : 0.0f;
-    f[kStateClass] += w * (1.0f - std::clamp(ch[kChDrivable], 0.0f, 1.0f));
+    // Accumulate the step's features.
+    const internal::StepKinematics kin{v, a, st.kappa, steer_rate, jerk, cy, sy, px, py};
+    internal::accumulate_step(fc, k0 + j, kin, to.ch, f, invalid, s_front_prev);
   }
   // At standstill a braking command only holds the car: the next segment starts from zero
   // acceleration (otherwise "hold, then ramp up from the negative command" is cheaper than
@@ -475,38 +365,12 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
 }
 
 void Planner::finish_leaf(int leaf, const Carry& carry) {
-  const Context& ctx = *ctx_;
-  const FeatureParams& fp = params_.features;
   float f[kNumFeatures];
   std::copy(carry.f, carry.f + kNumFeatures, f);
-  const float* ch = carry.ch;
-  uint8_t invalid = carry.invalid;
-  if (!(invalid & kOffMap)) {
-    const float lat = ch[kChLateral];
-    const bool near_route = std::abs(lat) < 2.0f * ch[kChHalfWidth];
-    float free = std::numeric_limits<float>::infinity();
-    for (float obs : ctx.obstacles) {
-      if (obs > carry.s_front - ctx.half_length) {
-        free = std::max(0.0f, obs - carry.s_front);
-        break;
-      }
-    }
-    const float required = static_cast<float>(std::max(fp.space_min_m, carry.v * fp.headway_s));
-    const float space = near_route ? std::max(0.0f, 1.0f - free / required) : 0.0f;
-    f[kManeuverSpace] = space * space;
-    const float dnorm = std::sqrt(ch[kChDirCos] * ch[kChDirCos] + ch[kChDirSin] * ch[kChDirSin]);
-    f[kEndDirection] = dnorm > 1e-3f
-                           ? 1.0f - static_cast<float>(std::cos(carry.yaw) * ch[kChDirCos] +
-                                                       std::sin(carry.yaw) * ch[kChDirSin]) /
-                                        dnorm
-                           : 0.0f;
-    const float progress = (carry.s_front - ctx.half_length) - ctx.s0;
-    const float shortfall = std::max(0.0f, ctx.p_min - progress);
-    f[kMinProgress] = shortfall * shortfall;
-  } else {
-    f[kManeuverSpace] = f[kEndDirection] = f[kMinProgress] = 0.0f;
-  }
-  const float value = policy_value(f, ctx.theta);
+  const uint8_t invalid = carry.invalid;
+  internal::end_features(ctx_->features, carry.ch, carry.v, carry.yaw, carry.s_front,
+                         (invalid & kOffMap) != 0, f);
+  const float value = policy_value(f, ctx_->theta);
   PolicySet& r = result_;
   std::copy(f, f + kNumFeatures, r.features.row(leaf).data());
   tree_.actions(leaf, r.actions.row(leaf).data());
@@ -515,12 +379,31 @@ void Planner::finish_leaf(int leaf, const Carry& carry) {
   r.value[leaf] = value;
 }
 
+// The tree walk below the serial level 0: rolls out node `node` of `level` from its parent's
+// carry, samples its children and recurses into them, finishing the leaves. Works for any number
+// of levels; `carries` holds one carry per level (the walk is depth first).
+void Planner::descend(int level, int node, const Carry& parent, Carry* carries) {
+  Carry& c = carries[level];
+  rollout(level, node, parent, c);
+  if (level == kNumControlPoints - 1) {
+    finish_leaf(node, c);
+    return;
+  }
+  tree_.sample_children(level + 1, node, c.cmd_steer, c.cmd_accel, c.v, ctx_->cycle_key);
+  const int b = tree_.params().branching[level + 1];
+  for (int child = node * b; child < (node + 1) * b; ++child) {
+    descend(level + 1, child, c, carries);
+  }
+}
+
 void Planner::evaluate_unit(int unit) {
-  const int b2 = tree_.params().branching[2], b3 = tree_.params().branching[3];
-  const int first_leaf = unit * b2 * b3;
+  static_assert(kNumControlPoints >= 2, "the parallel units are level-1 subtrees");
+  // A unit is level-1 node `unit` and its subtree: a contiguous block of leaves.
+  const int leaves = tree_.num_policies() / tree_.level_size(1);
+  const int first_leaf = unit * leaves;
   if (ctx_->has_deadline && Clock::now() > ctx_->deadline) {
     ctx_->deadline_hit.store(true, std::memory_order_relaxed);
-    for (int leaf = first_leaf; leaf < first_leaf + b2 * b3; ++leaf) {
+    for (int leaf = first_leaf; leaf < first_leaf + leaves; ++leaf) {
       result_.features.row(leaf).setZero();
       result_.actions.row(leaf).setZero();
       result_.valid[leaf] = 0;
@@ -529,17 +412,8 @@ void Planner::evaluate_unit(int unit) {
     }
     return;
   }
-  Carry c1, c2, c3;
-  rollout(1, unit, level0_[tree_.parent(1, unit)], c1);
-  tree_.sample_children(2, unit, c1.cmd_steer, c1.cmd_accel, c1.v, ctx_->cycle_key);
-  for (int n2 = unit * b2; n2 < (unit + 1) * b2; ++n2) {
-    rollout(2, n2, c1, c2);
-    tree_.sample_children(3, n2, c2.cmd_steer, c2.cmd_accel, c2.v, ctx_->cycle_key);
-    for (int leaf = n2 * b3; leaf < (n2 + 1) * b3; ++leaf) {
-      rollout(3, leaf, c2, c3);
-      finish_leaf(leaf, c3);
-    }
-  }
+  std::array<Carry, kNumControlPoints> carries;
+  descend(1, unit, level0_[tree_.parent(1, unit)], carries.data());
 }
 
 void Planner::select() {

@@ -108,9 +108,10 @@ class Planner {
   struct Carry;
   struct Context;
   bool check_inputs(const VehicleState& state, const Eigen::Ref<const Eigen::VectorXd>& theta);
-  void prepare_context(double time_s);
+  void prepare_context(double time_s, float speed_limit0);
   void rollout(int level, int node, const Carry& from, Carry& to);
   void finish_leaf(int leaf, const Carry& carry);
+  void descend(int level, int node, const Carry& parent, Carry* carries);
   void evaluate_unit(int unit);
   void select();
 

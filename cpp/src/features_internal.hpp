@@ -1,0 +1,184 @@
+// The feature formulas of features.hpp as one unit (Drake's rrt_internal.h pattern): the
+// per-cycle context they read, the per-step accumulation of the running features 0-11 (inline:
+// the planner's hot loop runs it once per step of every tree node) and the end features 12-14
+// (features.cpp). The Planner only steps the vehicle, looks the step up in the feature map and
+// calls these; tests/cpp/features_unit_test.cpp checks each formula from hand-made map samples.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "dse/feature_maps.hpp"
+#include "dse/features.hpp"
+#include "dse/predictor.hpp"
+#include "dse/types.hpp"
+#include "dse/vehicle_model.hpp"
+
+namespace dse::internal {
+
+/// Stop lines a cycle tracks ahead of the ego (the nearest within reach): a fixed count keeps
+/// their per-step light flags one flat array, sized once.
+inline constexpr int kMaxStops = 4;
+/// Bits of FeatureContext::stop_flags.
+inline constexpr uint8_t kStopRequired = 1;  ///< the light is not green: a stop is due
+inline constexpr uint8_t kStopRed = 2;       ///< the light is red: crossing is invalid
+
+/// A static object adds to proximity only while its clearance is below this many
+/// proximity_sigma_m: beyond it exp(-c / sigma) < e^-8 ~ 3e-4, and skipping the exp there is
+/// most of what the feature costs in open road.
+inline constexpr double kObjectCutoffSigmas = 8.0;
+/// A road user adds to proximity only while its centre is within this distance of the ego's
+/// centre (compared squared, so most users cost one multiply-add): at the default 1 m sigma the
+/// skipped terms are below e^-45. Absolute, not in sigmas: a sigma above ~5 m truncates the tail.
+inline constexpr double kRoadUserCutoffM = 50.0;
+inline constexpr double kRoadUserCutoffM2 = kRoadUserCutoffM * kRoadUserCutoffM;
+/// Stop lines and route obstacles concern a state within this many route-lane half widths of
+/// the centreline (the route lane and the near half of a neighbour): a car in the next lane over
+/// neither stops at the route's line nor waits behind the route's obstacle.
+inline constexpr float kNearRouteHalfWidths = 2.0f;
+/// Norm below which the sampled lane direction (cos, sin) means "no lane heading here": bilinear
+/// interpolation across opposite headings or past the rasterised route shrinks it towards 0,
+/// and the direction features skip the step instead of dividing by it.
+inline constexpr float kMinDirectionNorm = 1e-3f;
+
+/// Per-cycle inputs of the feature formulas, shared read-only by every rollout of a cycle. The
+/// planner sizes it once (configure) and fills the cycle's parts (stop lines, obstacles, start)
+/// before the rollouts; a test fills it by hand.
+struct FeatureContext {
+  FeatureParams params;
+  // From the parameters (configure).
+  std::vector<float> weight;  ///< (N + 1) gamma^(k dt) * dt: the weight of step k
+  float radius{0};            ///< ego circle radius (half the width), m
+  float half_length{0};       ///< vehicle centre to front bumper, m
+  double wheelbase_m{0};
+  float max_lat_accel{0};  ///< |a_lat| above this is invalid, m/s^2
+  float inv_sigma{0}, inv_sigma_stop{0}, curb_margin{0};
+  double object_cutoff_m{0};  ///< kObjectCutoffSigmas * proximity_sigma_m
+  // The cycle's stop lines ahead (ascending route s) and their light per step.
+  std::array<float, kMaxStops> stop_s{};
+  int num_stops{0};
+  std::vector<uint8_t> stop_flags;  ///< (N + 1) x kMaxStops kStopRequired / kStopRed bits
+  /// Route s of obstacle rears (static objects and road users at the end of the horizon in the
+  /// route lane), ascending.
+  std::vector<float> obstacles;
+  const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null)
+  // The start of the cycle.
+  float s0{0};        ///< route s of the root's vehicle centre
+  float s_front0{0};  ///< ... of its front bumper
+  float side{0};      ///< sign of the root's lateral offset, 0 inside the overshoot deadband
+  float p_min{0};     ///< minimum progress over the horizon (min_progress), m
+
+  /// Sizes the buffers for `num_steps` steps of `dt_s` and derives the per-step constants.
+  /// Throws std::invalid_argument for invalid params (FeatureParams::validate).
+  void configure(const FeatureParams& features, const VehicleParams& vehicle, double dt_s,
+                 int num_steps);
+  /// The root: its vehicle centre's route s and lateral offset (sets s0, s_front0, side).
+  void set_start(float route_s, float lateral);
+  /// min_progress's target p_min = progress_fraction * v_ref * horizon, capped at the stop lines
+  /// whose light is not green at step 0 (stop_standoff_m before them) and at the first obstacle
+  /// ahead (space_min_m before it). Needs the stop lines, obstacles and start set.
+  void set_min_progress(float speed_limit_mps, double horizon_s);
+};
+
+/// What the features read of one step's vehicle state: the state after the step, the step's
+/// curvature and the segment's control rates.
+struct StepKinematics {
+  double v;           ///< speed after the step, m/s
+  double a;           ///< applied acceleration, m/s^2
+  double kappa;       ///< curvature of the step (mid-step steering), 1/m
+  double steer_rate;  ///< of the segment, rad/s
+  double jerk;        ///< commanded jerk of the segment, m/s^3
+  double cos_yaw, sin_yaw;
+  double px, py;  ///< vehicle centre (where `ch` was sampled), m
+};
+
+/// Adds step k's (k >= 1) running features 0-11, times weight[k], to `f` (15) and its
+/// InvalidReason bits to `invalid`. `ch`: the feature-map sample at the vehicle centre
+/// (kNumChannels, MapChannel order). `s_front_prev`: the front bumper's route s after the
+/// previous step, updated to this step's (a red stop line is crossed between two steps).
+/// Always inlined: GCC's heuristics keep it out of line at -O3 (it is large), and a call per
+/// step with f, invalid and s_front_prev through memory is measurable in the rollout loop.
+[[gnu::always_inline]] inline void accumulate_step(const FeatureContext& ctx, int k,
+                                                   const StepKinematics& st, const float* ch,
+                                                   float* f, uint8_t& invalid,
+                                                   float& s_front_prev) {
+  const float w = ctx.weight[k];
+  const double v = st.v, a = st.a, kappa = st.kappa, L = ctx.wheelbase_m;
+  // Kinematics: d kappa / dt = steer_rate * (1 + tan^2) / L.
+  const double tan_s = kappa * L;
+  const double a_lat = v * v * kappa;
+  const double j_lat = 2.0 * v * a * kappa + v * v * st.steer_rate * (1.0 + tan_s * tan_s) / L;
+  // Applied jerk is zero while standing still.
+  const double j_lon = (v > 0.0 || a != 0.0) ? st.jerk : 0.0;
+  if (std::abs(a_lat) > ctx.max_lat_accel) invalid |= kLatAccelLimit;
+  const float dv = static_cast<float>(v) - ch[kChSpeedLimit];
+  f[kLonAcceleration] += w * static_cast<float>(a * a);
+  f[kLonJerk] += w * static_cast<float>(j_lon * j_lon);
+  f[kLonVelocity] += w * dv * dv;
+  f[kLatAcceleration] += w * static_cast<float>(a_lat * a_lat);
+  f[kLatJerk] += w * static_cast<float>(j_lat * j_lat);
+  // Lane geometry.
+  const float lat = ch[kChLateral];
+  f[kCenterline] += w * lat * lat;
+  const float dnorm = std::sqrt(ch[kChDirCos] * ch[kChDirCos] + ch[kChDirSin] * ch[kChDirSin]);
+  if (dnorm > kMinDirectionNorm) {
+    const float cosd =
+        static_cast<float>(st.cos_yaw * ch[kChDirCos] + st.sin_yaw * ch[kChDirSin]) / dnorm;
+    f[kDirection] += w * (1.0f - cosd);
+  }
+  // Proximity: static objects, predicted road users, stop lines that demand a stop.
+  float prox = 0.0f;
+  const float c_obj = ch[kChObject] - ctx.radius;
+  if (c_obj <= 0.0f) invalid |= kObjectContact;
+  if (c_obj < ctx.object_cutoff_m) prox += std::exp(-std::max(0.0f, c_obj) * ctx.inv_sigma);
+  if (ctx.predictor != nullptr) {
+    const Predictor& pred = *ctx.predictor;
+    for (int u = 0; u < pred.num_users(); ++u) {
+      const Point2& q = pred.position(k, u);
+      const double dx = q.x() - st.px, dy = q.y() - st.py;  // NaN where the user has left
+      const double d2 = dx * dx + dy * dy;
+      if (!(d2 < kRoadUserCutoffM2)) continue;
+      const float c_user = static_cast<float>(std::sqrt(d2) - pred.radius(u)) - ctx.radius;
+      prox += std::exp(-std::max(0.0f, c_user) * ctx.inv_sigma);
+    }
+  }
+  const float s_front = ch[kChRouteS] + ctx.half_length;
+  const bool near_route = std::abs(lat) < kNearRouteHalfWidths * ch[kChHalfWidth];
+  if (near_route) {
+    bool next_counted = false;  // proximity sees only the next stop line ahead
+    for (int i = 0; i < ctx.num_stops; ++i) {
+      const uint8_t flags = ctx.stop_flags[k * kMaxStops + i];
+      const float s_stop = ctx.stop_s[i];
+      if (!next_counted && s_front < s_stop) {
+        next_counted = true;
+        if (flags & kStopRequired) prox += std::exp(-(s_stop - s_front) * ctx.inv_sigma_stop);
+      }
+      if ((flags & kStopRed) && s_front_prev < s_stop && s_front >= s_stop) {
+        invalid |= kRedLight;
+      }
+    }
+  }
+  s_front_prev = s_front;
+  f[kProximity] += w * prox;
+  // Curbs.
+  const float c_curb = ch[kChCurb] - ctx.radius;
+  if (c_curb <= 0.0f) invalid |= kCurbContact;
+  const float curb = std::max(0.0f, ctx.curb_margin - c_curb);
+  f[kCurbs] += w * curb * curb;
+  // Overshooting past the centreline, away from the start side.
+  const float over = std::max(0.0f, -ctx.side * lat);
+  f[kLatOvershooting] += w * over * over;
+  f[kLaneChangeDelay] += (std::abs(lat) > ch[kChHalfWidth]) ? w : 0.0f;
+  f[kStateClass] += w * (1.0f - std::clamp(ch[kChDrivable], 0.0f, 1.0f));
+}
+
+/// Sets the end features 12-14 of `f` from the last state: `ch` its map sample, `v_end` its
+/// speed, `yaw_end` its heading, `s_front_end` its front bumper's route s. All three are 0 when
+/// the rollout left the map (`off_map`: there is no end sample).
+void end_features(const FeatureContext& ctx, const float* ch, double v_end, double yaw_end,
+                  float s_front_end, bool off_map, float* f);
+
+}  // namespace dse::internal
