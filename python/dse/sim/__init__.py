@@ -1,22 +1,13 @@
 """Layer 2, simulation: the procedural course generator, the human driver model, the expert
 demonstrator and the playback of recorded drives into the buffer.
+
+The generator's and the driver's internals (:mod:`.course_geometry`, :mod:`.course_lanes`,
+:mod:`.driver_route`) are not re-exported.
 """
 
 from dse.sim.course import (
     default_course,
     generate_course,
-)
-from dse.sim.course_geometry import (
-    EPS,
-    HALF_PI,
-    Piece,
-    Pose,
-    Primitive,
-    Road,
-    blended,
-    intersection_piece,
-    plain_curbs,
-    sample_path,
 )
 from dse.sim.course_params import (
     COORD_DECIMALS,
@@ -35,18 +26,6 @@ from dse.sim.driver import (
     DriverStyle,
     HumanVehicle,
     drive,
-)
-from dse.sim.driver_route import (
-    BRAKE_SHARE,
-    COAST_SHARE,
-    CUT_RADIUS_M,
-    GRID_M,
-    LAT_PLAN_SHARE,
-    SUBSTEPS,
-    YELLOW_SHARE,
-    DriverRoute,
-    in_lane_obstacles,
-    needed_decel,
 )
 from dse.sim.expert import (
     drive_expert,
@@ -81,18 +60,11 @@ from dse.sim.playback import (
 )
 
 __all__ = [
-    "BRAKE_SHARE",
-    "COAST_SHARE",
     "COORD_DECIMALS",
     "CORNER_RADIUS_M",
     "CURB_MARGIN_M",
-    "CUT_RADIUS_M",
     "DEMONSTRATIONS",
-    "EPS",
     "EXIT_LENGTH_M",
-    "GRID_M",
-    "HALF_PI",
-    "LAT_PLAN_SHARE",
     "MAX_ARC_STEP_RAD",
     "MAX_STEP_M",
     "PARKED_CAR_GAP_M",
@@ -103,21 +75,13 @@ __all__ = [
     "SPLIT_TEST_EVERY",
     "STOP_SETBACK_M",
     "STUB_LENGTH_M",
-    "SUBSTEPS",
-    "YELLOW_SHARE",
     "CourseParams",
     "DriveSource",
-    "DriverRoute",
     "DriverStyle",
     "HumanVehicle",
-    "Piece",
     "PlaybackConfig",
-    "Pose",
-    "Primitive",
-    "Road",
     "SelectionConfig",
     "Unit",
-    "blended",
     "build_buffer",
     "build_multi_buffer",
     "code_version",
@@ -128,15 +92,10 @@ __all__ = [
     "find_drive_sources",
     "generate_course",
     "hidden_theta",
-    "in_lane_obstacles",
-    "intersection_piece",
-    "needed_decel",
-    "plain_curbs",
     "plan_units",
     "playback_manifest",
     "run_jobs",
     "run_unit",
-    "sample_path",
     "segment_splits",
     "steering_from_odometry",
     "theta_for",

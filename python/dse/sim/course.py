@@ -52,12 +52,12 @@ from dse.sim.course_geometry import (
     Piece,
     Pose,
     Road,
-    blended,
     intersection_piece,
     plain_curbs,
     sample_path,
 )
-from dse.sim.course_params import COORD_DECIMALS, PARKED_CAR_GAP_M, CourseParams
+from dse.sim.course_lanes import piece_lanes, round_points
+from dse.sim.course_params import PARKED_CAR_GAP_M, CourseParams
 from dse.util import polyline as pl
 
 __all__ = [
@@ -334,13 +334,6 @@ class _Generator:
         return self.pieces
 
 
-def _round_points(points: np.ndarray) -> list[list[float]]:
-    r = np.round(points, COORD_DECIMALS)
-    # Rounding never merges neighbours (samples are >= ~0.3 m apart), but guard anyway.
-    keep = np.concatenate(([True], np.any(np.abs(np.diff(r, axis=0)) > 0.0, axis=1)))
-    return [[float(a), float(b)] for a, b in r[keep]]
-
-
 def _merge_polylines(lines: list[list[list[float]]], tol: float = 1e-3) -> list[list[list[float]]]:
     """Join polylines that share an end point (either orientation)."""
     pool = [list(line) for line in lines]
@@ -419,91 +412,6 @@ def _light_schedule(scenario: ScenarioDoc, rng: np.random.Generator, params: Cou
         }
 
 
-def _neighbour_id(k: int) -> int:
-    """The id of the second same-direction lane of piece ``k`` (0-based)."""
-    return 1000 + k + 1
-
-
-def _opposite_id(k: int, j: int) -> int:
-    """The id of opposite-direction lane ``j`` (0: next to the divider) of piece ``k``."""
-    return 2000 + 1000 * j + k + 1
-
-
-def _has_neighbour(pc: Piece) -> bool:
-    """Whether the piece has a second lane in the route's direction (two lanes at both ends)."""
-    return pc.road_a.n == 2 and pc.road_e.n == 2
-
-
-def _has_opposite(pc: Piece) -> bool:
-    """Whether the piece has opposite-direction lanes (the same lane count at both ends)."""
-    return pc.road_a.n == pc.road_e.n
-
-
-def _piece_lanes(
-    k: int,
-    pc: Piece,
-    prv: Piece | None,
-    nxt: Piece | None,
-    centre: list[list[float]],
-    width: float,
-    limit: float,
-) -> list[dict[str, Any]]:
-    """The scenario lanes of piece ``k``: its route lane (id ``k + 1``, ``centre`` its rounded
-    centreline), the second same-direction lane and the opposite-direction lanes where the
-    piece has them (``width`` m, ``limit`` m/s; ``prv`` / ``nxt``: the neighbouring pieces)."""
-    ra, re_ = pc.road_a, pc.road_e
-    lane_id = k + 1
-    lanes: list[dict[str, Any]] = [
-        {
-            "id": lane_id,
-            "centerline": centre,
-            "width_m": round(width, 4),
-            "speed_limit_mps": limit,
-            "successors": [lane_id + 1] if nxt is not None else [],
-            "left": _neighbour_id(k) if _has_neighbour(pc) else None,
-            "right": None,
-        }
-    ]
-    if _has_neighbour(pc):
-        pts = sample_path(pc.start, pc.prims, blended(ra.w, re_.w, pc.blend))
-        lanes.append(
-            {
-                "id": _neighbour_id(k),
-                "centerline": _round_points(pts),
-                "width_m": round(width, 4),
-                "speed_limit_mps": limit,
-                "successors": [_neighbour_id(k + 1)]
-                if nxt is not None and _has_neighbour(nxt)
-                else [],
-                "left": None,
-                "right": lane_id,
-            }
-        )
-    if _has_opposite(pc):
-        n = ra.n
-        for j in range(n):
-            off = blended((n + j) * ra.w, (n + j) * re_.w, pc.blend)
-            pts = sample_path(pc.start, pc.prims, off)[::-1]
-            succ = (
-                [_opposite_id(k - 1, j)]
-                if prv is not None and _has_opposite(prv) and prv.road_e.n == n
-                else []
-            )
-            lanes.append(
-                {
-                    "id": _opposite_id(k, j),
-                    "centerline": _round_points(pts),
-                    "width_m": round(width, 4),
-                    "speed_limit_mps": limit,
-                    "successors": succ,
-                    # Seen from the opposite direction the lane nearer the divider is left.
-                    "left": _opposite_id(k, j - 1) if j > 0 else None,
-                    "right": _opposite_id(k, j + 1) if j + 1 < n else None,
-                }
-            )
-    return lanes
-
-
 def _course_scenario(
     params: CourseParams,
     lanes: list[dict[str, Any]],
@@ -564,13 +472,13 @@ def generate_course(params: CourseParams) -> ScenarioDoc:
         ra, re_ = pc.road_a, pc.road_e
         width = min(ra.w, re_.w)
         limit = round(min(ra.limit_mps, re_.limit_mps), 4)
-        centre = _round_points(sample_path(pc.start, pc.prims, 0.0))
+        centre = round_points(sample_path(pc.start, pc.prims, 0.0))
         nxt = pieces[k + 1] if k + 1 < n_pieces else None
         prv = pieces[k - 1] if k > 0 else None
         lane_id = k + 1
         route.append(lane_id)
-        lanes += _piece_lanes(k, pc, prv, nxt, centre, width, limit)
-        curbs.extend(_round_points(c) for c in pc.curbs)
+        lanes += piece_lanes(k, pc, prv, nxt, centre, width, limit)
+        curbs.extend(round_points(c) for c in pc.curbs)
         length = float(pl.arc_length(np.array(centre))[-1])
         if pc.stop_s is not None:
             stop_lines.append(

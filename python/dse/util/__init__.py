@@ -17,6 +17,7 @@ from dse.util.fmt import (
 )
 from dse.util.io import (
     atomic_open,
+    atomic_path,
     atomic_write_json,
     atomic_write_text,
     atomic_write_with,
@@ -40,6 +41,7 @@ __all__ = [
     "arc_length",
     "as_points",
     "atomic_open",
+    "atomic_path",
     "atomic_write_json",
     "atomic_write_text",
     "atomic_write_with",

@@ -53,7 +53,7 @@ import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -76,6 +76,7 @@ from dse.data.scenario import (
     route_stop_lines,
     validate_scenario,
 )
+from dse.importers.commonroad.drives import road_users_near, track_odometry, user_rows
 from dse.importers.commonroad.map import MapData, convert_map
 from dse.importers.commonroad.reader import (
     CREDITS,
@@ -88,7 +89,7 @@ from dse.importers.commonroad.reader import (
     read_commonroad,
 )
 from dse.importers.commonroad.route import extend_route, match_route, route_stop_lines_of
-from dse.importers.commonroad.situations import LABEL_NAMES, label_situations, situation_segments
+from dse.importers.commonroad.situations import LABEL_NAMES
 from dse.importers.commonroad.tracks import TrackData, check_track, read_tracks
 from dse.util import polyline as pl
 from dse.util.io import atomic_write_text
@@ -132,79 +133,6 @@ def collect_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
             out.extend(sorted(q for q in p.rglob("*") if q.suffix in (".xml", ".pb")))
         else:
             out.append(p)
-    return out
-
-
-def _smooth(v: FloatArray, window: int) -> FloatArray:
-    if window <= 1 or len(v) < 3:
-        return v
-    window = min(window, len(v) if len(v) % 2 else len(v) - 1)
-    half = window // 2
-    padded = np.pad(v, half, mode="edge")
-    return np.asarray(np.convolve(padded, np.ones(window) / window, mode="valid"), np.float64)
-
-
-def _odometry(
-    track: TrackData, route_points: FloatArray, config: ImportConfig, dt: float, split: str
-) -> tuple[Odometry, list[dict[str, Any]], dict[str, Any]]:
-    """The rear-axle odometry of a track on its route, the route's segments and stats."""
-    c, sn = np.cos(track.yaw), np.sin(track.yaw)
-    x = track.x - config.center_offset_m * c
-    y = track.y - config.center_offset_m * sn
-    v = np.maximum(track.v, 0.0)
-    window = max(1, round(config.accel_smoothing_s / dt))
-    window += 1 - window % 2  # odd, centred
-    a = np.gradient(_smooth(v, window), track.t) if len(v) > 1 else np.zeros_like(v)
-    s, _ = pl.project_many(route_points, np.column_stack([x, y]))
-    situation, extra = label_situations(track.t, track.yaw, v, config)
-    segments, seg_id = situation_segments(s, situation, split)
-    odo = Odometry(
-        t=track.t, x=x, y=y, yaw=track.yaw, v=v, a=a, s=s, segment_id=seg_id, situation=situation
-    )
-    return odo, segments, extra
-
-
-def _user_rows(track: TrackData) -> FloatArray:
-    """Finite rows ``[t, x, y, yaw, v]`` (M, 5) of a road user, rounded as written, t increasing."""
-    rows = np.column_stack([track.t, track.x, track.y, track.yaw, np.maximum(track.v, 0.0)])
-    rows = rows[np.isfinite(rows).all(axis=1)]
-    for col, decimals in enumerate((6, DECIMALS, DECIMALS, 5, 4)):
-        rows[:, col] = np.round(rows[:, col], decimals)
-    if rows.shape[0] >= 2:
-        rows = rows[np.concatenate(([True], np.diff(rows[:, 0]) > 0))]
-    return rows
-
-
-def _road_users(
-    tracks: Sequence[TrackData],
-    rows_by_id: dict[int, FloatArray],
-    ego: TrackData,
-    config: ImportConfig,
-) -> list[dict[str, Any]]:
-    """Other recorded obstacles during the ego's track, as dse road users (centre, rows within the
-    ego's time window, at least 2 finite rows, once within ``road_user_range_m`` of the ego)."""
-    t0, t1 = float(ego.t[0]), float(ego.t[-1])
-    out: list[dict[str, Any]] = []
-    for other in tracks:
-        if other.obstacle_id == ego.obstacle_id:
-            continue
-        rows = rows_by_id[other.obstacle_id]
-        rows = rows[(rows[:, 0] >= t0 - 1e-6) & (rows[:, 0] <= t1 + 1e-6)]
-        if rows.shape[0] < 2:
-            continue
-        ex = np.interp(rows[:, 0], ego.t, ego.x)
-        ey = np.interp(rows[:, 0], ego.t, ego.y)
-        if float(np.min(np.hypot(rows[:, 1] - ex, rows[:, 2] - ey))) > config.road_user_range_m:
-            continue
-        out.append(
-            {
-                "id": other.obstacle_id,
-                "type": other.obstacle_type,
-                "length_m": round(other.length_m, 4),
-                "width_m": round(other.width_m, 4),
-                "trajectory": rows.tolist(),
-            }
-        )
     return out
 
 
@@ -441,13 +369,13 @@ def _import_track(
         result.skipped.append(got)
         return
     route, points, median_off, max_off = got
-    odo, segments, extra = _odometry(track, points, config, dt, result.split)
+    odo, segments, extra = track_odometry(track, points, config, dt, result.split)
     try:
         validate_odometry(odo, where=f"{where}: obstacle {oid}")
     except ValueError as e:
         result.skipped.append(_track_skip(where, oid, "bad_odometry", str(e)))
         return
-    road_users = _road_users(tracks, rows_by_id, track, config)
+    road_users = road_users_near(tracks, rows_by_id, track, config)
     sc = _vehicle_scenario(p, result, map_data, route, road_users, track, odo, segments, dt)
     dropped = _drop_lights_run_at_red(sc, odo, track, config)
     result.lights_dropped += dropped
@@ -514,7 +442,7 @@ def import_file(
         return result
 
     target = Path(out_dir) / folder / p.stem
-    rows_by_id = {tr.obstacle_id: _user_rows(tr) for tr in tracks}
+    rows_by_id = {tr.obstacle_id: user_rows(tr) for tr in tracks}
     for track in tracks:
         _import_track(p, target, result, map_data, tracks, rows_by_id, track, config, dt)
     if not result.tracks:
