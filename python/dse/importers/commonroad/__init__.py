@@ -3,8 +3,9 @@ dse scenarios and human odometry, one scenario and one drive per recorded vehicl
 
 Split along the import's seams, each a module: :mod:`.reader` (commonroad-io, options, skips),
 :mod:`.map` (lanelets to lanes, curbs, stop lines and lights), :mod:`.tracks` (recorded
-obstacles), :mod:`.route` (route matching), :mod:`.situations` (labels and segments), :mod:`.drives` (a track's odometry and
-road users) and :mod:`.convert` (one file, a batch of files, the summary).
+obstacles), :mod:`.route` (route matching), :mod:`.situations` (labels and segments),
+:mod:`.drives` (a track's odometry and road users) and :mod:`.convert` (one file, a batch of
+files, the summary).
 """
 
 from dse.importers.commonroad.convert import (
