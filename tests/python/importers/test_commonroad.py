@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ from dse.importers.commonroad import (
     read_commonroad,
     situation_segments,
 )
+from dse.importers.commonroad.outputs import output_names, safe_target
 from dse.sim.playback import PlaybackConfig, build_buffer
 from dse.util import polyline as pl
 
@@ -457,6 +459,49 @@ def test_file_split() -> None:
     assert file_split("USA_US101-1_1_S-1.xml") == "train"
     assert file_split("test_reading_complex_tl.xml") == "train"
     assert file_split("USA_Peach-4_8_T-1.xml", test_every=4) == "test"
+
+
+def test_same_name_from_two_folders_gets_two_outputs(
+    synthetic: dict[str, Any], tmp_path: Path
+) -> None:
+    for col in ("colA", "colB"):
+        (tmp_path / col / "x").mkdir(parents=True)
+        shutil.copy(synthetic["good"], tmp_path / col / "x" / "f.xml")
+    out = tmp_path / "out"
+    summary = import_commonroad([tmp_path / "colA", tmp_path / "colB"], out, ImportConfig())
+    written = [Path(t["scenario"]) for r in summary.results for t in r.tracks]
+    assert summary.tracks == 4 and len(set(written)) == 4
+    assert all(p.is_file() for p in written)
+    assert sorted(p.relative_to(out).parent.as_posix() for p in written) == [
+        "colA_x/f",
+        "colA_x/f",
+        "colB_x/f",
+        "colB_x/f",
+    ]
+
+
+def test_input_path_with_dotdot_writes_below_out(synthetic: dict[str, Any], tmp_path: Path) -> None:
+    (tmp_path / "src" / "sub").mkdir(parents=True)
+    shutil.copy(synthetic["good"], tmp_path / "src" / "f.xml")
+    out = tmp_path / "deep" / "out"
+    summary = import_commonroad([tmp_path / "src" / "sub" / ".." / "f.xml"], out, ImportConfig())
+    written = [Path(t["scenario"]) for r in summary.results for t in r.tracks]
+    assert len(written) == 2
+    for p in written:
+        assert p.resolve().is_relative_to(out.resolve()) and p.is_file()
+        assert p.parent.relative_to(out).as_posix() == "src/f"
+    assert not (tmp_path / "deep" / "f").exists()
+
+
+def test_output_names_are_unique_and_stay_below_out(tmp_path: Path) -> None:
+    names = output_names([Path("a/x/f.xml"), Path("a/x/f.pb"), Path("g.xml"), Path("b/x/h.xml")])
+    assert names[Path("a/x/f.xml")].as_posix() == "x/f_xml"
+    assert names[Path("a/x/f.pb")].as_posix() == "x/f_pb"
+    assert names[Path("g.xml")].as_posix() == "g" and names[Path("b/x/h.xml")].as_posix() == "x/h"
+    with pytest.raises(ValueError, match=r"a/x/f.xml and a/x/f.xml are the same file given twice"):
+        output_names([Path("a/x/f.xml"), Path("a/x/f.xml")])
+    with pytest.raises(ValueError, match=r"the output folder of f.xml .* would lie outside --out"):
+        safe_target(tmp_path / "out", Path("../f"), Path("f.xml"))
 
 
 def test_imported_drive_plays_back_into_a_buffer(synthetic: dict[str, Any], tmp_path: Path) -> None:

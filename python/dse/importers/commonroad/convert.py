@@ -78,6 +78,7 @@ from dse.data.scenario import (
 )
 from dse.importers.commonroad.drives import road_users_near, track_odometry, user_rows
 from dse.importers.commonroad.map import MapData, convert_map
+from dse.importers.commonroad.outputs import output_names, safe_target
 from dse.importers.commonroad.reader import (
     CREDITS,
     DECIMALS,
@@ -406,15 +407,22 @@ def _no_vehicle_skip(result: FileResult, where: str) -> Skip:
 
 
 def import_file(
-    path: str | os.PathLike[str], out_dir: str | os.PathLike[str], config: ImportConfig
+    path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    config: ImportConfig,
+    name: Path | None = None,
 ) -> FileResult:
-    """Import one CommonRoad file into ``out_dir/<folder>/<file stem>/``: per drivable vehicle
-    ``<id>.json`` (dse scenario) and ``<id>.csv`` (odometry). Never raises for bad input: what is
-    left out is in ``result.skipped``, a file-level skip when nothing could be imported."""
+    """Import one CommonRoad file into ``out_dir/<name>/`` (default ``<folder>/<file stem>``, see
+    :mod:`.outputs`): per drivable vehicle ``<id>.json`` (dse scenario) and ``<id>.csv``
+    (odometry). Never raises for bad input: what is left out is in ``result.skipped``, a
+    file-level skip when nothing could be imported (ValueError only for an output folder that
+    would lie outside ``out_dir``)."""
     start = time.perf_counter()
     p = Path(path)
     where = p.name
-    folder = p.parent.name or "."
+    default = output_names([p])[p]
+    folder = str(default.parent)
+    target = safe_target(out_dir, name or default, p)
     result = FileResult(file=str(p), folder=folder, split=file_split(p, config.test_every))
     try:
         scenario, version = read_commonroad(p)
@@ -441,7 +449,6 @@ def import_file(
         result.seconds = time.perf_counter() - start
         return result
 
-    target = Path(out_dir) / folder / p.stem
     rows_by_id = {tr.obstacle_id: user_rows(tr) for tr in tracks}
     for track in tracks:
         _import_track(p, target, result, map_data, tracks, rows_by_id, track, config, dt)
@@ -538,19 +545,24 @@ def import_commonroad(
     report: Callable[[Skip], None] | None = None,
 ) -> ImportSummary:
     """Import CommonRoad files (folders: every ``*.xml`` / ``*.pb`` below) into ``out_dir`` (see
-    :func:`import_file`) and write ``out_dir/summary.json``. Each skip is passed to `report`
-    (default: a ``logging`` warning) as it happens; bad input never stops the batch."""
+    :func:`import_file`; one output folder per file, unique and below ``out_dir``, see
+    :mod:`.outputs`) and write ``out_dir/summary.json``. Each skip is passed to `report`
+    (default: a ``logging`` warning) as it happens; bad input never stops the batch. ValueError
+    before anything is written for the same file given twice."""
 
     config = config or ImportConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = collect_files(files)
+    names = output_names(paths)
+    for p in paths:
+        safe_target(out, names[p], p)
     emit = report or (lambda s: logger.warning("%s", s.message))
     start = time.perf_counter()
     results: list[FileResult] = []
     bar = tqdm(paths, unit="file", desc="import commonroad", disable=not progress)
     for p in bar:
-        r = import_file(p, out, config)
+        r = import_file(p, out, config, names[p])
         for s in r.skipped:
             if s.reason not in ("too_short", "not_a_vehicle"):
                 emit(s)
