@@ -107,8 +107,18 @@ def cmd_buffer_build(args: argparse.Namespace) -> int:
     if args.scenario is None or not args.drives:
         raise ValueError("buffer build needs SCENARIO and --drives, or --imported DIR...")
     scenario = read_scenario(args.scenario)
-    drives = [Odometry.from_csv(p) for p in args.drives]
-    summary = build_buffer(args.scenario, scenario, drives, args.out, config, workers=args.workers)
+    drives = [Odometry.from_csv(p, require_labels=True) for p in args.drives]
+    summary = build_buffer(
+        args.scenario,
+        scenario,
+        drives,
+        args.out,
+        config,
+        workers=args.workers,
+        drive_names=[str(p) for p in args.drives],
+    )
+    for warning in summary["warnings"]:
+        print(f"dse buffer: warning: {warning}", file=sys.stderr)
     write_config(
         config,
         Path(args.out),

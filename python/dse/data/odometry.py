@@ -107,11 +107,13 @@ class Odometry:
         return out
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike[str], validate: bool = True) -> Odometry:
+    def from_csv(
+        cls, path: str | os.PathLike[str], validate: bool = True, require_labels: bool = False
+    ) -> Odometry:
         """Read a CSV written by :meth:`to_csv` (columns by header name; ``segment_id`` and
-        ``situation`` may be missing and default to -1 / 0). Validates with
-        :func:`validate_odometry` unless `validate` is false. ValueError names the file, line
-        and column of a bad entry."""
+        ``situation`` may be missing and default to -1 / 0, unless `require_labels`: then
+        ValueError). Validates with :func:`validate_odometry` unless `validate` is false.
+        ValueError names the file, line and column of a bad entry."""
         p = Path(path)
         where = f"Odometry.from_csv({p})"
         try:
@@ -126,6 +128,13 @@ class Odometry:
             raise ValueError(
                 f"{where}: header must name columns {list(ODOMETRY_COLUMNS)}, "
                 f"missing {missing}, got {header}"
+            )
+        missing_labels = [c for c in INT_COLUMNS if c not in header]
+        if require_labels and missing_labels:
+            raise ValueError(
+                f"{where}: header must name the label columns {list(INT_COLUMNS)} (the scenario "
+                f"segment and situation 1..4 of each sample), missing {missing_labels}, "
+                f"got {header}"
             )
         idx = {name: header.index(name) for name in header}
         data: dict[str, list[float]] = {name: [] for name in ODOMETRY_COLUMNS}

@@ -161,7 +161,11 @@ def _load_sources(
                 f"min_track_s = {selection.min_track_s} s",
             )
             continue
-        n_cycles = sum(len(u.samples) for u in plan_units(scenario, [odo], config))
+        try:
+            n_cycles = sum(len(u.samples) for u in plan_units(scenario, [odo], config, [src.name]))
+        except ValueError as err:
+            skips.add(src, "bad_labels", str(err))
+            continue
         if n_cycles == 0:
             skips.add(
                 src, "no_cycles", f"{src.name}: no cycle with {config.min_future_s} s of future"

@@ -28,6 +28,11 @@ from dse.data.buffer import ShardWriter, create_or_check_manifest
 from dse.data.odometry import Odometry
 from dse.data.scenario import ScenarioDoc
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest, theta_star_to_json
+from dse.sim.playback_checks import (
+    check_unit_labels,
+    filter_check,
+    no_units_message,
+)
 
 __all__ = [
     "DEMONSTRATIONS",
@@ -197,13 +202,20 @@ class Unit:
 
 
 def plan_units(
-    scenario: ScenarioDoc, drives: Sequence[Odometry], config: PlaybackConfig
+    scenario: ScenarioDoc,
+    drives: Sequence[Odometry],
+    config: PlaybackConfig,
+    names: Sequence[str] | None = None,
 ) -> list[Unit]:
     """Cuts every drive into units: contiguous runs of one segment, every ``cycle_stride``-th
-    sample, keeping only samples with at least ``min_future_s`` of recorded future."""
+    sample, keeping only samples with at least ``min_future_s`` of recorded future. ValueError
+    (naming ``names[k]``, default ``drive k``, the column and the sample) for a buffered sample
+    whose segment id the scenario lacks or whose situation is not in 1..4."""
     splits = segment_splits(scenario)
+    known = {int(seg["id"]) for seg in scenario.get("segments", [])}
     units = []
     for drive_id, odo in enumerate(drives):
+        where = names[drive_id] if names is not None else f"drive {drive_id}"
         t_end = float(odo.t[-1])
         ok = np.flatnonzero(odo.t + config.min_future_s <= t_end + 1e-9)
         ok = ok[:: config.cycle_stride]
@@ -215,6 +227,7 @@ def plan_units(
             segment_id = int(seg[run[0]])
             if segment_id < 0:
                 continue  # outside every labelled segment
+            check_unit_labels(odo, ok[run], segment_id, known, where)
             units.append(
                 Unit(
                     drive_id=drive_id,
@@ -486,9 +499,16 @@ def build_buffer(
     workers: int | None = None,
     progress: bool = True,
     theta_star: dict[int, np.ndarray] | None = None,
+    drive_names: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Plays back all drives into the buffer at ``out`` with ``workers`` processes (default: all
     cores). Idempotent: complete shards are skipped, partial ones resumed.
+
+    ValueError (see :func:`plan_units`; ``drive_names`` name the drives, e.g. their files) for
+    bad segment / situation labels, for drives none of whose samples lies in a scenario segment
+    (before anything is written) and for a buffer in which every cycle is filtered. More than
+    :data:`dse.sim.playback_checks.FILTER_WARN_RATE` of the cycles filtered is a warning in the
+    summary's ``"warnings"`` (and the log); ``"filtered_rate"`` is the buffer's share.
 
     With ``config.demonstrations`` "optimal" / "boltzmann" the drives are expert drives
     (``dse drive --expert``) and every demonstration is the expert's choice from the cycle's own
@@ -496,6 +516,9 @@ def build_buffer(
     records under ``"expert"`` (``dse evaluate --expert`` scores against it)."""
     workers = workers or os.cpu_count() or 1
     out = Path(out)
+    units = plan_units(scenario, drives, config, drive_names)
+    if not units:
+        raise ValueError(no_units_message(scenario, drives, config))
     extra: dict[str, Any] = {}
     if config.demonstrations != "projected":
         if theta_star is None:
@@ -521,14 +544,13 @@ def build_buffer(
     # A resumed build uses the truth its first part was built with (the manifest check above
     # refuses another one).
     truth = theta_star_from_manifest(manifest)
-    units = plan_units(scenario, drives, config)
     threads = max(1, (os.cpu_count() or 1) // workers)
     jobs = [
         (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads, None, truth)
         for k, u in enumerate(units)
     ]
     result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
-    return {**result, "manifest": manifest.get("code_version")}
+    return {**result, **filter_check(out, config), "manifest": manifest.get("code_version")}
 
 
 # --------------------------------------------------------------------------------------------
