@@ -90,6 +90,18 @@ def cmd_drive(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_out_dir(out: str | Path) -> None:
+    """ValueError when the buffer's output folder ``out`` (or a folder above it) is a file."""
+    p = Path(out)
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                raise ValueError(
+                    f"--out {p} must be a folder (new or a buffer to resume), but {q} is a file"
+                )
+            break
+
+
 def cmd_buffer_build(args: argparse.Namespace) -> int:
     options = {"horizon_s": args.horizon_s, "cycle_stride": args.stride}
     config = PlaybackConfig(
@@ -108,6 +120,7 @@ def cmd_buffer_build(args: argparse.Namespace) -> int:
         raise ValueError("buffer build needs SCENARIO and --drives, or --imported DIR...")
     scenario = read_scenario(args.scenario)
     drives = [Odometry.from_csv(p, require_labels=True) for p in args.drives]
+    _check_out_dir(args.out)
     summary = build_buffer(
         args.scenario,
         scenario,
@@ -139,6 +152,7 @@ def _buffer_build_imported(args: argparse.Namespace, config: PlaybackConfig) -> 
         seed=args.seed,
     )
     sources = find_drive_sources(args.imported)
+    _check_out_dir(args.out)
     summary = build_multi_buffer(
         sources,
         args.out,

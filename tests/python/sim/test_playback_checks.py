@@ -133,3 +133,18 @@ def test_more_than_half_filtered_is_a_warning(
     assert 0.5 < flags.mean() < 1.0
     assert f"dse buffer: warning: {int(flags.sum())} of {len(flags)} cycles" in err
     assert "more than 50 %: do the drives belong to this scenario" in err
+
+
+def test_buffer_build_out_a_file_is_an_error(
+    course: dict[str, Any], tmp_path: Path, capsys: Any
+) -> None:
+    out = tmp_path / "file"
+    out.write_text("not a folder\n")
+    assert main(_cli_build(course, course["csv"], out)) == 2
+    assert (
+        f"dse buffer: error: --out {out} must be a folder (new or a buffer to resume), "
+        f"but {out} is a file" in capsys.readouterr().err
+    )
+    assert main(_cli_build(course, course["csv"], out / "sub")) == 2
+    assert f"but {out} is a file" in capsys.readouterr().err
+    assert out.read_text() == "not a folder\n"
