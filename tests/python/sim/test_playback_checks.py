@@ -17,6 +17,7 @@ from dse.data.odometry import Odometry
 from dse.data.scenario import write_scenario
 from dse.sim.course import default_course
 from dse.sim.driver import DriverStyle, drive
+from dse.sim.multi_playback import build_multi_buffer, find_drive_sources
 from dse.sim.playback import PlaybackConfig, build_buffer, plan_units
 
 CONFIG = PlaybackConfig(policies=256, cycle_stride=10)
@@ -148,3 +149,28 @@ def test_buffer_build_out_a_file_is_an_error(
     assert main(_cli_build(course, course["csv"], out / "sub")) == 2
     assert f"but {out} is a file" in capsys.readouterr().err
     assert out.read_text() == "not a folder\n"
+
+
+def test_a_multi_scenario_build_skips_a_drive_with_bad_labels(
+    course: dict[str, Any], tmp_path: Path
+) -> None:
+    src = tmp_path / "imported" / "rec"
+    src.mkdir(parents=True)
+    odo = course["odo"]
+    situation = np.asarray(odo.situation).copy()
+    situation[0] = 7
+    for name, o in (("1", odo), ("2", _with(odo, situation=situation))):
+        write_scenario(course["scenario"], src / f"{name}.json")
+        o.to_csv(src / f"{name}.csv")
+    reported: list[str] = []
+    summary = build_multi_buffer(
+        find_drive_sources([tmp_path / "imported"]),
+        tmp_path / "b",
+        CONFIG,
+        workers=1,
+        progress=False,
+        report=reported.append,
+    )
+    assert summary["drives"] == 1 and summary["skipped_counts"] == {"bad_labels": 1}
+    assert summary["skipped"][0]["name"] == "rec/2"
+    assert "rec/2: column situation, sample 0 (CSV line 2)" in summary["skipped"][0]["message"]
