@@ -107,7 +107,8 @@ def create_or_check_manifest(
     root: Path, manifest: dict[str, Any], defaults: dict[str, dict[str, Any]] | None = None
 ) -> dict[str, Any]:
     """Creates ``root/manifest.json``, or checks that an existing buffer was written with the same
-    schema and parameters (so that resuming appends compatible cycles).
+    schema, parameters and inputs (``"inputs"``: content digests of the scenario and the drives),
+    so that resuming appends compatible cycles of the same drives.
 
     ``defaults``: per dict-valued key (e.g. ``"playback"``), the values of entries that were added
     after a buffer was written; an existing manifest without them counts as holding these
@@ -117,9 +118,24 @@ def create_or_check_manifest(
     full = {"format": BUFFER_FORMAT, "schema_version": BUFFER_SCHEMA_VERSION, **manifest}
     if path.exists():
         existing = read_manifest(root)
-        keys = ("planner", "demonstration", "playback", "policies", "steps", "scenarios", "expert")
+        keys = (
+            "planner",
+            "demonstration",
+            "playback",
+            "policies",
+            "steps",
+            "scenarios",
+            "expert",
+            "inputs",
+        )
         for key in keys:
             have = existing.get(key)
+            if key == "inputs" and have is None and full.get(key) is not None:
+                raise BufferError(
+                    f"buffer {root} records no digests of its scenario and drives (written before "
+                    "dse recorded them), so a resume cannot check that they are the same; write "
+                    "to a new directory"
+                )
             if defaults and key in defaults and isinstance(have, dict):
                 have = {**defaults[key], **have}
             if have != full.get(key):

@@ -10,6 +10,8 @@ where each shard's last committed chunk ended.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import multiprocessing as mp
 import os
@@ -44,11 +46,13 @@ __all__ = [
     "Unit",
     "build_buffer",
     "code_version",
+    "drive_digest",
     "expert_demonstration",
     "plan_units",
     "playback_manifest",
     "run_jobs",
     "run_unit",
+    "scenario_digest",
     "segment_splits",
     "steering_from_odometry",
 ]
@@ -442,6 +446,21 @@ def _run_unit_star(args: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
     return index, run_unit(*rest)
 
 
+def drive_digest(odo: Odometry) -> str:
+    """SHA-256 of a drive's samples (every field's float64 / int64 bytes, in field order): what a
+    resumed build compares, so that other drives are never appended to a buffer."""
+    h = hashlib.sha256()
+    for name in ("t", "x", "y", "yaw", "v", "a", "s", "segment_id", "situation"):
+        h.update(np.ascontiguousarray(getattr(odo, name)).tobytes())
+    return h.hexdigest()
+
+
+def scenario_digest(scenario: ScenarioDoc) -> str:
+    """SHA-256 of the scenario document (canonical JSON: sorted keys, no spaces)."""
+    text = json.dumps(scenario, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def playback_manifest(config: PlaybackConfig, **extra: Any) -> dict[str, Any]:
     params = config.planner_params()
     return {
@@ -537,6 +556,10 @@ def build_buffer(
             config,
             scenario=str(Path(scenario_path).resolve()),
             scenario_name=scenario.get("name", ""),
+            inputs={
+                "scenario_sha256": scenario_digest(scenario),
+                "drives_sha256": [drive_digest(odo) for odo in drives],
+            },
             **extra,
         ),
         defaults={"playback": PLAYBACK_ADDED_FIELDS},

@@ -21,10 +21,18 @@ from dse.data.buffer import (
     BufferError,
     ShardWriter,
 )
+from dse.data.odometry import ODOMETRY_COLUMNS, Odometry
 from dse.data.scenario import write_scenario
 from dse.sim.course import default_course
 from dse.sim.driver import DriverStyle, drive
-from dse.sim.playback import PlaybackConfig, build_buffer, plan_units, segment_splits
+from dse.sim.playback import (
+    PlaybackConfig,
+    build_buffer,
+    drive_digest,
+    plan_units,
+    scenario_digest,
+    segment_splits,
+)
 
 CONFIG = PlaybackConfig(policies=256)
 
@@ -99,6 +107,49 @@ def test_other_parameters_are_refused(course, reference):
     path, scenario, drives = course
     with pytest.raises(BufferError, match="written with other planner"):
         build_buffer(path, scenario, drives, reference, PlaybackConfig(policies=512), workers=1)
+
+
+def test_a_resume_with_other_drives_is_refused(course, tmp_path):
+    """Issue 14: a build resumed with other drives used to keep the old cycles and exit 0."""
+    path, scenario, drives = course
+    out = tmp_path / "buffer"
+    build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+    other = drive(scenario, DriverStyle.calm(), seed=7, max_time_s=45.0)
+    with pytest.raises(BufferError, match="written with other inputs"):
+        build_buffer(path, scenario, [other], out, CONFIG, workers=1, progress=False)
+    with pytest.raises(BufferError, match="written with other inputs"):
+        build_buffer(path, scenario, drives, out, CONFIG, workers=1, progress=False)
+    moved = {**scenario, "name": "another course"}
+    with pytest.raises(BufferError, match="written with other inputs"):
+        build_buffer(path, moved, drives[:1], out, CONFIG, workers=1, progress=False)
+    # The same inputs resume (nothing left to plan), and the manifest names their digests.
+    again = build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+    assert again["cycles"] == 0
+    inputs = Buffer(out).manifest["inputs"]
+    assert inputs["drives_sha256"] == [drive_digest(drives[0])]
+    assert inputs["scenario_sha256"] == scenario_digest(scenario)
+
+
+def test_a_buffer_without_input_digests_is_not_resumed(course, tmp_path):
+    path, scenario, drives = course
+    out = tmp_path / "buffer"
+    build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["inputs"]  # as written before the digests were recorded
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BufferError, match="records no digests of its scenario and drives"):
+        build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+
+
+def test_drive_digest_sees_every_field(course):
+    odo = course[2][0]
+    fields = {name: np.array(getattr(odo, name)) for name in ODOMETRY_COLUMNS}
+    base = drive_digest(odo)
+    for name in ODOMETRY_COLUMNS:
+        changed = dict(fields)
+        changed[name] = fields[name].copy()
+        changed[name][len(odo) // 2] += 1
+        assert drive_digest(Odometry(**changed)) != base, name
 
 
 def test_other_schema_version_is_refused(reference, tmp_path):
