@@ -1,8 +1,8 @@
 """Layer 2, simulation: the procedural course generator, the human driver model, the expert
 demonstrator and the playback of recorded drives into the buffer.
 
-The generator's and the driver's internals (:mod:`.course_geometry`, :mod:`.course_lanes`,
-:mod:`.driver_route`) are not re-exported.
+The generator's, the driver's and the playback's internals (:mod:`.course_geometry`,
+:mod:`.course_lanes`, :mod:`.driver_route`, :mod:`.playback_checks`) are not re-exported.
 """
 
 from dse.sim.course import (
@@ -60,12 +60,6 @@ from dse.sim.playback import (
     segment_splits,
     steering_from_odometry,
 )
-from dse.sim.playback_checks import (
-    FILTER_WARN_RATE,
-    check_unit_labels,
-    filter_check,
-    no_units_message,
-)
 
 __all__ = [
     "COORD_DECIMALS",
@@ -73,7 +67,6 @@ __all__ = [
     "CURB_MARGIN_M",
     "DEMONSTRATIONS",
     "EXIT_LENGTH_M",
-    "FILTER_WARN_RATE",
     "MAX_ARC_STEP_RAD",
     "MAX_STEP_M",
     "PARKED_CAR_GAP_M",
@@ -93,18 +86,15 @@ __all__ = [
     "Unit",
     "build_buffer",
     "build_multi_buffer",
-    "check_unit_labels",
     "code_version",
     "default_course",
     "drive",
     "drive_digest",
     "drive_expert",
     "expert_demonstration",
-    "filter_check",
     "find_drive_sources",
     "generate_course",
     "hidden_theta",
-    "no_units_message",
     "plan_units",
     "playback_manifest",
     "run_jobs",

@@ -537,7 +537,7 @@ def build_buffer(
     out = Path(out)
     units = plan_units(scenario, drives, config, drive_names)
     if not units:
-        raise ValueError(no_units_message(scenario, drives, config))
+        raise ValueError(no_units_message(scenario, drives, config.min_future_s))
     extra: dict[str, Any] = {}
     if config.demonstrations != "projected":
         if theta_star is None:
@@ -573,7 +573,11 @@ def build_buffer(
         for k, u in enumerate(units)
     ]
     result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
-    return {**result, **filter_check(out, config), "manifest": manifest.get("code_version")}
+    return {
+        **result,
+        **filter_check(out, config.filter_distance_m),
+        "manifest": manifest.get("code_version"),
+    }
 
 
 # --------------------------------------------------------------------------------------------

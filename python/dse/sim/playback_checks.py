@@ -6,16 +6,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from dse.data.buffer import Buffer
 from dse.data.odometry import Odometry
 from dse.data.scenario import SITUATION_NAMES, ScenarioDoc
-
-if TYPE_CHECKING:
-    from dse.sim.playback import PlaybackConfig
 
 __all__ = ["FILTER_WARN_RATE", "check_unit_labels", "filter_check", "no_units_message"]
 
@@ -48,28 +45,26 @@ def check_unit_labels(
         )
 
 
-def no_units_message(
-    scenario: ScenarioDoc, drives: Sequence[Odometry], config: PlaybackConfig
-) -> str:
+def no_units_message(scenario: ScenarioDoc, drives: Sequence[Odometry], min_future_s: float) -> str:
     """Why :func:`plan_units` found nothing to buffer: the drives' and the scenario's segment
     ids side by side."""
     in_drives = sorted({int(k) for odo in drives for k in np.unique(odo.segment_id)})
     in_scenario = sorted(int(seg["id"]) for seg in scenario.get("segments", []))
     return (
         f"build_buffer(): no odometry sample lies in a scenario segment with "
-        f"{config.min_future_s} s of recorded future ({len(drives)} drive(s), "
+        f"{min_future_s} s of recorded future ({len(drives)} drive(s), "
         f"{sum(len(o) for o in drives)} samples; segment ids in the drives {in_drives[:20]}, "
         f"in the scenario {in_scenario[:20]}): the buffer would hold zero cycles"
     )
 
 
-def filter_check(out: Path, config: PlaybackConfig) -> dict[str, Any]:
+def filter_check(out: Path, filter_distance_m: float) -> dict[str, Any]:
     """The buffer's filtered share and its warnings; ValueError when every cycle is filtered."""
     filtered_flags = Buffer(out).index["filtered"].astype(bool)
     total, filtered = len(filtered_flags), int(filtered_flags.sum())
     rate = filtered / total if total else 0.0
     why = (
-        f"demonstration farther than filter_distance_m = {config.filter_distance_m} m from "
+        f"demonstration farther than filter_distance_m = {filter_distance_m} m from "
         "every valid policy, or no valid policy"
     )
     if total and filtered == total:
