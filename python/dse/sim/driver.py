@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dse.data.odometry import FLOAT_COLUMNS, Odometry, validate_odometry
-from dse.data.scenario import ScenarioDoc, light_state_at, validate_scenario
+from dse.data.scenario import ScenarioDoc, validate_scenario
 from dse.sim.driver_route import (
     BRAKE_SHARE,
     COAST_SHARE,
@@ -237,6 +237,7 @@ class _HumanDriver:
         self.obstacles = in_lane_obstacles(scenario, route)
         self.end_target = route.length - self.front - st.stop_gap_m
         self.stop_lines = route.stop_lines
+        self.lights = route.lights
         self.committed: set[int] = set()  # stop lines it decided to pass at yellow
         self.decided: set[int] = set()  # stop lines whose yellow it has decided on
         self.braking_for: set[tuple[str, int]] = set()  # stop targets it brakes for
@@ -303,12 +304,13 @@ class _HumanDriver:
         st, s_now, front = self.st, self.s, self.front
         s_front = s_now + front
         targets: list[tuple[tuple[str, int], float]] = []
-        for i_line, (s_line, stop) in enumerate(self.stop_lines):
+        for i_line, (s_line, _stop) in enumerate(self.stop_lines):
             if s_line <= s_front - 0.05 or i_line in self.committed:
                 continue
             if s_line > s_now + 250.0:
                 break
-            state = light_state_at(stop, t)
+            light = self.lights[i_line]
+            state = 0 if light is None else int(light.state_at(t))
             if state == 0:
                 self.decided.discard(i_line)
                 break

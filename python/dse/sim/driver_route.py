@@ -11,7 +11,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from dse.data.scenario import ScenarioDoc, route_centerline, route_lane_starts, route_stop_lines
+from dse.data.scenario import (
+    ScenarioDoc,
+    route_centerline,
+    route_lane_starts,
+    route_stop_lines,
+    traffic_light,
+)
 from dse.util import polyline as pl
 
 __all__ = [
@@ -74,6 +80,8 @@ class DriverRoute:
         lane_idx = np.clip(np.searchsorted(self.lane_start, self.grid, side="right") - 1, 0, None)
         self.limit_grid = self.lane_limit[lane_idx]
         self.stop_lines = route_stop_lines(scenario)
+        # The C++ lights of the stop lines, built once: the driver asks them every control step.
+        self.lights = [traffic_light(stop) for _, stop in self.stop_lines]
 
     def lane_index(self, s: float) -> int:
         return max(0, int(np.searchsorted(self.lane_start, s, side="right")) - 1)
