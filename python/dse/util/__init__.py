@@ -20,7 +20,6 @@ from dse.util.io import (
     atomic_path,
     atomic_write_json,
     atomic_write_text,
-    atomic_write_with,
     temporary_path,
 )
 from dse.util.polyline import (
@@ -44,7 +43,6 @@ __all__ = [
     "atomic_path",
     "atomic_write_json",
     "atomic_write_text",
-    "atomic_write_with",
     "cell",
     "chain",
     "curvature",

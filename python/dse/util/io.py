@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -16,7 +16,6 @@ __all__ = [
     "atomic_path",
     "atomic_write_json",
     "atomic_write_text",
-    "atomic_write_with",
     "temporary_path",
 ]
 
@@ -45,23 +44,18 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 @contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
     """Opens ``FILE.tmp`` for writing (``mode`` "w" or "wb"); on a clean exit the file is
-    flushed, synced and renamed to ``path``; on an exception it is removed and ``path`` is left
-    as it was."""
+    flushed, synced and renamed to ``path`` (:func:`atomic_path`); on an exception it is removed
+    and ``path`` is left as it was."""
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open(): mode must be 'w' or 'wb', got {mode!r}")
-    target = Path(path)
-    tmp = temporary_path(target)
-    encoding = None if "b" in mode else "utf-8"
-    newline = None if "b" in mode else ""
-    try:
-        with open(tmp, mode, encoding=encoding, newline=newline) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    text = "b" not in mode
+    with (
+        atomic_path(path) as tmp,
+        open(tmp, mode, encoding="utf-8" if text else None, newline="" if text else None) as fh,
+    ):
+        yield fh
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
@@ -76,10 +70,3 @@ def atomic_write_json(
 ) -> Path:
     """Writes ``payload`` as JSON (``indent``, a trailing newline) to ``path`` atomically."""
     return atomic_write_text(path, json.dumps(payload, indent=indent, **dump) + "\n")
-
-
-def atomic_write_with(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]) -> Path:
-    """Calls ``write(fh)`` on a binary file handle, then renames into ``path`` atomically."""
-    with atomic_open(path, "wb") as fh:
-        write(fh)
-    return Path(path)
