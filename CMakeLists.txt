@@ -41,6 +41,7 @@ add_library(dse_core STATIC
   cpp/src/demonstration.cpp
   cpp/src/closed_loop.cpp
   cpp/src/reward_model.cpp
+  cpp/src/situation.cpp
 )
 target_include_directories(dse_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::nlohmann_json
@@ -110,6 +111,7 @@ if(DSE_BUILD_PYTHON)
     bindings/planner.cpp
     bindings/demonstration.cpp
     bindings/reward_model.cpp
+    bindings/situation.cpp
     bindings/closed_loop.cpp
   )
   target_link_libraries(_core PRIVATE dse_core)

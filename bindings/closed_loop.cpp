@@ -20,6 +20,7 @@ py::dict records_to_dict(const std::vector<CycleRecord>& log) {
   py::array_t<double> time(n), route_s(n), lateral(n), total_ms(n), map_ms(n), value(n);
   py::array_t<double> inference_ms(n);
   py::array_t<int> status(n), optimal(n), num_valid(n), situation(n), reward_status(n);
+  py::array_t<int> segment_situation(n);
   py::array_t<bool> fallback(n);
   for (py::ssize_t i = 0; i < n; ++i) {
     const CycleRecord& r = log[i];
@@ -38,6 +39,7 @@ py::dict records_to_dict(const std::vector<CycleRecord>& log) {
     optimal.mutable_at(i) = r.optimal_index;
     num_valid.mutable_at(i) = r.num_valid;
     situation.mutable_at(i) = r.situation;
+    segment_situation.mutable_at(i) = r.segment_situation;
     reward_status.mutable_at(i) = static_cast<int>(r.reward_status);
     fallback.mutable_at(i) = r.fallback_brake;
   }
@@ -55,6 +57,7 @@ py::dict records_to_dict(const std::vector<CycleRecord>& log) {
   out["map_ms"] = map_ms;
   out["theta"] = theta;
   out["situation"] = situation;
+  out["segment_situation"] = segment_situation;
   out["reward_status"] = reward_status;
   out["inference_ms"] = inference_ms;
   return out;
@@ -64,8 +67,10 @@ py::dict records_to_dict(const std::vector<CycleRecord>& log) {
 // function, so a temporary std::string's c_str() is enough).
 constexpr const char* kRecordKeys =
     "time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, "
-    "lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation, "
-    "reward_status (RewardStatus values), inference_ms";
+    "lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation "
+    "(the online label), "
+    "segment_situation (the scenario segment's, 0: none; analysis only), reward_status "
+    "(RewardStatus values), inference_ms";
 
 }  // namespace
 
@@ -76,6 +81,8 @@ void init_closed_loop(py::module_& m) {
       .def_readwrite("cycle_s", &ClosedLoopParams::cycle_s)
       .def_readwrite("start_time_s", &ClosedLoopParams::start_time_s)
       .def_readwrite("stop_before_end_m", &ClosedLoopParams::stop_before_end_m)
+      .def_readwrite("situation", &ClosedLoopParams::situation,
+                     "SituationParams of the online rule labelling each cycle")
       .def("__repr__", [](const ClosedLoopParams& p) {
         return "ClosedLoopParams(cycles=" + std::to_string(p.cycles) +
                ", cycle_s=" + format_value(p.cycle_s) +

@@ -13,6 +13,7 @@ void init_features(py::module_& m);
 void init_planner(py::module_& m);
 void init_demonstration(py::module_& m);
 void init_reward_model(py::module_& m);
+void init_situation(py::module_& m);
 void init_closed_loop(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
@@ -28,5 +29,6 @@ PYBIND11_MODULE(_core, m) {
   init_planner(m);
   init_demonstration(m);
   init_reward_model(m);
+  init_situation(m);
   init_closed_loop(m);
 }

@@ -15,6 +15,7 @@ void ClosedLoopParams::validate(double dt_s) const {
   require(cycle_s > 0.0 && std::abs(steps - std::round(steps)) <= 1e-6, kWhere, "cycle_s",
           "be a positive multiple of dt_s = " + format_value(dt_s), cycle_s);
   require(true, kWhere, "start_time_s", "be finite", start_time_s);
+  situation.validate();
 }
 
 std::vector<CycleRecord> drive_closed_loop(
@@ -53,7 +54,12 @@ std::vector<CycleRecord> drive_closed_loop(
   std::vector<float> states(static_cast<size_t>(planner.num_steps() + 1) * kStateDim);
   VehicleState state = start;
   double s_now = route_position(planner.route(), state, -1.0);
-  RewardContext ctx{situation_at(segments, s_now)};
+  // The label of a cycle reads the map, the other road users now and the ego's past only.
+  const SituationRule rule(planner.route(), params.situation);
+  const std::vector<RoadUser>& users = planner.scenario().road_users;
+  StandingClock clock(params.situation.stop_speed_mps);
+  double t_next = params.start_time_s;
+  RewardContext ctx{rule.label({s_now, state.v, t_next, clock.observe(t_next, state.v)}, users)};
   Eigen::VectorXd theta = reward.start(ctx);
   RewardStatus theta_status = reward.status();
   for (int cycle = 0; cycle < params.cycles; ++cycle) {
@@ -84,6 +90,7 @@ std::vector<CycleRecord> drive_closed_loop(
     rec.lateral_m = set.lateral_m;
     rec.timing = set.timing;
     rec.situation = ctx.situation;
+    rec.segment_situation = situation_at(segments, s_now);
     rec.reward_status = theta_status;
     for (int i = 0; i < kNumFeatures; ++i) rec.theta[i] = theta[i];
     if (set.optimal_index >= 0) rec.value = set.value[set.optimal_index];
@@ -110,7 +117,8 @@ std::vector<CycleRecord> drive_closed_loop(
                                    set.status != PlanStatus::kInvalidInput
                                ? set.route_s_m
                                : -1.0);
-    ctx.situation = situation_at(segments, s_now);
+    t_next = t + params.cycle_s;
+    ctx.situation = rule.label({s_now, state.v, t_next, clock.observe(t_next, state.v)}, users);
     if (!inferred && has_set) {
       theta = reward.next(set, ctx);
       theta_status = reward.status();

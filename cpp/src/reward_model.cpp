@@ -195,7 +195,7 @@ int situation_at(const std::vector<Segment>& segments, double s_m) {
   for (const Segment& seg : segments) {
     if (s_m >= seg.s_start_m && s_m < seg.s_end_m) return seg.situation;
   }
-  return 1;
+  return 0;
 }
 
 // --- linear / situation ---

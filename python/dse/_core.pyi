@@ -50,7 +50,9 @@ __all__: list[str] = [
     "Route",
     "Scenario",
     "Segment",
+    "SituationParams",
     "SituationReward",
+    "SituationRule",
     "StaticObject",
     "StopLine",
     "TrafficLight",
@@ -59,6 +61,7 @@ __all__: list[str] = [
     "default_theta",
     "drive_closed_loop",
     "integrate_step",
+    "label_drive",
     "load_json_reward_model",
     "replay_online",
     "wrap_angle",
@@ -85,6 +88,13 @@ class ClosedLoopParams:
     stop_before_end_m: float
     def __init__(self) -> None: ...
     def __repr__(self) -> str: ...
+    @property
+    def situation(self) -> SituationParams:
+        """
+        SituationParams of the online rule labelling each cycle
+        """
+    @situation.setter
+    def situation(self, arg0: SituationParams) -> None: ...
 
 class Demonstration:
     """
@@ -927,10 +937,55 @@ class Segment:
     situation: int
     def __init__(self, id: int, s_start_m: float, s_end_m: float, situation: int) -> None: ...
 
+class SituationParams:
+    """
+    Parameters of the online situation rule (SI units; degrees named).
+    """
+
+    behind_m: float
+    brake_decel_mps2: float
+    min_reach_m: float
+    queue_lateral_m: float
+    queue_speed_mps: float
+    reach_time_s: float
+    restart_s: float
+    stop_speed_mps: float
+    turn_heading_deg: float
+    turn_window_m: float
+    def __init__(self) -> None: ...
+    def __repr__(self) -> str: ...
+    def validate(self) -> None:
+        """
+        Raises ValueError naming a bad field.
+        """
+
 class SituationReward(RewardModel):
     """
     Per-situation PIIRL: theta of the cycle's situation label 1..4.
     """
+
+class SituationRule:
+    """
+    The online situation rule of one route: labels 1 turn, 2 stop/start + turn, 3 stop/start, 4 lane following from the map, the road users' state at the cycle's time and the ego's past only.
+    """
+    def __init__(self, route: Route, params: SituationParams = ...) -> None: ...
+    def label(
+        self,
+        s_m: float,
+        v_mps: float,
+        t_s: float,
+        since_standing_s: float = ...,
+        users: list[RoadUser] = [],
+    ) -> int:
+        """
+        The label 1..4 of one cycle; since_standing_s: time since the ego last stood (inf: never or unknown).
+        """
+    def queue_ahead(self, s_m: float, v_mps: float, t_s: float, users: list[RoadUser]) -> bool: ...
+    def reach_m(self, v_mps: float) -> float: ...
+    def stop_line_ahead(self, s_m: float, v_mps: float, t_s: float) -> bool: ...
+    def turn_ahead(self, s_m: float, reach_m: float) -> bool: ...
+    @property
+    def params(self) -> SituationParams: ...
 
 class StaticObject:
     """
@@ -1049,7 +1104,7 @@ def drive_closed_loop(
     planner: Planner, start: typing.Any, reward: OnlineReward, params: ClosedLoopParams = ...
 ) -> dict:
     """
-    Drives closed loop with a learned reward (OnlineReward): plans with theta_k, executes, infers theta_{k+1} from cycle k's set, as dse-plan --reward. The reward's counters (failures, last_error) are those of the drive. Returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation, reward_status (RewardStatus values), inference_ms).
+    Drives closed loop with a learned reward (OnlineReward): plans with theta_k, executes, infers theta_{k+1} from cycle k's set, as dse-plan --reward. The reward's counters (failures, last_error) are those of the drive. Returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation (the online label), segment_situation (the scenario segment's, 0: none; analysis only), reward_status (RewardStatus values), inference_ms).
     """
 
 @typing.overload
@@ -1057,7 +1112,7 @@ def drive_closed_loop(
     planner: Planner, start: typing.Any, theta: typing.Any, params: ClosedLoopParams = ...
 ) -> dict:
     """
-    Drives closed loop under fixed weights theta (15,); returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation, reward_status (RewardStatus values), inference_ms).
+    Drives closed loop under fixed weights theta (15,); returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation (the online label), segment_situation (the scenario segment's, 0: none; analysis only), reward_status (RewardStatus values), inference_ms).
     """
 
 def integrate_step(
@@ -1072,6 +1127,13 @@ def integrate_step(
 ) -> tuple:
     """
     One step of the kinematic single-track model with mid-step controls; returns (x, y, yaw, v, applied_accel).
+    """
+
+def label_drive(
+    rule: SituationRule, t: typing.Any, s: typing.Any, v: typing.Any, users: list[RoadUser] = []
+) -> numpy.ndarray[typing.Any, numpy.dtype[numpy.int32]]:
+    """
+    Online labels (n,) int of one recorded drive: t (s), route arc length s (m), speed v (m/s) per sample in time order; sample i reads samples 0..i and the users' last recorded state at t[i] only. Raises ValueError naming a bad sample.
     """
 
 def load_json_reward_model(path: str) -> RewardModel:

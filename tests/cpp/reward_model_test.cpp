@@ -107,7 +107,7 @@ TEST(RewardJson, TheSituationModelFollowsTheLabel) {
   sc.segments = {{1, 0.0, 50.0, 2}, {2, 50.0, 90.0, 3}};
   EXPECT_EQ(situation_at(sc.segments, 10.0), 2);
   EXPECT_EQ(situation_at(sc.segments, 50.0), 3);
-  EXPECT_EQ(situation_at(sc.segments, 95.0), 1);
+  EXPECT_EQ(situation_at(sc.segments, 95.0), 0);  // outside every segment
 }
 
 TEST(RewardJson, BadFilesNameTheFileAndTheProblem) {

@@ -6,6 +6,7 @@
 
 #include "dse/planner.hpp"
 #include "dse/reward_model.hpp"
+#include "dse/situation.hpp"
 
 namespace dse {
 
@@ -14,6 +15,7 @@ struct ClosedLoopParams {
   double cycle_s{0.1};            ///< Planning period (10 Hz); a multiple of the tree's dt.
   double start_time_s{0.0};       ///< Scenario time of the first cycle.
   double stop_before_end_m{8.0};  ///< Stop once the vehicle centre is this close to the route end.
+  SituationParams situation;      ///< The online rule labelling each cycle (per-situation models).
   void validate(double dt_s) const;
 };
 
@@ -34,7 +36,8 @@ struct CycleRecord {
   std::array<double, kNumFeatures> theta{};       ///< the weights this cycle planned with
   RewardStatus reward_status{RewardStatus::kOk};  ///< of the inference that produced `theta`
   double inference_ms{0.0};  ///< the reward model's inference after this cycle (next theta)
-  int situation{1};          ///< the scenario segment's label at the cycle's position
+  int situation{4};          ///< the online label of the cycle (SituationRule: map + past)
+  int segment_situation{0};  ///< the scenario segment's label there (analysis only; 0: none)
 };
 
 /// Drives from `start` under fixed weights `theta` until `cycles` cycles or the route end. When a

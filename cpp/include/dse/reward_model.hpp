@@ -151,7 +151,7 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
 /// the file and the field.
 std::unique_ptr<RewardModel> load_json_reward_model(const std::string& path);
 
-/// The situation label of the scenario segment containing route arc length s (1 if none).
+/// The situation label of the scenario segment containing route arc length s (0 if none).
 int situation_at(const std::vector<Segment>& segments, double s_m);
 
 enum class RewardStatus : int {

@@ -34,7 +34,7 @@ from typing import Any
 from tqdm import tqdm
 
 from dse.eval.open_loop import evaluate_run
-from dse.importers.commonroad import LABEL_NAMES, ImportConfig, import_commonroad
+from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.registry import METHODS
 from dse.irl.train import TrainConfig, train
 from dse.report.real import write_real_report
@@ -181,7 +181,6 @@ def _build(config: RealConfig) -> dict[str, Any]:
         workers=config.workers or None,
         progress=config.progress,
         report=lambda message: tqdm.write(message, file=sys.stderr),
-        situation_names=LABEL_NAMES,
     )
     write_config(
         playback,

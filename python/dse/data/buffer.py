@@ -7,8 +7,13 @@ Layout (a directory; Zarr format 3 stores, zstd-compressed chunks)::
       shards/d<drive>-s<segment>.zarr/   one drive segment: the unit of work
         features (n, P, 15) float32     actions (n, P, 8) float32
         valid (n, P) bool               distance (n, P) float32   d(zeta, pi), m
-        demo_index, demo_distance, filtered, situation, segment_id, drive_id, split,
-        ego_state (n, 6) float64, time_s, route_s, status, optimal_index   (n,)
+        demo_index, demo_distance, filtered, situation, situation_hindsight, segment_id,
+        drive_id, split, ego_state (n, 6) float64, time_s, route_s, status, optimal_index   (n,)
+
+``situation`` is the online label (``dse._core.SituationRule``: the map ahead, the other road
+users now and the ego's past; what every model and per-situation switch reads);
+``situation_hindsight`` the label of the drive segment, which for imported drives is read off the
+recorded future (analysis only, never a model input).
 
 Why Zarr and not HDF5: every chunk is its own file and the shard's progress (`committed`) is a
 tiny JSON attribute written after the chunks it covers, so a run killed at any instant leaves a
@@ -35,6 +40,7 @@ __all__ = [
     "BUFFER_SCHEMA_VERSION",
     "CHUNK_CYCLES",
     "FIELDS",
+    "INDEXED",
     "PER_CYCLE",
     "PER_POLICY",
     "SITUATIONS",
@@ -47,14 +53,18 @@ __all__ = [
     "shard_name",
 ]
 
-BUFFER_SCHEMA_VERSION = 1
+#: 2: per-cycle online situation labels (``situation``) and ``situation_hindsight``; in schema 1
+#: ``situation`` was the segment's label (for imported drives read from the recorded future).
+BUFFER_SCHEMA_VERSION = 2
 BUFFER_FORMAT = "dse-buffer"
 CHUNK_CYCLES = 8  # cycles per chunk: the unit of durable progress and of lazy reads
 SPLITS = {"train": 0, "test": 1}
+#: Names of the situation ids of the online rule (``dse._core.SituationRule``) and of the
+#: course pieces / imported segments (``situation_hindsight``).
 SITUATIONS = {
-    1: "sharp turn",
-    2: "light: stop/start/turn",
-    3: "light: stop/start",
+    1: "turn",
+    2: "stop/start + turn",
+    3: "stop/start",
     4: "lane following",
 }
 
@@ -70,6 +80,7 @@ PER_CYCLE = {
     "demo_distance": ("float32", ()),
     "filtered": ("bool", ()),
     "situation": ("int8", ()),
+    "situation_hindsight": ("int8", ()),
     "segment_id": ("int32", ()),
     "drive_id": ("int16", ()),
     "split": ("int8", ()),
@@ -81,6 +92,8 @@ PER_CYCLE = {
     "human_path": ("float32", ("steps+1", 2)),  # the human's (x, y) at the step times, NaN past ζ
 }
 FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {**PER_POLICY, **PER_CYCLE}
+#: The per-cycle fields every Buffer keeps in memory (its ``index``).
+INDEXED = ("split", "situation", "situation_hindsight", "segment_id", "drive_id", "filtered")
 
 
 class BufferError(ValueError):
@@ -127,6 +140,7 @@ def create_or_check_manifest(
             "scenarios",
             "expert",
             "inputs",
+            "situation_rule",
         )
         for key in keys:
             have = existing.get(key)
@@ -163,9 +177,15 @@ def read_manifest(root: Path) -> dict[str, Any]:
         )
     version = manifest.get("schema_version")
     if version != BUFFER_SCHEMA_VERSION:
+        why = (
+            " (schema 1 labelled every cycle with its segment's situation, which for imported "
+            "drives was read off the recorded future; schema 2 labels it online)"
+            if version == 1
+            else ""
+        )
         raise BufferError(
             f"{path}: buffer schema version {version} is not supported by this dse "
-            f"(expects {BUFFER_SCHEMA_VERSION}); rebuild the buffer"
+            f"(expects {BUFFER_SCHEMA_VERSION}){why}; rebuild the buffer"
         )
     return manifest
 
@@ -240,8 +260,9 @@ class ShardWriter:
 
 
 class Buffer:
-    """Read side: the manifest, the shards, and a small in-memory index of every cycle (split,
-    situation, segment, drive, filtered). Big arrays stay on disk until asked for."""
+    """Read side: the manifest, the shards, and a small in-memory index of every cycle
+    (:data:`INDEXED`: split, situation, situation_hindsight, segment, drive, filtered). Big
+    arrays stay on disk until asked for."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
@@ -249,15 +270,12 @@ class Buffer:
         shard_dir = self.root / "shards"
         self.shard_paths = sorted(p for p in shard_dir.glob("*.zarr")) if shard_dir.exists() else []
         self.shards = [zarr.open_group(str(p), mode="r") for p in self.shard_paths]
-        index: dict[str, list[np.ndarray]] = {
-            k: []
-            for k in ("shard", "row", "split", "situation", "segment_id", "drive_id", "filtered")
-        }
+        index: dict[str, list[np.ndarray]] = {k: [] for k in ("shard", "row", *INDEXED)}
         for i, g in enumerate(self.shards):
             n = _int_attr(g, "committed")
             index["shard"].append(np.full(n, i, dtype=np.int32))
             index["row"].append(np.arange(n, dtype=np.int32))
-            for k in ("split", "situation", "segment_id", "drive_id", "filtered"):
+            for k in INDEXED:
                 index[k].append(np.asarray(_arr(g, k)[:n]))
         self.index = {
             k: (np.concatenate(v) if v else np.zeros(0, dtype=np.int32)) for k, v in index.items()
@@ -273,11 +291,7 @@ class Buffer:
         return "scenarios" in self.manifest
 
     def situation_names(self) -> dict[int, str]:
-        """Names of the situation ids: the manifest's ``situation_names`` (an imported buffer's
-        kinematic labels), else the paper's four (:data:`SITUATIONS`)."""
-        given = self.manifest.get("situation_names")
-        if isinstance(given, dict):
-            return {int(k): str(v) for k, v in given.items()}
+        """Names of the situation ids (:data:`SITUATIONS`: one rule labels every buffer)."""
         return dict(SITUATIONS)
 
     def shard_attrs(self, position: int) -> dict[str, Any]:

@@ -99,7 +99,12 @@ def expert_metrics(
     # The truth the buffer's demonstrations were chosen with (its manifest), else the one the
     # expert drives under by default.
     truth = theta_star_from_manifest(Buffer(data.buffer).manifest) or hidden_theta()
-    th = np.stack([theta_for(truth, int(s)) for s in data.situation.numpy()])
+    # The expert drove each course piece under that piece's theta*: its (hindsight) label, not
+    # the online one the models read.
+    truth_situation = (
+        data.situation if data.situation_hindsight is None else data.situation_hindsight
+    )
+    th = np.stack([theta_for(truth, int(s)) for s in truth_situation.numpy()])
     theta_star = torch.from_numpy(th.astype(np.float32))
     expert_opt = torch.cat(
         [

@@ -50,9 +50,12 @@ class CycleData:
     features (n, P, 15) float32 raw PI features, zero at invalid policies;
     valid (n, P) bool; distance (n, P) float32 d(zeta, pi) in m, zero at invalid policies;
     demo_index (n,) int64 (0 where there is no demonstration); target (n,) bool;
-    situation, segment_id, drive_id (n,) int64; time_s (n,) float64; position (n,) int64 into
-    the buffer's index; baseline_optimal (n,) int64, the buffered planner's optimal policy under
-    the buffer's theta0; prev (n,) int64 (-1: none);
+    situation (the online label: every model input), segment_id, drive_id (n,) int64;
+    situation_hindsight (n,) int64 the segment's label (the expert's truth on a course; read
+    off the recorded future on imported drives: analysis only, never a model input);
+    time_s (n,) float64; position (n,) int64 into the buffer's index; baseline_optimal (n,)
+    int64, the buffered planner's optimal policy under the buffer's theta0; prev (n,) int64
+    (-1: none);
     enc_features (n, K, 15), enc_actions (n, K, 8), enc_valid (n, K): the encoder's input
     subset of each cycle's own policy set (None unless requested).
     """
@@ -74,6 +77,7 @@ class CycleData:
     enc_features: torch.Tensor | None = None
     enc_actions: torch.Tensor | None = None
     enc_valid: torch.Tensor | None = None
+    situation_hindsight: torch.Tensor | None = None
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -248,7 +252,7 @@ def load_cycles(
     arrays = _PolicyArrays.empty(n, num_policies, sub)
     # The per-cycle labels the buffer's index already holds are taken from it; only the rest is
     # read from the shards (every per-cycle field read costs one zarr call per 8-cycle chunk).
-    indexed = ("situation", "segment_id", "drive_id", "filtered")
+    indexed = ("situation", "situation_hindsight", "segment_id", "drive_id", "filtered")
     per_cycle: dict[str, list[np.ndarray]] = {k: [] for k in ("demo_index", "optimal_index")}
     fields = ["features", "valid", "distance", *per_cycle]
     if sub is not None:
@@ -286,6 +290,7 @@ def load_cycles(
         enc_features=arrays.enc_features,
         enc_actions=arrays.enc_actions,
         enc_valid=arrays.enc_valid,
+        situation_hindsight=torch.from_numpy(meta["situation_hindsight"].astype(np.int64)),
     )
 
 

@@ -246,7 +246,6 @@ def build_multi_buffer(
     workers: int | None = None,
     progress: bool = True,
     report: Any = None,
-    situation_names: dict[int, str] | None = None,
 ) -> dict[str, Any]:
     """Plays back many drives, each in its own scenario, into ONE buffer at ``out``.
 
@@ -255,8 +254,7 @@ def build_multi_buffer(
     unique too. The manifest lists every drive under ``"scenarios"`` (drive id, name, group,
     scenario, odometry, split); every shard carries ``scenario``, ``source`` (the name),
     ``group`` and ``local_segment_id``. Splits come from the scenarios' segments (the import
-    splits by file); ``situation_names`` (e.g. the import's kinematic labels) go into the
-    manifest and name the situations in ``Buffer.info``. A source that cannot be read is
+    splits by file). A source that cannot be read is
     skipped with a message (``report``: a callable taking it, default: ignored; all of them are
     in the summary's ``skipped``) and the batch goes on; short drives and drives over the
     per-group cap are counted. Idempotent and resumable like :func:`build_buffer`; resuming
@@ -286,11 +284,6 @@ def build_multi_buffer(
             config,
             scenarios=drives_table,
             selection=dataclasses.asdict(selection),
-            **(
-                {"situation_names": {str(k): v for k, v in situation_names.items()}}
-                if situation_names
-                else {}
-            ),
         ),
         defaults={"playback": PLAYBACK_ADDED_FIELDS},
     )

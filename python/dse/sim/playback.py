@@ -48,6 +48,7 @@ __all__ = [
     "code_version",
     "drive_digest",
     "expert_demonstration",
+    "online_situations",
     "plan_units",
     "playback_manifest",
     "run_jobs",
@@ -330,6 +331,15 @@ def _plan_cycle(
     )
 
 
+def online_situations(scenario: Any, odo: Odometry) -> np.ndarray:
+    """The online situation label (N,) int64 of every sample of a drive on ``scenario`` (a
+    ``_core.Scenario``): ``_core.SituationRule`` on its route with the default parameters, sample
+    i reading samples 0..i and the other road users' last state at t[i] only."""
+    rule = _core.SituationRule(scenario.route())
+    labels = _core.label_drive(rule, odo.t, odo.s, odo.v, scenario.road_users)
+    return np.asarray(labels, dtype=np.int64)
+
+
 def _human_path(t_i: float, zeta: np.ndarray, dt_s: float, steps: int) -> np.ndarray:
     """The recorded future ``zeta`` (M, 5: t, x, y, ...) at the planner's ``steps + 1`` time
     steps from ``t_i`` (s), (steps + 1, 2) float32 x, y in m; NaN past its end."""
@@ -367,6 +377,8 @@ def run_unit(
     planner = _core.Planner(scenario, params)
     demo = _core.Demonstration(config.demonstration_params())
     theta0 = np.asarray(_core.default_theta())
+    # The cycle's label: the online rule over the drive's samples up to the cycle (its past).
+    online = online_situations(scenario, odo)
     steer = steering_from_odometry(odo, params.vehicle.wheelbase_m, params.vehicle.max_steer_rad)
     zeta_all = np.column_stack([odo.t, odo.x, odo.y, odo.yaw, odo.v])
     t = np.asarray(odo.t)
@@ -396,7 +408,8 @@ def run_unit(
                 "demo_index": c.demo_index,
                 "demo_distance": c.demo_distance,
                 "filtered": filtered,
-                "situation": unit.situation,
+                "situation": online[i],
+                "situation_hindsight": unit.situation,
                 "segment_id": unit.segment_id,
                 "drive_id": unit.drive_id,
                 "split": split_id,
@@ -471,6 +484,8 @@ def playback_manifest(config: PlaybackConfig, **extra: Any) -> dict[str, Any]:
         "playback": dataclasses.asdict(config),
         "theta0": list(_core.default_theta()),
         "feature_names": list(_core.FEATURE_NAMES),
+        # The online rule every cycle's `situation` comes from (a resume must label alike).
+        "situation_rule": repr(_core.SituationParams()),
         **extra,
         "code_version": code_version(),
     }

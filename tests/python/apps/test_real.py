@@ -85,9 +85,7 @@ def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def multi(recordings: dict[str, Any]) -> dict[str, Any]:
     out = recordings["root"] / "buffer"
     sources = find_drive_sources([recordings["import"]])
-    summary = build_multi_buffer(
-        sources, out, SMALL, workers=1, progress=False, situation_names=LABEL_NAMES
-    )
+    summary = build_multi_buffer(sources, out, SMALL, workers=1, progress=False)
     return {"out": out, "summary": summary, "sources": sources}
 
 
@@ -160,7 +158,6 @@ def test_rebuild_is_idempotent_and_other_selection_refused(
         SMALL,
         workers=1,
         progress=False,
-        situation_names=LABEL_NAMES,
     )
     assert again["cycles"] == 0 and again["skipped"] == []
     with pytest.raises(BufferError, match="written with other scenarios"):

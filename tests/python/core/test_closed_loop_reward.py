@@ -47,8 +47,13 @@ def _model(kind: str, path: Path) -> Path:
 
 @pytest.fixture
 def scenario_file(data_dir: Path, tmp_path: Path) -> Path:
-    """The straight road with a situation change every few metres along the first 25 m."""
+    """The straight road with a red light 70 m ahead of the ego (the online label turns from
+    lane following to stop / start once it is within the 5 s reach, after about 2 s) and
+    segments whose label changes every few metres along the first 25 m (analysis only)."""
     doc = json.loads((data_dir / "straight.json").read_text())
+    doc["stop_lines"] = [
+        {"id": 1, "lane": 1, "s_m": 75.0, "light": {"cycle_s": 40.0, "green_s": 0.0}}
+    ]
     bounds = [(0.0, 9.0, 4), (9.0, 14.0, 2), (14.0, 19.0, 1), (19.0, 24.0, 3), (24.0, 300.0, 4)]
     doc["segments"] = [
         {"id": i, "s_start_m": lo, "s_end_m": hi, "situation": s}
@@ -100,8 +105,9 @@ def test_in_process_learned_closed_loop_equals_dse_plan(scenario_file, tmp_path,
     assert summary["reward_inferences"] == reward.inferences
     if kind != "linear":
         assert np.ptp(log["theta"], axis=0).max() > 0  # the weights really change
-    if kind == "situation":
-        assert set(log["situation"]) == {1, 2, 3, 4}
+    # Every cycle's label is the online rule's; the segments' labels are reported beside it.
+    assert list(dict.fromkeys(log["situation"])) == [4, 3]
+    assert set(log["segment_situation"]) == {1, 2, 3, 4}
 
 
 def test_learned_closed_loop_with_a_linear_model_equals_fixed_theta(

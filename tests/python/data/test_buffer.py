@@ -29,6 +29,7 @@ from dse.sim.playback import (
     PlaybackConfig,
     build_buffer,
     drive_digest,
+    online_situations,
     plan_units,
     scenario_digest,
     segment_splits,
@@ -289,3 +290,27 @@ def test_explicit_segment_split_wins():
         ]
     }
     assert segment_splits(scenario) == {0: "test", 1: "train"}
+
+
+def test_cycles_carry_the_online_label_and_the_segment_label_apart(course, reference):
+    """``situation`` is the online rule's label at the cycle (what models read),
+    ``situation_hindsight`` the segment's; an old schema-1 buffer is refused, saying why."""
+    path, _scenario, drives = course
+    buf = Buffer(reference)
+    core = dse.Scenario.load(str(path))
+    pos = buf.select(None, include_filtered=True)
+    block = buf.read(pos, ["time_s", "situation", "situation_hindsight", "drive_id"])
+    for d, odo in enumerate(drives):
+        online = online_situations(core, odo)
+        m = block["drive_id"] == d
+        sample = np.searchsorted(odo.t, block["time_s"][m] - 1e-9)
+        np.testing.assert_array_equal(block["situation"][m], online[sample])
+        np.testing.assert_array_equal(block["situation_hindsight"][m], odo.situation[sample])
+    assert np.array_equal(buf.index["situation"], buf.read(pos, ["situation"])["situation"])
+    assert buf.manifest["situation_rule"] == repr(dse._core.SituationParams())
+    manifest = json.loads((reference / "manifest.json").read_text())
+    old = reference.parent / "schema1"
+    old.mkdir()
+    (old / "manifest.json").write_text(json.dumps({**manifest, "schema_version": 1}))
+    with pytest.raises(BufferError, match="read off the recorded future"):
+        Buffer(old)

@@ -44,14 +44,14 @@ from dse.data.scenario import light_state_at, read_scenario, route_centerline
 from dse.importers.commonroad import (
     ImportConfig,
     file_split,
+    hindsight_situations,
     import_commonroad,
-    label_situations,
     light_schedule,
     read_commonroad,
     situation_segments,
 )
 from dse.importers.commonroad.outputs import output_names, safe_target
-from dse.sim.playback import PlaybackConfig, build_buffer
+from dse.sim.playback import PlaybackConfig, build_buffer, online_situations
 from dse.util import polyline as pl
 
 DATA = Path(__file__).parents[4] / "shared" / "data" / "ngsim-commonroad"
@@ -423,22 +423,22 @@ def test_light_schedule_matches_commonroad() -> None:
 def test_situation_labels() -> None:
     config = ImportConfig()
     t = DT * np.arange(200)
-    straight = label_situations(t, np.zeros(200), np.full(200, 10.0), config)[0]
+    straight = hindsight_situations(t, np.zeros(200), np.full(200, 10.0), config)[0]
     assert set(straight) == {4}
     yaw = np.clip((t - 12.0) / 4.0, 0.0, 1.0) * 0.5 * math.pi  # 90 deg left from t = 12 s
-    turn = label_situations(t, yaw, np.full(200, 6.0), config)[0]
+    turn = hindsight_situations(t, yaw, np.full(200, 6.0), config)[0]
     assert turn[0] == 4 and turn[120] == 1 and turn[-1] == 4
     v = np.clip(np.abs(t - 10.0) * 1.5, 0.0, 10.0)  # down to a standstill at 10 s, away again
-    stop, extra = label_situations(t, np.zeros(200), v, config)
+    stop, extra = hindsight_situations(t, np.zeros(200), v, config)
     assert stop[0] == 4 and stop[80] == 3 and stop[-1] == 4 and extra["standing"] == 0
-    both = label_situations(t, yaw, v, config)[0]
+    both = hindsight_situations(t, yaw, v, config)[0]
     assert 2 in set(both)
     # Standing still the whole window is a stop / start too.
-    standing, extra = label_situations(t, np.zeros(200), np.zeros(200), config)
+    standing, extra = hindsight_situations(t, np.zeros(200), np.zeros(200), config)
     assert set(standing) == {3} and extra["standing"] == 200
     # Headings of slow samples are ignored: a standing car whose heading jitters is no turn.
     jitter = np.random.default_rng(0).normal(0.0, 0.5, 200)
-    assert set(label_situations(t, jitter, np.full(200, 1.0), config)[0]) == {4}
+    assert set(hindsight_situations(t, jitter, np.full(200, 1.0), config)[0]) == {4}
 
 
 def test_situation_segments_cover_the_samples() -> None:
@@ -515,8 +515,14 @@ def test_imported_drive_plays_back_into_a_buffer(synthetic: dict[str, Any], tmp_
     assert summary["cycles"] == 8  # samples 0, 20, ..., 140 have 2 s of future
     buf = Buffer(tmp_path / "buf")
     assert len(buf) == 8
-    cycles = buf.read(np.arange(len(buf)), ["demo_distance", "situation", "status"])
-    assert set(cycles["situation"].tolist()) <= {1, 4}
+    fields = ["demo_distance", "situation", "situation_hindsight", "status", "time_s"]
+    cycles = buf.read(np.arange(len(buf)), fields)
+    # The segments' labels come from the kinematics (a turn, no stop); the cycle's own label
+    # is the online rule's at its sample.
+    assert set(cycles["situation_hindsight"].tolist()) <= {1, 4}
+    sample = np.searchsorted(odo.t, np.sort(cycles["time_s"]) - 1e-9)
+    online = online_situations(core, odo)[sample]
+    np.testing.assert_array_equal(cycles["situation"][np.argsort(cycles["time_s"])], online)
     assert np.isfinite(cycles["demo_distance"]).all()
 
 

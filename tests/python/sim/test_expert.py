@@ -88,7 +88,10 @@ def _expert_buffer(root, truth, mode: str):
     data = load_cycles(out, "train")
     train = dataclasses.replace(data, target=data.target & (data.drive_id == 0))
     test = (data.target & (data.drive_id == 1)).numpy()
-    th = torch.tensor(np.stack([truth[int(s)] for s in data.situation]), dtype=torch.float32)
+    # The expert drives each course piece under that piece's theta*: the hindsight label.
+    th = torch.tensor(
+        np.stack([truth[int(s)] for s in data.situation_hindsight]), dtype=torch.float32
+    )
     return out, data, train, test, th
 
 
@@ -142,8 +145,11 @@ def test_piirl_situation_recovers_a_per_situation_theta_star_from_optimal_demons
     """Optimal demonstrations are theta*(situation)'s argmax in the buffered set itself; the
     per-situation PIIRL recovers that choice on the other drive, the global PIIRL cannot.
 
-    Measured for seeds 0-3: per-situation PIIRL 0.86-0.92, global PIIRL 0.75-0.80, theta0
-    0.74-0.77 (a threshold of 0.85 and a margin of 0.05 over the global model)."""
+    The expert switches theta* at the course pieces; the models read the online label, which
+    agrees with the pieces on 89 % of the test cycles here. Measured for model seeds 0-3:
+    per-situation PIIRL 0.83-0.89, global PIIRL 0.75-0.76 (with the pieces' own labels as model
+    input, before they were replaced: 0.86-0.92); a threshold of 0.8 and a margin of 0.05 over
+    the global model."""
     truth = hidden_theta()
     _out, data, train, test, th = _expert_buffer(tmp_path, truth, "optimal")
     t = data.target.numpy()
@@ -156,7 +162,7 @@ def test_piirl_situation_recovers_a_per_situation_theta_star_from_optimal_demons
     one = PIIRL(scale, init_std=0.5, seed=0)
     fit(one, train, epochs=80, lr=0.05)
     a_per, a_one = _agreement(per, data, th, test), _agreement(one, data, th, test)
-    assert a_per >= 0.85 and a_per >= a_one + 0.05, (a_per, a_one)
+    assert a_per >= 0.8 and a_per >= a_one + 0.05, (a_per, a_one)
 
 
 def test_expert_buffer_options_are_checked(tmp_path):

@@ -24,7 +24,11 @@ from dse.importers.commonroad.reader import (
     read_commonroad,
 )
 from dse.importers.commonroad.route import match_route
-from dse.importers.commonroad.situations import LABEL_NAMES, label_situations, situation_segments
+from dse.importers.commonroad.situations import (
+    LABEL_NAMES,
+    hindsight_situations,
+    situation_segments,
+)
 from dse.importers.commonroad.tracks import TrackData, check_track, read_tracks
 
 __all__ = [
@@ -40,9 +44,9 @@ __all__ = [
     "collect_files",
     "convert_map",
     "file_split",
+    "hindsight_situations",
     "import_commonroad",
     "import_file",
-    "label_situations",
     "light_schedule",
     "match_route",
     "read_commonroad",

@@ -15,7 +15,7 @@ from dse.importers.commonroad.reader import (
     DECIMALS,
     ImportConfig,
 )
-from dse.importers.commonroad.situations import label_situations, situation_segments
+from dse.importers.commonroad.situations import hindsight_situations, situation_segments
 from dse.importers.commonroad.tracks import TrackData
 from dse.util import polyline as pl
 
@@ -50,7 +50,7 @@ def track_odometry(
     window += 1 - window % 2  # odd, centred
     a = np.gradient(smooth(v, window), track.t) if len(v) > 1 else np.zeros_like(v)
     s, _ = pl.project_many(route_points, np.column_stack([x, y]))
-    situation, extra = label_situations(track.t, track.yaw, v, config)
+    situation, extra = hindsight_situations(track.t, track.yaw, v, config)
     segments, seg_id = situation_segments(s, situation, split)
     odo = Odometry(
         t=track.t, x=x, y=y, yaw=track.yaw, v=v, a=a, s=s, segment_id=seg_id, situation=situation

@@ -1,4 +1,9 @@
-"""Situation labels of imported drives and their segments along the route."""
+"""Hindsight situation labels of imported drives and their segments along the route.
+
+The labels here read the recorded future (the kinematics of ``[t, t + label_horizon_s]``): they
+cut a drive into segments and are kept in the buffer as ``situation_hindsight`` for analysis.
+No model reads them: a cycle's ``situation`` is the online label of ``dse._core.SituationRule``.
+"""
 
 from __future__ import annotations
 
@@ -9,11 +14,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dse.data.buffer import SITUATIONS
 from dse.importers.commonroad.reader import ImportConfig
 
 __all__ = [
     "LABEL_NAMES",
-    "label_situations",
+    "hindsight_situations",
     "situation_segments",
 ]
 
@@ -23,13 +29,8 @@ IntArray = NDArray[np.int64]
 
 logger = logging.getLogger(__name__)
 
-#: Names of the situation ids this importer assigns (the project's ids 1..4).
-LABEL_NAMES: dict[int, str] = {
-    1: "turn",
-    2: "stop/start+turn",
-    3: "stop/start",
-    4: "lane following",
-}
+#: Names of the situation ids this importer assigns: the project's ids 1..4.
+LABEL_NAMES: dict[int, str] = SITUATIONS
 
 
 # --------------------------------------------------------------------------------------------
@@ -37,10 +38,10 @@ LABEL_NAMES: dict[int, str] = {
 # --------------------------------------------------------------------------------------------
 
 
-def label_situations(
+def hindsight_situations(
     t: FloatArray, yaw: FloatArray, v: FloatArray, config: ImportConfig
 ) -> tuple[IntArray, dict[str, int]]:
-    """Situation id (N,) int64 of each sample (cycle) from the kinematics of its window
+    """Hindsight situation id (N,) int64 of each sample from the recorded kinematics of its window
     ``[t_k, t_k + label_horizon_s]`` (s; near the end of the track the last full window, the
     whole track when it is shorter):
 
