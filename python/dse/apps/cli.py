@@ -108,9 +108,10 @@ def _add_train(sub: SubParsers) -> None:
     trn.add_argument("buffer", type=Path)
     trn.add_argument(
         "--method",
-        choices=["piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set"],
+        choices=["piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set", "direct-search"],
         default=None,
-        help="reward model (default piirl)",
+        help="reward model (default piirl); direct-search: the best fixed theta found by CMA-ES "
+        "on the train split's mean d(zeta, pi*) (a baseline)",
     )
     trn.add_argument("--out", type=Path, required=True, help="run folder")
     trn.add_argument("--config", type=Path, default=None, help="TOML file with TrainConfig fields")
@@ -122,6 +123,11 @@ def _add_train(sub: SubParsers) -> None:
     trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
     trn.add_argument("--history", type=int, default=None, help="pidirl: inference history h")
     trn.add_argument("--threads", type=int, default=None, help="torch threads")
+    trn.add_argument(
+        "--budget", type=int, default=None, help="direct-search: objective evaluations (400)"
+    )
+    trn.add_argument("--popsize", type=int, default=None, help="direct-search: CMA-ES lambda (12)")
+    trn.add_argument("--sigma0", type=float, default=None, help="direct-search: step in log θ (1)")
     trn.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     trn.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -137,6 +143,12 @@ def _add_evaluate(sub: SubParsers) -> None:
     ev.add_argument("--match-threshold-m", type=float, default=None)
     ev.add_argument("--history", type=int, default=None, help="pidirl: override history h")
     ev.add_argument("--threads", type=int, default=None)
+    ev.add_argument(
+        "--direct-search-budget",
+        type=int,
+        default=None,
+        help="objective evaluations of the direct-search baseline when it is fitted here (400)",
+    )
     ev.add_argument(
         "--closed-loop",
         action="store_true",

@@ -17,10 +17,13 @@ from dse.apps.real import config_from_args, run_real
 from dse.data.buffer import Buffer
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario, write_scenario
+from dse.eval.baselines import DirectSearchCache
 from dse.eval.closed_loop import ClosedLoopConfig
 from dse.eval.open_loop import EvaluateConfig, evaluate_run
 from dse.importers.commonroad import ImportConfig, import_commonroad
+from dse.irl.direct_search import DirectSearchConfig, train_direct_search
 from dse.irl.export import ExportConfig, export_run
+from dse.irl.registry import DIRECT_SEARCH
 from dse.irl.train import TrainConfig, saved_config, train
 from dse.report.synthetic import ReportConfig, write_report
 from dse.sim.course import generate_course
@@ -227,7 +230,37 @@ def cmd_import_commonroad(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_direct_search(args: argparse.Namespace) -> int:
+    """``dse train --method direct-search``: its own options (TOML file, then flags)."""
+    saved = Path(args.out) / "config.json"
+    fields = DirectSearchConfig.__dataclass_fields__
+    base = (
+        {k: v for k, v in json.loads(saved.read_text())["config"].items() if k in fields}
+        if args.resume and saved.exists()
+        else {}
+    )
+    given = {
+        "budget": args.budget,
+        "popsize": args.popsize,
+        "sigma0": args.sigma0,
+        "seed": args.seed,
+        "threads": args.threads,
+        "progress": False if args.no_progress else None,
+    }
+    overrides = {**base, **{k: v for k, v in given.items() if v is not None}}
+    config = load_config(DirectSearchConfig, args.config, **overrides)
+    result = train_direct_search(args.buffer, config, args.out, resume=args.resume)
+    brief = {k: v for k, v in result.to_json().items() if k not in ("config", "theta0")}
+    print(json.dumps({"run": str(args.out), **brief}, indent=2))
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.method == DIRECT_SEARCH:
+        return _train_direct_search(args)
+    only = [f"--{k}" for k in ("budget", "popsize", "sigma0") if getattr(args, k) is not None]
+    if only:
+        raise ValueError(f"{', '.join(only)} only apply to --method {DIRECT_SEARCH}")
     given = {
         "method": args.method,
         "epochs": args.epochs,
@@ -272,16 +305,30 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         match_threshold_m=args.match_threshold_m,
         history=args.history,
         threads=args.threads,
+        direct_search_budget=args.direct_search_budget,
+        progress=False if args.no_progress else None,
     )
+    # One direct search per training buffer for all RUNS; a direct-search run among them is it.
+    cache = DirectSearchCache(config.direct_search_config())
     for run in args.runs:
-        summary = evaluate_run(run, config)
+        cache.add_run(Path(run))
+    for run in args.runs:
+        summary = evaluate_run(run, config, cache)
         ed = summary["ed"]["mean"]
         dist = summary["optimal_distance"]["mean"]
+        ds = summary["baselines"].get("direct_search", {})
         print(
             f"{run}: {summary['method']} on {summary['cycles']} {config.split} cycles: "
-            f"ED {ed:.3f} m, optimal-policy distance {dist:.3f} m"
+            f"ED {ed:.3f} m, optimal-policy distance {dist:.3f} m (θ0 "
+            f"{summary['baselines']['theta0']['optimal_distance']:.3f} m, direct search "
+            f"{_m(ds.get('optimal_distance'))}, floor "
+            f"{summary['baselines']['floor']['optimal_distance']:.3f} m)"
         )
     return 0
+
+
+def _m(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f} m"
 
 
 def cmd_export(args: argparse.Namespace) -> int:

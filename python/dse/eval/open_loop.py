@@ -7,9 +7,15 @@ The optimal policy of a method at a cycle is the argmax of ``-theta . f`` over t
 policies of the *buffered* policy set (the set does not depend on theta, so no replanning is
 needed); its distance to the human is the buffer's ``d(zeta, pi)`` of that policy.
 
+Beside the method, every summary scores the baselines of :mod:`dse.eval.baselines` on the same
+buffer and split (theta0, uniform, floor, and direct search fitted on the training split of the
+run's training buffer) and reports standing and moving cycles apart, per situation, with counts.
+
 Outputs in ``RUN_DIR/evaluation/``: ``summary.json`` and ``cycles.npz`` (per target cycle:
 position, segment_id, situation, drive_id, time_s, theta_raw (n, 15), ed, nll, optimal,
-optimal_distance, demo_distance; with ``expert``: expert_optimal, evd, match).
+optimal_distance, demo_distance, standing; per baseline ``<name>_ed`` and
+``<name>_optimal_distance``; with ``expert``: expert_optimal, evd, match), and
+``direct_search.json`` where the direct-search theta was fitted here.
 """
 
 from __future__ import annotations
@@ -24,10 +30,24 @@ import numpy as np
 import torch
 
 from dse.data.buffer import SITUATIONS, SPLITS, Buffer
+from dse.eval.baselines import (
+    MOTION_RULE,
+    DirectSearchCache,
+    baseline_cycles,
+    baselines_block,
+    check_same_planner,
+    direct_search_source,
+    motion_table,
+    standing_cycles,
+    theta0_source,
+    training_buffer,
+)
 from dse.irl.base import score_cycles
 from dse.irl.data import CycleData, load_cycles
+from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult
 from dse.irl.maths import NUM_FEATURES, optimal_index
 from dse.irl.pidirl import PIDIRL
+from dse.irl.registry import DIRECT_SEARCH
 from dse.irl.train import load_model
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest
 from dse.util.config import write_config
@@ -57,6 +77,9 @@ class EvaluateConfig:
     match_threshold_m: float = 0.5  # an optimal policy "matches" the expert within this d(zeta,pi)
     history: int | None = None  # pidirl: override the model's history h
     threads: int = 1
+    # Objective evaluations of the direct-search baseline where it is fitted during evaluation.
+    direct_search_budget: int = DirectSearchConfig.budget
+    progress: bool = True  # progress bar of a direct search fitted here
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -71,6 +94,17 @@ class EvaluateConfig:
             raise ValueError(f"EvaluateConfig.history must be >= 1, got {self.history}")
         if self.threads < 1:
             raise ValueError(f"EvaluateConfig.threads must be >= 1, got {self.threads}")
+        b = self.direct_search_budget
+        if isinstance(b, bool) or not isinstance(b, int) or b < 1:
+            raise ValueError(
+                f"EvaluateConfig.direct_search_budget must be a positive integer, got {b!r}"
+            )
+
+    def direct_search_config(self) -> DirectSearchConfig:
+        """The options of a direct search fitted during this evaluation."""
+        return DirectSearchConfig(
+            budget=self.direct_search_budget, threads=self.threads, progress=self.progress
+        )
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -239,30 +273,128 @@ def evaluate_baseline(
     return {"summary": summarize("baseline", cycles), "arrays": cycles}
 
 
-def evaluate_run(run_dir: str | Path, config: EvaluateConfig | None = None) -> dict[str, Any]:
-    """Evaluates the model of a run folder on ``config.split``; writes and returns the summary
-    (plus the per-cycle arrays under ``"arrays"`` in the return value)."""
+def _eval_buffer(config: EvaluateConfig, meta: dict[str, Any]) -> tuple[Buffer, Buffer | None]:
+    """The buffer to evaluate on and the run's training buffer (None where it is gone); raises
+    ValueError when the two were built with other planner parameters."""
+    buffer = Buffer(config.buffer if config.buffer is not None else meta["buffer"])
+    trained_on = training_buffer(meta)
+    if trained_on is not None:
+        check_same_planner(trained_on, buffer)
+    return buffer, trained_on
+
+
+def _direct_search(
+    run: Path, meta: dict[str, Any], trained_on: Buffer | None, cache: DirectSearchCache
+) -> tuple[DirectSearchResult | None, dict[str, Any]]:
+    """The direct-search theta of the run's training buffer and its summary entries."""
+    if meta.get("method") == DIRECT_SEARCH:
+        cache.add_run(run)
+    if trained_on is None:
+        return None, {"source": f"unavailable: training buffer {meta.get('buffer')} not found"}
+    result, source = cache.get(trained_on.root, run / EVAL_DIR)
+    return result, direct_search_source(result, source)
+
+
+def _curve_relative(
+    curve: dict[str, float], train_ref: dict[str, float] | None, test_ref: dict[str, Any] | None
+) -> dict[str, float | None]:
+    """The last epoch's ED of the training curve relative to theta0 and to direct search, and
+    normalised, on the training split (references of the direct search) and the test split
+    (this evaluation's baselines, when it is the test split of the training buffer)."""
+    out: dict[str, float | None] = {}
+    refs = {"train": train_ref, "test": test_ref}
+    for split, ref in refs.items():
+        last = curve.get(f"{split}_ed_last")
+        if last is None or ref is None:
+            continue
+        for name in ("theta0", "direct_search"):
+            base = ref.get(f"{name}_ed")
+            out[f"{split}_ed_last_vs_{name}"] = last / base if base else None
+        span = ref["uniform_ed"] - ref["floor_distance"]
+        out[f"{split}_normalised_ed_last"] = (
+            (last - ref["floor_distance"]) / span if span > 0 else None
+        )
+    return out
+
+
+def _with_baselines(
+    summary: dict[str, Any],
+    cycles: dict[str, np.ndarray],
+    data: CycleData,
+    buffer: Buffer,
+    ds: tuple[DirectSearchResult | None, dict[str, Any]],
+    same_test_split: bool,
+) -> None:
+    """Adds the baselines, the per situation x moving / standing table and the ratios to
+    ``summary``, and the per-cycle baseline arrays and standing flags to ``cycles``."""
+    cycles["standing"] = standing_cycles(buffer, cycles["position"])
+    theta0, theta0_src = theta0_source(buffer)
+    result, ds_src = ds
+    refs = baseline_cycles(data, theta0, None if result is None else np.asarray(result.theta))
+    for name, arrays in refs.items():
+        cycles[f"{name}_ed"] = arrays["ed"]
+        cycles[f"{name}_optimal_distance"] = arrays["optimal_distance"]
+    names = buffer.situation_names()
+    sit, standing = cycles["situation"], cycles["standing"]
+    table = motion_table(cycles, sit, standing, refs, names)
+    sources = {"theta0": theta0_src, "direct_search": ds_src}
+    sources["uniform"] = {"source": "theta = 0: every valid policy alike; d(ζ,π*) undefined"}
+    sources["floor"] = {"source": "the closest valid policy of every cycle"}
+    block = baselines_block(refs, sit, standing, names, sources)
+    summary["motion_rule"] = MOTION_RULE
+    summary["per_situation_motion"] = table
+    summary["relative"] = table["all"]["all"]
+    summary["baselines"] = block
+    if "curve" in summary:
+        pooled = {f"{k}_ed": v["ed"] for k, v in block.items()}
+        test_ref = {**pooled, "floor_distance": block["floor"]["ed"]} if same_test_split else None
+        train_ref = None if result is None else result.train_reference
+        summary["curve"].update(_curve_relative(summary["curve"], train_ref, test_ref))
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    config: EvaluateConfig | None = None,
+    direct_search: DirectSearchCache | None = None,
+) -> dict[str, Any]:
+    """Evaluates the model of a run folder on ``config.split``, with the baselines; writes and
+    returns the summary (plus the per-cycle arrays under ``"arrays"`` in the return value).
+
+    ``direct_search``: the direct-search thetas of this command invocation (one search per
+    training buffer; a new cache where None)."""
     config = config or EvaluateConfig()
     torch.set_num_threads(config.threads)
     run = Path(run_dir)
     model, meta = load_model(run)
-    buffer = Path(config.buffer) if config.buffer is not None else Path(meta["buffer"])
+    buffer, trained_on = _eval_buffer(config, meta)
     subset = model.subset if isinstance(model, PIDIRL) else None
     data = load_cycles(buffer, config.split, subset=subset)
     cycles = evaluate_scores(data, model.score(data, config.history), config)
     metrics_path = run / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else None
     summary = summarize(str(meta["method"]), cycles, metrics)
+    cache = (
+        direct_search
+        if direct_search is not None
+        else DirectSearchCache(config.direct_search_config())
+    )
+    ds = _direct_search(run, meta, trained_on, cache)
+    same = (
+        config.split == "test"
+        and trained_on is not None
+        and trained_on.root.resolve() == buffer.root.resolve()
+    )
+    _with_baselines(summary, cycles, data, buffer, ds, same)
     summary.update(
         {
             "run": str(run),
-            "buffer": str(buffer),
+            "buffer": str(buffer.root),
             "split": config.split,
             "epoch": int(meta.get("epoch", 0)),
             "history": getattr(model, "history", None)
             if config.history is None
             else config.history,
-            "config": meta.get("config", {}),
+            "config": meta.get("direct_search", meta.get("config", {})),
         }
     )
     out = run / EVAL_DIR

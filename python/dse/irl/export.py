@@ -53,6 +53,8 @@ MODEL_OF_METHOD = {
     "pilirl": "mixture",
     "pidirl": "encoder",
     "pidirl-set": "encoder",
+    # The direct-search baseline (dse.irl.direct_search) is saved as a global PIIRL model.
+    "direct-search": "linear",
 }
 SUFFIX_OF_MODEL = {"linear": ".json", "situation": ".json", "mixture": ".json", "encoder": ".pt"}
 

@@ -1,26 +1,48 @@
 """The methods and the runs: the one list of inverse-RL methods (in the order every table shows
-them), the names of the two references every evaluation drives beside them, and where trained
-runs are found."""
+them), the baselines every evaluation scores beside them, the names of the two references
+closed-loop driving uses, and where trained runs are found."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["BASELINE", "HUMAN", "METHODS", "find_runs", "method_order", "sort_methods"]
+__all__ = [
+    "BASELINE",
+    "BASELINES",
+    "DIRECT_SEARCH",
+    "HUMAN",
+    "METHODS",
+    "TRAINABLE",
+    "find_runs",
+    "method_order",
+    "sort_methods",
+]
 
 #: Every inverse-RL method, in the order tables, reports and ``dse demo`` use.
 METHODS = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
+#: The best single fixed theta found by a derivative-free search on the training split's mean
+#: d(zeta, pi*) (:mod:`dse.irl.direct_search`): a baseline that is trained like a method (``dse
+#: train --method direct-search``), so it is listed *after* the learned methods.
+DIRECT_SEARCH = "direct-search"
+#: What ``dse train --method`` accepts: the learned methods, then the direct-search baseline.
+TRAINABLE = (*METHODS, DIRECT_SEARCH)
 #: The hand-tuned planner weights theta0, driven or scored beside the learned methods.
 BASELINE = "baseline"
+#: The keys of an evaluation's ``baselines`` block (:mod:`dse.eval.baselines`), in the order the
+#: report's tables show them, *before* the learned methods: the buffer's hand-tuned theta0, a
+#: uniform choice (theta = 0), the demonstration floor (the closest valid policy) and the
+#: direct-search theta.
+BASELINES = ("theta0", "uniform", "floor", "direct_search")
 #: The recorded human drive itself (the reference of closed-loop scores).
 HUMAN = "human"
 
 
 def method_order(name: str) -> tuple[int, str]:
-    """Sort key: the known methods in :data:`METHODS` order, then any other name alphabetically
-    (e.g. ``"pidirl (run2)"`` for a second run of a method)."""
-    return ((*METHODS, name).index(name), name)
+    """Sort key: the known methods in :data:`TRAINABLE` order (the learned methods, then the
+    direct-search baseline), then any other name alphabetically (e.g. ``"pidirl (run2)"`` for a
+    second run of a method)."""
+    return ((*TRAINABLE, name).index(name), name)
 
 
 def sort_methods(names: Iterable[str]) -> list[str]:

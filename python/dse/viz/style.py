@@ -3,7 +3,7 @@ baseline and the human), one per situation."""
 
 from __future__ import annotations
 
-from dse.irl.registry import BASELINE, HUMAN
+from dse.irl.registry import BASELINE, DIRECT_SEARCH, HUMAN
 
 __all__ = [
     "METHOD_COLORS",
@@ -19,6 +19,7 @@ METHOD_COLORS = {
     "pilirl": "tab:green",
     "pidirl": "tab:red",
     "pidirl-set": "tab:orange",
+    DIRECT_SEARCH: "black",
 }
 #: Situation id -> colour of its route segments.
 SITUATION_COLORS = {1: "#d62728", 2: "#ff7f0e", 3: "#1f77b4", 4: "#2ca02c"}
