@@ -6,10 +6,11 @@
 2. drive it three times with the human driver model (different noise seeds), play the drives
    back into the planning-cycle buffer and print ``dse buffer info``, with a picture of a
    buffered cycle (policy set, human demonstration and its projection);
-3. train every inverse-RL method, evaluate it, export the PIDIRL encoder (``encoder.pt``), drive
-   the course closed loop with it in C++ (``dse-plan --reward``, ``plan_pidirl/``), run the
-   closed-loop evaluation of every method on the test segments (``runs/closed_loop/``) and
-   write the report.
+3. train every inverse-RL method and the direct-search baseline (the best fixed theta on the
+   training split), evaluate each beside theta0, uniform, floor and direct search, export the
+   PIDIRL encoder (``encoder.pt``), drive the course closed loop with it in C++ (``dse-plan
+   --reward``, ``plan_pidirl/``), run the closed-loop evaluation of every method on the test
+   segments (``runs/closed_loop/``) and write the report.
 """
 
 from __future__ import annotations
@@ -29,8 +30,10 @@ from dse.apps.closed_loop import demo_closed_loop
 from dse.data.buffer import Buffer
 from dse.data.scenario import ScenarioDoc, write_scenario
 from dse.data.trajectory import read_trajectory
-from dse.eval.open_loop import evaluate_run
-from dse.irl.registry import METHODS
+from dse.eval.baselines import DirectSearchCache
+from dse.eval.open_loop import EvaluateConfig, evaluate_run
+from dse.irl.direct_search import DirectSearchConfig, train_direct_search
+from dse.irl.registry import DIRECT_SEARCH, METHODS
 from dse.irl.train import TrainConfig, train
 from dse.report.synthetic import write_report
 from dse.sim.course import default_course
@@ -209,17 +212,27 @@ def _drives_and_buffer(
 
 
 def _train_and_report(config: DemoConfig) -> Path:
-    """Every method, ``train_epochs`` epochs on the demo buffer; evaluation; the report."""
+    """Every method, ``train_epochs`` epochs on the demo buffer, and the direct-search
+    baseline; evaluation (one direct search for all: its run's); the report."""
 
     runs = config.out / "runs"
+    buffer = config.out / "buffer"
     for method in METHODS:
         print(f"dse demo: training {method}", file=sys.stderr)
         run = runs / method
         train_config = TrainConfig(
             method=method, epochs=config.train_epochs, seed=config.seed, threads=config.threads
         )
-        train(config.out / "buffer", train_config, run, resume=(run / "model.pt").exists())
-        evaluate_run(run)
+        train(buffer, train_config, run, resume=(run / "model.pt").exists())
+    print(f"dse demo: training {DIRECT_SEARCH}", file=sys.stderr)
+    ds_config = DirectSearchConfig(seed=config.seed, threads=config.threads)
+    ds_run = runs / DIRECT_SEARCH
+    train_direct_search(buffer, ds_config, ds_run, resume=(ds_run / "model.pt").exists())
+    eval_config = EvaluateConfig(threads=config.threads)
+    cache = DirectSearchCache(eval_config.direct_search_config())
+    cache.add_run(ds_run)
+    for method in (*METHODS, DIRECT_SEARCH):
+        evaluate_run(runs / method, eval_config, cache)
     if config.closed_loop:
         demo_closed_loop(
             config.out,

@@ -4,8 +4,10 @@
    JSON and one odometry CSV per recorded vehicle, kinematic situation labels, split by file);
 2. play every imported drive back into ONE multi-scenario buffer
    (:func:`dse.sim.multi_playback.build_multi_buffer`);
-3. train every inverse-RL method on the training files' cycles (:func:`dse.irl.train.train`);
-4. evaluate each on the held-out files (:func:`dse.eval.open_loop.evaluate_run`);
+3. train every inverse-RL method on the training files' cycles (:func:`dse.irl.train.train`),
+   and the direct-search baseline (:func:`dse.irl.direct_search.train_direct_search`);
+4. evaluate each on the held-out files beside theta0, uniform, floor and direct search
+   (:func:`dse.eval.open_loop.evaluate_run`);
 5. write the report's real-data section (:func:`dse.report.real.write_real_report`).
 
 Layout of ``OUT`` (every stage resumes: a finished stage is reused, a killed one goes on)::
@@ -33,9 +35,11 @@ from typing import Any
 
 from tqdm import tqdm
 
-from dse.eval.open_loop import evaluate_run
+from dse.eval.baselines import DirectSearchCache
+from dse.eval.open_loop import EvaluateConfig, evaluate_run
 from dse.importers.commonroad import LABEL_NAMES, ImportConfig, import_commonroad
-from dse.irl.registry import METHODS
+from dse.irl.direct_search import DirectSearchConfig, train_direct_search
+from dse.irl.registry import DIRECT_SEARCH, TRAINABLE
 from dse.irl.train import TrainConfig, train
 from dse.report.real import write_real_report
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
@@ -73,7 +77,7 @@ class RealConfig:
     max_cycles_per_file: int = 400  #: Cap per recording (whole drives kept); 0: no cap.
     predictor: str = "constant_velocity"  #: Other road users' future: or "oracle".
     epochs: int = 8  #: Per method (EM iterations for pilirl).
-    methods: tuple[str, ...] = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
+    methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
     workers: int = 0  #: Buffer build processes; 0: all cores.
     threads: int = 2  #: torch threads for training and evaluation.
@@ -105,9 +109,9 @@ class RealConfig:
             raise ValueError(
                 f"RealConfig.subset must be <= policies ({self.policies}), got {self.subset}"
             )
-        bad = [m for m in self.methods if m not in METHODS]
+        bad = [m for m in self.methods if m not in TRAINABLE]
         if bad or not self.methods:
-            raise ValueError(f"RealConfig.methods must be among {list(METHODS)}, got {bad}")
+            raise ValueError(f"RealConfig.methods must be among {list(TRAINABLE)}, got {bad}")
         if self.predictor not in ("constant_velocity", "oracle"):
             raise ValueError(
                 "RealConfig.predictor must be 'constant_velocity' or 'oracle', "
@@ -195,31 +199,46 @@ def _build(config: RealConfig) -> dict[str, Any]:
     return summary
 
 
+def _train(config: RealConfig, method: str, run: Path) -> dict[str, Any]:
+    """Trains (or resumes) ``method`` into ``run``; returns its last metrics row."""
+    buffer = Path(config.out) / "buffer"
+    if method == DIRECT_SEARCH:
+        _log(f"training {method}")
+        ds = DirectSearchConfig(seed=config.seed, threads=config.threads, progress=config.progress)
+        result = train_direct_search(buffer, ds, run, resume=True)
+        return {"train_optimal_distance": result.train_optimal_distance}
+    train_config = TrainConfig(
+        method=method,
+        epochs=config.epochs,
+        seed=config.seed,
+        threads=config.threads,
+        subset=config.subset,
+        progress=config.progress,
+    )
+    _log(f"training {method} ({config.epochs} epochs)")
+    return train(buffer, train_config, run, resume=True).metrics[-1]
+
+
 def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
     out = Path(config.out)
     results: dict[str, Any] = {}
-    for method in config.methods:
+    eval_config = EvaluateConfig(threads=config.threads, progress=config.progress)
+    cache = DirectSearchCache(eval_config.direct_search_config())
+    # The direct-search run first: the other evaluations take their baseline from it.
+    for method in sorted(config.methods, key=lambda m: m != DIRECT_SEARCH):
         run = out / "runs" / method
         t0 = time.perf_counter()
-        train_config = TrainConfig(
-            method=method,
-            epochs=config.epochs,
-            seed=config.seed,
-            threads=config.threads,
-            subset=config.subset,
-            progress=config.progress,
-        )
-        _log(f"training {method} ({config.epochs} epochs)")
-        result = train(out / "buffer", train_config, run, resume=True)
+        last = _train(config, method, run)
+        cache.add_run(run)
         t1 = time.perf_counter()
-        summary = evaluate_run(run)
+        summary = evaluate_run(run, eval_config, cache)
         t2 = time.perf_counter()
         results[method] = {
             "train_s": round(t1 - t0, 2),
             "evaluate_s": round(t2 - t1, 2),
             "test_ed": summary["ed"]["mean"],
             "test_optimal_distance": summary["optimal_distance"]["mean"],
-            "last_epoch": result.metrics[-1],
+            "last_epoch": last,
         }
         _log(
             f"{method}: test ED {summary['ed']['mean']:.3f} m, optimal-policy distance "

@@ -261,10 +261,20 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
         "no_drivable_vehicle": 1,
     }
     assert summary["import"]["skipped_counts"]["track"]["track_nan"] == 1
-    assert set(summary["methods"]) == {"piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set"}
+    assert set(summary["methods"]) == {
+        "piirl",
+        "piirl-situation",
+        "pilirl",
+        "pidirl",
+        "pidirl-set",
+        "direct-search",
+    }
     for method in summary["methods"]:
         ev = json.loads((out / "runs" / method / "evaluation" / "summary.json").read_text())
         assert ev["split"] == "test" and ev["cycles"] > 0
+        # Every evaluation takes its direct-search baseline from the direct-search run.
+        ds = ev["baselines"]["direct_search"]
+        assert ds["source"] == f"direct-search run {out / 'runs' / 'direct-search'}"
     assert {"import_s", "buffer_s", "train_evaluate_s", "total_s"} <= set(summary["timings"])
     report = (out / "report.md").read_text()
     for heading in ("ED reduction", "Optimal-policy distance per situation", "Reward weights"):
