@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from dse.data.buffer import Buffer
+from dse.eval.baselines import DirectSearchCache
 from dse.eval.open_loop import (
     EVAL_DIR,
     EvaluateConfig,
@@ -32,6 +33,7 @@ from dse.eval.open_loop import (
 from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
+from dse.report.baselines import baseline_lines, learned, motion_lines
 from dse.report.tables import distance_cell
 from dse.util.fmt import fmt
 from dse.viz.buffer_cycle import plot_buffer_cycle
@@ -50,13 +52,24 @@ CREDITS = (
 
 
 def _evaluations(real_dir: Path) -> tuple[dict[str, dict[str, Any]], dict[str, Path]]:
-    """Every run's test evaluation (evaluated now where missing or older than the model)."""
+    """Every run's test evaluation (evaluated now where missing, older than the model or
+    without the baselines; one direct search for all, a direct-search run's where there is
+    one)."""
     evals: dict[str, dict[str, Any]] = {}
     runs: dict[str, Path] = {}
-    for run in find_runs(real_dir / "runs"):
+    config = EvaluateConfig()
+    cache = DirectSearchCache(config.direct_search_config())
+    found = find_runs(real_dir / "runs")
+    for run in found:
+        cache.add_run(run)
+    for run in found:
         summary = run / EVAL_DIR / "summary.json"
-        fresh = summary.exists() and summary.stat().st_mtime >= (run / "model.pt").stat().st_mtime
-        ev = load_evaluation(run) if fresh else evaluate_run(run, EvaluateConfig())
+        fresh = (
+            summary.exists()
+            and summary.stat().st_mtime >= (run / "model.pt").stat().st_mtime
+            and "baselines" in json.loads(summary.read_text())
+        )
+        ev = load_evaluation(run) if fresh else evaluate_run(run, config, cache)
         evals[str(ev["method"])] = ev
         runs[str(ev["method"])] = run
     order = sort_methods(evals)
@@ -218,7 +231,7 @@ def _ed_lines(
     L.append("|---|---|---|---|---|---|---|")
     for n, e in with_base.items():
         c = e.get("curve", {})
-        if not c:
+        if "train_ed_first" not in c:  # theta0, direct search: no training curve
             L.append(
                 f"| {n} | - | - | - | {fmt(e['ed']['mean'])} | - | "
                 f"{fmt(e['optimal_distance']['mean'])} |"
@@ -259,6 +272,22 @@ def _distance_lines(
             + " | ".join(cells)
             + " |"
         )
+    return L
+
+
+def _baseline_section(h: str, evals: dict[str, dict[str, Any]], names: dict[int, str]) -> list[str]:
+    """The baselines subsection: the pooled table and the per situation x moving / standing
+    tables (mean d(ζ,π*), normalised ED) with counts, held-out files."""
+    rule = next((e["motion_rule"] for e in evals.values() if "motion_rule" in e), "")
+    L = [f"\n{h}# Baselines, moving and standing\n"]
+    L += baseline_lines(evals)
+    L.append(
+        f"\nHeld-out cycles per situation, split by motion ({rule}). Mean d(ζ, π*) in m "
+        "(uniform: its ED in brackets):\n"
+    )
+    L += motion_lines(evals, names)
+    L.append("\nNormalised ED, (ED − floor) / (ED_uniform − floor):\n")
+    L += motion_lines(evals, names, "normalised_ed")
     return L
 
 
@@ -439,7 +468,7 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
     L += _situation_count_lines(names, info, imported, test_targets)
 
     plot_ed_curves(
-        runs,
+        {n: runs[n] for n in learned(evals)},
         fig_dir / "real_ed_curves.png",
         "real drives: ED over epochs (solid: held-out files, dashed: train)",
         legend_size=8,
@@ -448,6 +477,7 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
     L += _ed_lines(h, rel, with_base, uniform_ed, demo_distance)
     width = plot_histograms(with_base, situations, fig_dir / "real_optimal_hist.png", names)
     L += _distance_lines(h, rel, with_base, situations, names, test_targets, width)
+    L += _baseline_section(h, evals, names)
 
     L.append(f"\n{h}# Reward weights\n")
     _plot_weight_means(evals, situations, names, features, fig_dir / "real_weights.png")

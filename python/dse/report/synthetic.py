@@ -1,8 +1,11 @@
 """The evaluation report (``dse report DIR``): one Markdown file with PNG plots comparing every
 trained method in ``DIR`` (a run folder, or a folder of run folders) against each other, the
-buffer's hand-tuned baseline theta0, and the figures of the paper (Rosbach et al. 2020, Sec. VII).
+baselines (the buffer's hand-tuned theta0, a uniform choice, the demonstration floor and the
+direct-search theta), per situation and moving / standing, and the figures of the paper
+(Rosbach et al. 2020, Sec. VII).
 
-Runs without an evaluation are evaluated first (:func:`dse.eval.open_loop.evaluate_run`).
+Runs without a current evaluation are evaluated first (:func:`dse.eval.open_loop.evaluate_run`,
+one direct search for all of them: a direct-search run in ``DIR`` where there is one).
 """
 
 from __future__ import annotations
@@ -17,9 +20,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np
-import torch
 
 from dse.data.buffer import SITUATIONS, Buffer
+from dse.eval.baselines import DirectSearchCache
 from dse.eval.open_loop import (
     EVAL_DIR,
     EvaluateConfig,
@@ -27,9 +30,9 @@ from dse.eval.open_loop import (
     evaluate_run,
     load_evaluation,
 )
-from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
+from dse.report.baselines import baseline_lines, learned, motion_lines
 from dse.report.closed_loop import report_section
 from dse.report.real import real_section
 from dse.report.tables import distance_cell, reduction_cell, relative_pct, situation_mean
@@ -91,12 +94,16 @@ class ReportConfig:
 
 def _evaluation_is_current(run: Path, config: ReportConfig) -> bool:
     """Whether ``run``'s stored evaluation can be used: it exists, no re-evaluation is asked
-    for, it is not older than the model and it has the expert comparison iff the report does."""
+    for, it is not older than the model, it has the baselines, and the expert comparison iff
+    the report does."""
+    path = run / EVAL_DIR / "summary.json"
+    if not path.exists() or config.reevaluate:
+        return False
+    summary = json.loads(path.read_text())
     return (
-        (run / EVAL_DIR / "summary.json").exists()
-        and not config.reevaluate
-        and (run / EVAL_DIR / "summary.json").stat().st_mtime >= (run / "model.pt").stat().st_mtime
-        and ("expert" in json.loads((run / EVAL_DIR / "summary.json").read_text())) == config.expert
+        path.stat().st_mtime >= (run / "model.pt").stat().st_mtime
+        and "baselines" in summary
+        and ("expert" in summary) == config.expert
     )
 
 
@@ -107,11 +114,14 @@ def _run_evaluations(
     (``"name (folder)"`` for a second run of a method), in the order of ``run_paths``."""
     evals: dict[str, dict[str, Any]] = {}
     runs: dict[str, Path] = {}
+    cache = DirectSearchCache(eval_cfg.direct_search_config())
+    for run in run_paths:
+        cache.add_run(run)
     for run in run_paths:
         ev = (
             load_evaluation(run)
             if _evaluation_is_current(run, config)
-            else evaluate_run(run, eval_cfg)
+            else evaluate_run(run, eval_cfg, cache)
         )
         name = str(ev["method"])
         if name in evals:
@@ -132,7 +142,7 @@ def _draw_plots(
 ) -> float:
     """Draws the report's plots into ``fig_dir``: ED curves, distance histograms, per-segment
     bars and the weights of every test segment; returns the histograms' bin width in m."""
-    plot_ed_curves({n: runs[n] for n in ordered}, fig_dir / "ed_curves.png")
+    plot_ed_curves({n: runs[n] for n in learned(ordered)}, fig_dir / "ed_curves.png")
     width = plot_histograms(with_base, situations, fig_dir / "optimal_distance_hist.png")
     plot_segment_bars(with_base, fig_dir / "optimal_distance_segments.png")
     for s in segments:
@@ -152,13 +162,10 @@ def _overview_lines(
     buffer: str,
     buffers: set[str],
     info: dict[str, Any],
-    uniform_ed: float,
-    floor: float,
-    with_base: dict[str, dict[str, Any]],
+    ordered: dict[str, dict[str, Any]],
     runs: dict[str, Path],
 ) -> list[str]:
-    """The title, the buffer's description, the two reference distances (``uniform_ed``: ED of
-    θ = 0, ``floor``: mean demonstration distance, both in m) and the table of methods."""
+    """The title, the buffer's description, the runs and the table of baselines and methods."""
     L = ["# dse inverse-RL report\n"]
     L.append(
         f"Buffer `{buffer}`: {info['policies']} policies per cycle, "
@@ -167,21 +174,28 @@ def _overview_lines(
         "filter distance from every valid policy; left out of losses and metrics), "
         f"{info['splits']['test']['segments']} test segments."
         + (f" Runs on other buffers: {sorted(buffers - {buffer})}." if len(buffers) > 1 else "")
-        + "\n"
-    )
-    L.append(
-        f"On the test split a uniform choice among the valid policies (θ = 0) has ED "
-        f"{uniform_ed:.3f} m; the demonstration itself (the closest valid policy) lies "
-        f"{floor:.3f} m from the human on average, the floor of every distance below.\n"
-    )
-    L.append("| method | run | epochs | test cycles | test ED (m) | test NLL | mean d(ζ,π*) (m) |")
-    L.append("|---|---|---|---|---|---|---|")
-    for n, e in with_base.items():
-        L.append(
-            f"| {n} | {runs[n].name if n in runs else '(buffer theta0)'} | "
-            f"{e.get('epoch', '-')} | {e['cycles']} | {fmt(e['ed']['mean'])} | "
-            f"{fmt(e['nll']['mean'], 2)} | {fmt(e['optimal_distance']['mean'])} |"
+        + " Runs: "
+        + ", ".join(
+            f"{n} (`{runs[n].name}`, epoch {e.get('epoch', '-')})" for n, e in ordered.items()
         )
+        + ".\n"
+    )
+    L += baseline_lines(ordered)
+    return L
+
+
+def _motion_section(ordered: dict[str, dict[str, Any]], names: dict[int, str]) -> list[str]:
+    """Per situation x moving / standing with counts: mean d(ζ,π*) and normalised ED of every
+    baseline and method (test split)."""
+    rule = next((e["motion_rule"] for e in ordered.values() if "motion_rule" in e), "")
+    L = ["\n## Per situation, moving and standing\n"]
+    L.append(
+        f"Test cycles per situation, split by motion ({rule}). Mean d(ζ, π*) in m (uniform: "
+        "its ED in brackets):\n"
+    )
+    L += motion_lines(ordered, names)
+    L.append("\nNormalised ED, (ED − floor) / (ED_uniform − floor):\n")
+    L += motion_lines(ordered, names, "normalised_ed")
     return L
 
 
@@ -190,6 +204,7 @@ def _convergence_lines(
 ) -> list[str]:
     """Section 1: the ED curves and the table of ED reductions and seconds per epoch, plus the
     posterior-cluster figures of the runs that log them."""
+    ordered = learned(ordered)
     L = ["\n## 1. Training convergence: expected distance (paper Fig. 2)\n"]
     L.append(
         "ED = Σ p(π|θ) d(ζ, π) over the valid policies, mean over cycles with a demonstration. "
@@ -200,10 +215,16 @@ def _convergence_lines(
     )
     L.append(f"![ED curves]({rel}/ed_curves.png)\n")
     L.append(
-        "| method | train ED first → last (m) | train reduction | test ED first → last (m) "
-        "| test reduction | s / epoch |"
+        "Beside the reduction from the initialisation, the last epoch's test ED relative to θ0 "
+        "and to the direct-search θ (ratios) and normalised, (ED − floor) / (ED_uniform − "
+        "floor): an initialisation far from the data inflates the reduction, not these.\n"
     )
-    L.append("|---|---|---|---|---|---|")
+    L.append(
+        "| method | train ED first → last (m) | train reduction | test ED first → last (m) "
+        "| test reduction | test ED / θ0 | test ED / direct search | normalised test ED "
+        "| s / epoch |"
+    )
+    L.append("|---|---|---|---|---|---|---|---|---|")
     for n, e in ordered.items():
         c = e.get("curve", {})
         rows = json.loads((runs[n] / "metrics.json").read_text())
@@ -212,8 +233,9 @@ def _convergence_lines(
             f"| {n} | {fmt(c.get('train_ed_first'))} → {fmt(c.get('train_ed_last'))} | "
             f"{reduction_cell(c, 'train')} | "
             f"{fmt(c.get('test_ed_first'))} → {fmt(c.get('test_ed_last'))} | "
-            f"{reduction_cell(c, 'test')} | "
-            f"{fmt(sec, 2)} |"
+            f"{reduction_cell(c, 'test')} | {fmt(c.get('test_ed_last_vs_theta0'), 2)} | "
+            f"{fmt(c.get('test_ed_last_vs_direct_search'), 2)} | "
+            f"{fmt(c.get('test_normalised_ed_last'), 2)} | {fmt(sec, 2)} |"
         )
     for n in ordered:
         last = json.loads((runs[n] / "metrics.json").read_text())[-1]
@@ -356,8 +378,6 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     buffer = sorted(buffers)[0]
     test_data = load_cycles(buffer, eval_cfg.split)
     base = evaluate_baseline(buffer, eval_cfg, test_data)
-    zero = score_cycles(torch.zeros((len(test_data), 15)), test_data)
-    uniform_ed = float(zero["ed"][test_data.target].mean())
     ordered = {n: evals[n] for n in sort_methods(evals)}
     with_base = {"baseline": {**base["summary"], "arrays": base["arrays"]}, **ordered}
 
@@ -372,8 +392,8 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
     segments = sorted({int(s) for e in ordered.values() for s in e["per_segment"]})
     width = _draw_plots(ordered, with_base, runs, situations, segments, names, fig_dir)
 
-    floor = float(np.mean(base["arrays"]["demo_distance"]))
-    L = _overview_lines(buffer, buffers, info, uniform_ed, floor, with_base, runs)
+    L = _overview_lines(buffer, buffers, info, ordered, runs)
+    L += _motion_section(ordered, buf.situation_names())
     L += _convergence_lines(rel, ordered, runs)
     L += _style_lines(rel, width, ordered, with_base, segments, situations)
     L += _weight_lines(rel, ordered, segments, situations)

@@ -133,8 +133,10 @@ def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
 
     assert main(["report", str(runs), "--expert"]) == 0
     report = (runs / "report.md").read_text()
-    for method in ("baseline", *METHODS):
+    for method in ("baseline", *METHODS, "θ0", "uniform", "floor", "direct search"):
         assert f"| {method} |" in report
+    assert "| 1 sharp turn, moving |" in report or "| 4 lane following, moving |" in report
+    assert "Per situation, moving and standing" in report
     assert "| ED reduction, PIDIRL (train) | 78 % |" in report
     assert "Expert demonstrator" in report
     pngs = {p.name for p in (runs / "report_files").glob("*.png")}
