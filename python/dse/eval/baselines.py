@@ -129,7 +129,11 @@ class DirectSearchCache:
                 result = DirectSearchResult.from_json(json.loads(cache.read_text()))
             except (ValueError, json.JSONDecodeError):
                 result = None
-            if result is not None and result.buffer == key and result.config == self.config:
+            if (
+                result is not None
+                and result.buffer == key
+                and result.config.same_search(self.config)
+            ):
                 self._found[key] = (result, f"cache {cache}")
                 return self._found[key]
         print(f"dse evaluate: direct search on the train split of {key}", file=sys.stderr)

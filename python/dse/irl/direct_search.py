@@ -108,6 +108,11 @@ class DirectSearchConfig:
                 f"DirectSearchConfig.seed must be a non-negative integer, got {self.seed!r}"
             )
 
+    def same_search(self, other: DirectSearchConfig) -> bool:
+        """Whether ``other`` finds the same theta (it may differ in threads, chunk, progress)."""
+        keys = ("budget", "popsize", "sigma0", "bound", "seed", "fit_temperature")
+        return all(getattr(self, k) == getattr(other, k) for k in keys)
+
 
 @dataclass(frozen=True)
 class DirectSearchResult:
@@ -426,7 +431,7 @@ def train_direct_search(
             )
         if (out / RESULT_FILE).exists():
             done = load_direct_search(out)
-            if done.config == config and done.buffer == str(Path(buffer).resolve()):
+            if done.config.same_search(config) and done.buffer == str(Path(buffer).resolve()):
                 return done
     result, rows, data = fit_direct_search(buffer, config)
     out.mkdir(parents=True, exist_ok=True)
