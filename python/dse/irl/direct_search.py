@@ -259,6 +259,24 @@ def _references(theta0: torch.Tensor, theta: torch.Tensor, data: CycleData) -> d
     return out
 
 
+def _strategy(x0: np.ndarray, config: DirectSearchConfig) -> cma.CMAEvolutionStrategy:
+    """CMA-ES from ``x0`` drawing from its own numpy Generator (seeded by ``config.seed``)."""
+    rng = np.random.default_rng(config.seed)
+    return cma.CMAEvolutionStrategy(
+        x0,
+        config.sigma0,
+        {
+            "popsize": config.popsize,
+            "bounds": [-config.bound, config.bound],
+            "seed": np.nan,  # cma would seed numpy's global state; it draws from rng instead
+            "randn": lambda *shape: rng.standard_normal(shape),
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
+        },
+    )
+
+
 def direct_search(
     data: CycleData, theta0: np.ndarray, config: DirectSearchConfig | None = None
 ) -> tuple[DirectSearchResult, list[dict[str, float]]]:
@@ -276,20 +294,7 @@ def direct_search(
     best_z, best_f = x0, float(mean_optimal_distance(_thetas(log_theta0, x0[None]), data)[0])
     f0, evaluations = best_f, 1
     rows = [_row(0, evaluations, best_f, best_f, best_f, config.sigma0, 0.0, started)]
-    rng = np.random.default_rng(config.seed)
-    es = cma.CMAEvolutionStrategy(
-        x0,
-        config.sigma0,
-        {
-            "popsize": config.popsize,
-            "bounds": [-config.bound, config.bound],
-            "seed": np.nan,  # cma would seed numpy's global state; it draws from rng instead
-            "randn": lambda *shape: rng.standard_normal(shape),
-            "verbose": -9,
-            "verb_log": 0,
-            "verb_disp": 0,
-        },
-    )
+    es = _strategy(x0, config)
     generations = (config.budget - 1) // config.popsize
     bar = tqdm(
         total=config.budget, initial=1, desc="direct search", unit="θ", disable=not config.progress
