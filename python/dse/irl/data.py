@@ -120,15 +120,31 @@ def _prev_links(drive: np.ndarray, time_s: np.ndarray) -> np.ndarray:
     return prev
 
 
-def _split_positions(buf: Buffer, split: str, situations: Sequence[int] | None) -> np.ndarray:
+def _split_positions(
+    buf: Buffer,
+    split: str,
+    situations: Sequence[int] | None,
+    positions: np.ndarray | None = None,
+) -> np.ndarray:
     """Buffer positions (n,) int64 of the cycles of ``split`` (filtered ones included, only
-    ``situations`` if given); raises ValueError for a bad split name, an empty buffer or an
-    empty selection."""
-    if split not in SPLITS:
-        raise ValueError(f"load_cycles(): split must be one of {sorted(SPLITS)}, got {split!r}")
+    ``situations`` if given), or of the given ``positions`` (then ``split`` only names them);
+    raises ValueError for a bad split name or position, an empty buffer or an empty
+    selection."""
     if len(buf) == 0:
         raise ValueError(f"load_cycles(): buffer {buf.root} is empty (no cycles)")
-    positions = buf.select(split, situations, include_filtered=True)
+    if positions is not None:
+        positions = np.unique(np.asarray(positions, dtype=np.int64))
+        if len(positions) and (positions[0] < 0 or positions[-1] >= len(buf)):
+            raise ValueError(
+                f"load_cycles(): positions must be in [0, {len(buf)}), got "
+                f"{int(positions[0])}..{int(positions[-1])}"
+            )
+        if situations is not None:
+            positions = positions[np.isin(buf.index["situation"][positions], list(situations))]
+    elif split not in SPLITS:
+        raise ValueError(f"load_cycles(): split must be one of {sorted(SPLITS)}, got {split!r}")
+    else:
+        positions = buf.select(split, situations, include_filtered=True)
     if len(positions) == 0:
         raise ValueError(
             f"load_cycles(): buffer {buf.root} has no cycles in split {split!r}"
@@ -238,14 +254,18 @@ def load_cycles(
     situations: Sequence[int] | None = None,
     subset: int | None = None,
     progress: bool = False,
+    positions: np.ndarray | None = None,
 ) -> CycleData:
     """Loads a split of a buffer into memory (see :class:`CycleData`).
 
     ``subset``: K, also keep the encoder's input subset (:func:`subset_indices`).
+    ``positions``: load these buffer positions instead of a whole split (e.g. the fitted or
+    validation cycles of :func:`dse.irl.validation.validation_split`); ``split`` then only
+    names them (``CycleData.split``, messages), e.g. "fit" or "val".
     Raises ValueError for an empty buffer or split, a split without any valid demonstration,
     or non-finite features / distances at valid policies (naming the cycle)."""
     buf = buffer if isinstance(buffer, Buffer) else Buffer(buffer)
-    positions = _split_positions(buf, split, situations)
+    positions = _split_positions(buf, split, situations, positions)
     positions, time_s = _order(buf, positions)
     n, num_policies = len(positions), buf.policies
     sub = subset_indices(num_policies, subset) if subset is not None else None
