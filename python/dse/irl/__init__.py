@@ -3,6 +3,8 @@
 * :mod:`dse.irl.maths`: batched max-ent maths (Eqs. 1-2), feature normalisation;
 * :mod:`dse.irl.data`: a buffer split in memory (:func:`load_cycles`);
 * :mod:`dse.irl.piirl`, :mod:`dse.irl.pilirl`, :mod:`dse.irl.pidirl`: the three methods;
+* :mod:`dse.irl.validation`: the validation split carved from the train split, by group;
+* :mod:`dse.irl.selection`: per-epoch metrics, the kept epoch, early stopping, lr schedules;
 * :mod:`dse.irl.train`: the training loop, checkpoints and model files (``dse train``).
 """
 
@@ -34,6 +36,7 @@ from dse.irl.train import (
     load_model,
     train,
 )
+from dse.irl.validation import ValidationSplit, validation_split
 
 __all__ = [
     "METHODS",
@@ -50,6 +53,7 @@ __all__ = [
     "SetEncoder",
     "TrainConfig",
     "TrainResult",
+    "ValidationSplit",
     "build_model",
     "demo_log_likelihood",
     "expected_distance",
@@ -65,4 +69,5 @@ __all__ = [
     "score_cycles",
     "subset_indices",
     "train",
+    "validation_split",
 ]

@@ -4,17 +4,26 @@ A run folder holds::
 
     RUN_DIR/
       config.json                the resolved TrainConfig, buffer path, feature scale
-      metrics.csv, metrics.json  one row per epoch (epoch 0 = the initialisation): train / test
-                                 expected distance ED (m) and -log p(pi^D) (nats), mean training
-                                 loss, seconds, method extras (PILIRL: mixture log-lik., psi)
-      checkpoints/epoch_NNNN.pt  model, optimiser, metrics after every epoch (last few kept)
-      model.pt                   the final model (schema version, method, config, state dict)
+      metrics.csv, metrics.json  one row per epoch (epoch 0 = the initialisation): train (the
+                                 fitted cycles) / val / test expected distance ED (m),
+                                 -log p(pi^D) (nats) and optimal-policy distance (m), mean
+                                 training loss, seconds, method extras (PILIRL: mixture log-lik.)
+      checkpoints/epoch_NNNN.pt  model, optimiser, metrics, best epoch so far (last few kept)
+      model.pt                   the kept model (schema version, method, config, state dict, the
+                                 kept epoch and how it was selected)
+      selection.json             the kept epoch, the metric and value it was selected by, the
+                                 validation groups
       tensorboard/               only with --tensorboard and the tensorboard package installed
+
+Model selection (:mod:`dse.irl.selection`): with ``validation`` > 0, whole groups of the train
+split (course segments, recording files; :mod:`dse.irl.validation`) are held out of the fit and
+the kept epoch is the one with the lowest ``select`` metric on them (epoch 0, the
+initialisation, included). The test split is evaluated for the curves only and never chooses.
+With ``validation`` = 0 every train cycle is fitted and the last epoch is kept.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -28,99 +37,47 @@ import torch
 from tqdm import tqdm
 
 from dse import _core
-from dse.data.buffer import SPLITS, Buffer
+from dse.data.buffer import Buffer
 from dse.irl.base import RewardModel
 from dse.irl.data import CycleData, action_scale, load_cycles
-from dse.irl.maths import NUM_ACTIONS, FeatureScale
-from dse.irl.pidirl import PIDIRL, PIDIRLSet
-from dse.irl.piirl import PIIRL, PIIRLSituation
-from dse.irl.pilirl import PILIRL
-from dse.irl.registry import METHODS
+from dse.irl.maths import FeatureScale
+from dse.irl.pidirl import PIDIRL
+from dse.irl.selection import (
+    Best,
+    evaluate_split,
+    log_row,
+    lr_factor,
+    metrics_row,
+    set_lr,
+    should_stop,
+)
+from dse.irl.train_config import (
+    LEGACY_FIELDS,
+    RESUMABLE_CHANGES,
+    TrainConfig,
+    build_model,
+)
+from dse.irl.validation import ValidationSplit, validation_split
 from dse.util.config import write_config
-from dse.util.io import atomic_open, atomic_path, atomic_write_json
+from dse.util.io import atomic_path, atomic_write_json
+
+__all__ = [
+    "MODEL_SCHEMA_VERSION",
+    "TrainConfig",
+    "TrainResult",
+    "build_model",
+    "evaluate_split",
+    "fit",
+    "load_model",
+    "make_optimizer",
+    "run_epoch",
+    "save_model",
+    "train",
+]
 
 MODEL_SCHEMA_VERSION = 1
 MODEL_KIND = "dse-irl-model"
 CHECKPOINT_KIND = "dse-irl-checkpoint"
-DEFAULT_LR = {"piirl": 0.05, "piirl-situation": 0.05, "pilirl": 0.05, "pidirl": 1e-3}
-DEFAULT_LR["pidirl-set"] = DEFAULT_LR["pidirl"]
-DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
-# Fields that may differ between a checkpoint and a resumed run.
-RESUMABLE_CHANGES = ("epochs", "progress", "tensorboard", "threads")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Options of ``dse train`` (all written to the run's config.json)."""
-
-    method: str = "piirl"  # one of METHODS
-    epochs: int = 20  # EM iterations for pilirl
-    batch_size: int = 32  # cycles per mini-batch
-    lr: float | None = None  # Adam step; None: DEFAULT_LR[method]
-    weight_decay: float = 0.0  # Adam L2 on the parameters (log theta / network weights)
-    seed: int = 0  # initialisation and shuffling
-    clusters: int = 4  # pilirl: number of reward functions N
-    init_std: float | None = None  # linear methods: spread of the random log theta init
-    subset: int = 256  # pidirl: K policies of the encoder input (a multiple of 32)
-    history: int = 5  # pidirl: h, mean of the last h predicted theta at inference
-    test_split: str | None = "test"  # evaluated every epoch; None: no test metrics
-    keep_checkpoints: int = 2  # newest epoch checkpoints kept on disk
-    threads: int = 2  # torch intra-op threads
-    tensorboard: bool = False  # also log to RUN_DIR/tensorboard (needs the package)
-    progress: bool = True  # tqdm progress bars
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(
-                f"TrainConfig.method must be one of {list(METHODS)}, got {self.method!r}"
-            )
-        positive_ints = ("epochs", "batch_size", "clusters", "subset", "history")
-        for name in (*positive_ints, "keep_checkpoints", "threads"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {value!r}")
-        if self.method.startswith("pidirl") and self.subset % 32:
-            raise ValueError(f"TrainConfig.subset must be a multiple of 32, got {self.subset}")
-        for name in ("lr", "init_std"):
-            value = getattr(self, name)
-            if value is not None and not (
-                isinstance(value, (int, float)) and math.isfinite(value) and value > 0
-            ):
-                raise ValueError(f"TrainConfig.{name} must be positive or None, got {value!r}")
-        if not (isinstance(self.weight_decay, (int, float)) and self.weight_decay >= 0):
-            raise ValueError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay!r}")
-        if self.test_split is not None and self.test_split not in SPLITS:
-            raise ValueError(
-                f"TrainConfig.test_split must be one of {sorted(SPLITS)} or None, "
-                f"got {self.test_split!r}"
-            )
-
-    def resolved(self) -> TrainConfig:
-        """The config with method defaults filled in (what config.json records)."""
-        lr = self.lr if self.lr is not None else DEFAULT_LR[self.method]
-        init = self.init_std if self.init_std is not None else DEFAULT_INIT_STD.get(self.method)
-        return dataclasses.replace(self, lr=lr, init_std=init)
-
-    @property
-    def deep(self) -> bool:
-        return self.method.startswith("pidirl")
-
-
-def build_model(
-    config: TrainConfig, feature_scale: FeatureScale, actions: torch.Tensor | None = None
-) -> RewardModel:
-    """A fresh model of ``config.method`` (``actions``: the (8,) action scale of pidirl)."""
-    c = config.resolved()
-    init = float(c.init_std) if c.init_std is not None else 0.5
-    if c.method == "piirl":
-        return PIIRL(feature_scale, init_std=init, seed=c.seed)
-    if c.method == "piirl-situation":
-        return PIIRLSituation(feature_scale, init_std=init, seed=c.seed)
-    if c.method == "pilirl":
-        return PILIRL(feature_scale, clusters=c.clusters, init_std=init, seed=c.seed)
-    scale_a = actions if actions is not None else torch.ones(NUM_ACTIONS)
-    cls = PIDIRLSet if c.method == "pidirl-set" else PIDIRL
-    return cls(feature_scale, scale_a, subset=c.subset, history=c.history, seed=c.seed)
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
@@ -152,7 +109,7 @@ def _load(path: Path, kind: str) -> dict[str, Any]:
 
 def _model_from_payload(payload: dict[str, Any], path: Path) -> RewardModel:
     try:
-        config = TrainConfig(**payload["config"])
+        config = _saved_config(payload)
     except TypeError as err:
         raise ValueError(f"{path}: config does not match this dse's TrainConfig: {err}") from None
     model = build_model(config, FeatureScale.ones())
@@ -201,26 +158,6 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return _load(path, CHECKPOINT_KIND)
 
 
-def _write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with atomic_open(run_dir / "metrics.csv") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    atomic_write_json(run_dir / "metrics.json", rows, indent=1)
-
-
-def evaluate_split(model: RewardModel, data: CycleData, prefix: str) -> dict[str, float]:
-    """Mean ED (m) and NLL (nats) of the model's online weights over the target cycles, and of
-    the method's own ``score_extras``."""
-    model.eval()
-    s = model.score(data)
-    t = data.target
-    return {f"{prefix}_{k}": float(s[k][t].mean()) for k in ("ed", "nll", *model.score_extras)}
-
-
 def run_epoch(
     model: RewardModel,
     optimizer: torch.optim.Optimizer,
@@ -253,10 +190,16 @@ def run_epoch(
     return extra, total / max(batches, 1)
 
 
-def make_optimizer(model: RewardModel, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
-    """Adam over the model's parameters; the fused kernel (the same update, one kernel for all
-    parameter tensors instead of several per tensor: profiled 20 % faster PIDIRL steps)."""
-    return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
+def make_optimizer(
+    model: RewardModel, lr: float, weight_decay: float = 0.0, decoupled: bool = False
+) -> torch.optim.Optimizer:
+    """Adam over the model's parameters, ``weight_decay`` as an L2 term of the gradient (a
+    Gaussian prior on log theta for the linear methods), or AdamW with ``decoupled`` (the
+    decay of network weights apart from the adaptive step, as networks want it); the fused
+    kernel (the same update, one kernel for all parameter tensors instead of several per
+    tensor: profiled 20 % faster PIDIRL steps)."""
+    cls = torch.optim.AdamW if decoupled else torch.optim.Adam
+    return cls(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
 
 
 def fit(
@@ -275,9 +218,13 @@ def fit(
 
 @dataclass
 class TrainResult:
+    """A finished run: its folder, the kept model (the selected epoch's state, in eval mode),
+    every epoch's metric row and what the kept epoch was selected by (:func:`_selection`)."""
+
     run_dir: Path
     model: RewardModel
     metrics: list[dict[str, float]]
+    selection: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def _tensorboard(run_dir: Path, enabled: bool) -> Any:
@@ -303,17 +250,40 @@ def _existing_checkpoints(out: Path, resume: bool) -> list[Path]:
     return existing
 
 
-def _load_split_data(buf: Buffer, config: TrainConfig) -> tuple[CycleData, CycleData | None]:
-    """The train split of ``buf`` and ``config.test_split`` (None without one); the deep models
-    read ``config.subset`` cycles of each."""
+@dataclass
+class _Splits:
+    """The data of a run: the fitted cycles, the validation cycles (None without a validation
+    split) and the test split (None without ``test_split``)."""
+
+    train: CycleData
+    val: CycleData | None
+    test: CycleData | None
+    validation: ValidationSplit | None
+
+    def named(self) -> dict[str, CycleData | None]:
+        return {"train": self.train, "val": self.val, "test": self.test}
+
+
+def _load_split_data(buf: Buffer, config: TrainConfig) -> _Splits:
+    """The fitted train cycles of ``buf``, the validation cycles carved from the train split
+    (``config.validation`` > 0) and ``config.test_split``; the deep models read
+    ``config.subset`` cycles of each."""
     subset = config.subset if config.deep else None
-    train_data = load_cycles(buf, "train", subset=subset, progress=config.progress)
-    test_data = (
-        load_cycles(buf, config.test_split, subset=subset, progress=config.progress)
-        if config.test_split is not None
-        else None
-    )
-    return train_data, test_data
+    kw: dict[str, Any] = {"subset": subset, "progress": config.progress}
+    split = None
+    if config.validation > 0:
+        split = validation_split(buf, config.validation, field="TrainConfig.validation")
+        train_data = load_cycles(buf, "train", positions=split.fit, **kw)
+        val_data: CycleData | None = load_cycles(buf, "val", positions=split.val, **kw)
+    else:
+        train_data, val_data = load_cycles(buf, "train", **kw), None
+    test_data = load_cycles(buf, config.test_split, **kw) if config.test_split else None
+    return _Splits(train_data, val_data, test_data, split)
+
+
+def _saved_config(payload: dict[str, Any]) -> TrainConfig:
+    """The TrainConfig of a checkpoint or model payload (fields it predates: their old meaning)."""
+    return TrainConfig(**{**LEGACY_FIELDS, **payload["config"]})
 
 
 def _check_resumable(
@@ -321,7 +291,7 @@ def _check_resumable(
 ) -> None:
     """Raises ValueError unless the checkpoint ``payload`` of ``out`` was made with the same
     options as ``config`` (but for :data:`RESUMABLE_CHANGES`) on the same buffer."""
-    saved = TrainConfig(**payload["config"])
+    saved = _saved_config(payload)
     diff = [
         f.name
         for f in dataclasses.fields(TrainConfig)
@@ -340,100 +310,156 @@ def _check_resumable(
         )
 
 
-def _resume(
-    checkpoint: Path, config: TrainConfig, buffer: str | Path, out: Path
-) -> tuple[RewardModel, Any, int, list[dict[str, float]]]:
-    """The state saved in ``checkpoint`` (checked against ``config`` and ``buffer``): the model,
-    the optimiser state, the epoch and the metric rows so far."""
+@dataclass
+class _State:
+    """Where a run stands: the model, the optimiser state to restore (None: fresh), the last
+    finished epoch, the metric rows so far and the best epoch so far (None: no selection)."""
+
+    model: RewardModel
+    optimizer_state: Any
+    epoch: int
+    rows: list[dict[str, float]]
+    best: Best | None
+
+
+def _resume(checkpoint: Path, config: TrainConfig, buffer: str | Path, out: Path) -> _State:
+    """The state saved in ``checkpoint`` (checked against ``config`` and ``buffer``)."""
     payload = load_checkpoint(checkpoint)
     _check_resumable(payload, config, buffer, out)
     model = _model_from_payload(payload, checkpoint)
-    return model, payload["optimizer"], int(payload["epoch"]), list(payload["metrics"])
+    best = payload.get("best")
+    return _State(
+        model,
+        payload["optimizer"],
+        int(payload["epoch"]),
+        list(payload["metrics"]),
+        Best.from_payload(best) if best is not None else None,
+    )
+
+
+def _initial_state(config: TrainConfig, data: _Splits) -> _State:
+    """A fresh model (feature scale from the fitted cycles) before its epoch 0 row."""
+    t = data.train
+    scale = FeatureScale.from_features(t.features, t.valid)
+    model = build_model(config, scale, action_scale(t) if config.deep else None)
+    best = Best(config.select) if data.val is not None else None
+    return _State(model, None, 0, [], best)
 
 
 def _write_run_config(
-    config: TrainConfig,
-    out: Path,
-    buffer: str | Path,
-    model: RewardModel,
-    train_data: CycleData,
-    test_data: CycleData | None,
+    config: TrainConfig, out: Path, buffer: str | Path, model: RewardModel, data: _Splits
 ) -> None:
-    """Writes the run's config.json: the resolved config, the buffer, the feature scale and
-    the numbers of train and test cycles."""
+    """Writes the run's config.json: the resolved config, the buffer, the feature scale, the
+    numbers of fitted, validation and test cycles and the validation groups."""
     write_config(
         config,
         out,
         command="train",
         buffer=str(Path(buffer).resolve()),
         feature_scale=list(model.scale().scale),
-        train_cycles=int(train_data.target.sum()),
-        test_cycles=int(test_data.target.sum()) if test_data is not None else 0,
+        train_cycles=int(data.train.target.sum()),
+        val_cycles=int(data.val.target.sum()) if data.val is not None else 0,
+        test_cycles=int(data.test.target.sum()) if data.test is not None else 0,
+        validation=data.validation.meta() if data.validation is not None else None,
         model_schema_version=MODEL_SCHEMA_VERSION,
     )
 
 
-def _metrics_row(
-    model: RewardModel,
-    train_data: CycleData,
-    test_data: CycleData | None,
-    epoch: int,
-    seconds: float,
-    extra: dict[str, float],
-    started: float,
-) -> dict[str, float]:
-    """One metrics row: the epoch, its training ``seconds`` and ``extra`` metrics, train (and
-    test) ED and NLL, the evaluation's seconds and the wall time since ``started``
-    (``time.perf_counter()`` at the start of :func:`train`)."""
-    row: dict[str, float] = {"epoch": float(epoch), "seconds": seconds, **extra}
-    t0 = time.perf_counter()
-    row.update(evaluate_split(model, train_data, "train"))
-    if test_data is not None:
-        row.update(evaluate_split(model, test_data, "test"))
-    row["eval_seconds"] = time.perf_counter() - t0
-    # Wall time since this train() call began (data loading included), at the row's logging.
-    row["elapsed_s"] = time.perf_counter() - started
-    return row
-
-
-def _log_row(row: dict[str, float], rows: list[dict[str, float]], out: Path, writer: Any) -> None:
-    """Appends ``row`` to ``rows``, rewrites the metrics files and logs the finite values to
-    tensorboard (``writer``; None: off)."""
-    rows.append(row)
-    _write_metrics(out, rows)
-    if writer is not None:
-        for k, v in row.items():
-            if k != "epoch" and math.isfinite(v):
-                writer.add_scalar(k, v, int(row["epoch"]))
-
-
 def _save_checkpoint(
-    model: RewardModel,
     optimizer: torch.optim.Optimizer,
     config: TrainConfig,
-    epoch: int,
-    rows: list[dict[str, float]],
+    state: _State,
     buffer: str | Path,
     out: Path,
 ) -> None:
-    """Writes ``out/checkpoints/epoch_NNNN.pt`` (model, optimiser, metrics) and deletes all
-    but the newest ``config.keep_checkpoints``."""
+    """Writes ``out/checkpoints/epoch_NNNN.pt`` (model, optimiser, metrics, the best epoch so
+    far with its state) and deletes all but the newest ``config.keep_checkpoints``."""
     _atomic_save(
         {
             "kind": CHECKPOINT_KIND,
             "schema_version": MODEL_SCHEMA_VERSION,
             "method": config.method,
             "config": dataclasses.asdict(config),
-            "epoch": epoch,
-            "state_dict": model.state_dict(),
+            "epoch": state.epoch,
+            "state_dict": state.model.state_dict(),
             "optimizer": optimizer.state_dict(),
-            "metrics": rows,
+            "metrics": state.rows,
+            "best": state.best.payload() if state.best is not None else None,
             "buffer": str(Path(buffer).resolve()),
         },
-        out / "checkpoints" / f"epoch_{epoch:04d}.pt",
+        out / "checkpoints" / f"epoch_{state.epoch:04d}.pt",
     )
     for old in checkpoints(out)[: -config.keep_checkpoints]:
         old.unlink()
+
+
+def _selection(
+    config: TrainConfig, state: _State, data: _Splits, stopped_at: int | None
+) -> dict[str, Any]:
+    """What the run records about its kept epoch: ``epoch`` (kept), ``selected_by`` (the
+    validation metric, or "last epoch" without a validation split), ``best_value`` (that
+    metric at the kept epoch; None for the last epoch), ``last_epoch``, ``stopped_early_at``
+    (the epoch early stopping ended the run after; None) and the ``validation`` groups."""
+    last = int(state.rows[-1]["epoch"])
+    best = state.best
+    return {
+        "epoch": best.epoch if best is not None else last,
+        "selected_by": best.metric if best is not None else "last epoch (validation = 0)",
+        "best_value": best.value if best is not None and math.isfinite(best.value) else None,
+        "last_epoch": last,
+        "stopped_early_at": stopped_at,
+        "candidates": "epochs 0 (the initialisation) to last_epoch",
+        "validation": data.validation.meta() if data.validation is not None else None,
+        "lr_schedule": config.lr_schedule,
+        "weight_decay": config.weight_decay,
+    }
+
+
+def _train_epochs(
+    config: TrainConfig, state: _State, optimizer: Any, data: _Splits, out: Path, **kw: Any
+) -> int | None:
+    """Runs the epochs after ``state.epoch`` up to ``config.epochs`` (or until early stopping):
+    each a pass over the fitted cycles, a metrics row, the best-epoch update and a checkpoint.
+    ``kw``: ``buffer``, ``writer``, ``started``. Returns the epoch early stopping stopped
+    after, or None."""
+    bar = tqdm(
+        range(state.epoch + 1, config.epochs + 1),
+        desc=f"train {config.method}",
+        unit="epoch",
+        disable=not config.progress,
+        initial=state.epoch,
+        total=config.epochs,
+    )
+    stopped_at = None
+    for epoch in bar:
+        if state.best is not None and should_stop(state.best, epoch - 1, config.patience):
+            stopped_at = epoch - 1
+            break
+        set_lr(
+            optimizer, float(config.lr or 0.0) * lr_factor(config.lr_schedule, epoch, config.epochs)
+        )
+        t0 = time.perf_counter()
+        extra, loss = run_epoch(
+            state.model,
+            optimizer,
+            data.train,
+            config.batch_size,
+            config.seed * 100_003 + epoch,
+            progress=config.progress,
+            desc=f"epoch {epoch}",
+        )
+        seconds = time.perf_counter() - t0
+        extra = {"train_loss": loss, "lr": optimizer.param_groups[0]["lr"], **extra}
+        row = metrics_row(state.model, data.named(), epoch, seconds, extra, kw["started"])
+        log_row(row, state.rows, out, kw["writer"])
+        state.epoch = epoch
+        if state.best is not None:
+            state.best.update(row, state.model)
+        _save_checkpoint(optimizer, config, state, kw["buffer"], out)
+        shown = ("train_ed", "val_ed", config.select)
+        bar.set_postfix({k: f"{row[k]:.3f}" for k in shown if k in row}, refresh=False)
+    bar.close()
+    return stopped_at
 
 
 def train(
@@ -444,76 +470,66 @@ def train(
 ) -> TrainResult:
     """Trains ``config.method`` on the train split of ``buffer`` into ``run_dir``.
 
-    Every epoch: (PILIRL: E-step), a shuffled pass of mini-batch Adam over the target cycles,
-    train / test ED and NLL, a checkpoint and the metrics files. ``resume`` continues from the
-    newest checkpoint (the config must match but for ``epochs`` and display options); without
-    it a folder that already holds checkpoints is refused."""
+    With ``config.validation`` > 0, whole groups of the train split are held out
+    (:func:`dse.irl.validation.validation_split`) and the kept model is the epoch with the
+    lowest ``config.select`` on them (epoch 0 included); else the last epoch. Every epoch:
+    (PILIRL: E-step), a shuffled pass of mini-batch Adam over the fitted target cycles at the
+    scheduled learning rate, train / val / test metrics, a checkpoint and the metrics files;
+    early stopping after ``config.patience`` epochs without a better validation metric.
+    ``resume`` continues from the newest checkpoint (the config must match but for
+    :data:`RESUMABLE_CHANGES`), the best epoch so far included; without it a folder that
+    already holds checkpoints is refused."""
 
     started = time.perf_counter()
     config = config.resolved()
     out = Path(run_dir)
-    ckpt_dir = out / "checkpoints"
     existing = _existing_checkpoints(out, resume)
     torch.set_num_threads(config.threads)
-    buf = Buffer(buffer)
-    train_data, test_data = _load_split_data(buf, config)
-    start_epoch = 0
-    rows: list[dict[str, float]] = []
-    opt_state = None
+    data = _load_split_data(Buffer(buffer), config)
     if existing:
-        model, opt_state, start_epoch, rows = _resume(existing[-1], config, buffer, out)
+        state = _resume(existing[-1], config, buffer, out)
     else:
-        scale = FeatureScale.from_features(train_data.features, train_data.valid)
-        model = build_model(config, scale, action_scale(train_data) if config.deep else None)
-    out.mkdir(parents=True, exist_ok=True)
-    ckpt_dir.mkdir(exist_ok=True)
-    _write_run_config(config, out, buffer, model, train_data, test_data)
-    optimizer = make_optimizer(model, float(config.lr or 0.0), config.weight_decay)
-    if opt_state is not None:
-        optimizer.load_state_dict(opt_state)
+        state = _initial_state(config, data)
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    _write_run_config(config, out, buffer, state.model, data)
+    optimizer = make_optimizer(
+        state.model, float(config.lr or 0.0), config.weight_decay, decoupled=config.deep
+    )
+    if state.optimizer_state is not None:
+        optimizer.load_state_dict(state.optimizer_state)
     writer = _tensorboard(out, config.tensorboard)
 
-    if start_epoch == 0 and not rows:
-        row = _metrics_row(model, train_data, test_data, 0, 0.0, {"train_loss": math.nan}, started)
-        _log_row(row, rows, out, writer)
-    bar = tqdm(
-        range(start_epoch + 1, config.epochs + 1),
-        desc=f"train {config.method}",
-        unit="epoch",
-        disable=not config.progress,
-        initial=start_epoch,
-        total=config.epochs,
+    if not state.rows:
+        extra = {"train_loss": math.nan}
+        row = metrics_row(state.model, data.named(), 0, 0.0, extra, started)
+        log_row(row, state.rows, out, writer)
+        if state.best is not None:
+            state.best.update(row, state.model)
+    stopped_at = _train_epochs(
+        config, state, optimizer, data, out, buffer=buffer, writer=writer, started=started
     )
-    for epoch in bar:
-        t0 = time.perf_counter()
-        extra, loss = run_epoch(
-            model,
-            optimizer,
-            train_data,
-            config.batch_size,
-            config.seed * 100_003 + epoch,
-            progress=config.progress,
-            desc=f"epoch {epoch}",
-        )
-        seconds = time.perf_counter() - t0
-        extra = {"train_loss": loss, **extra}
-        row = _metrics_row(model, train_data, test_data, epoch, seconds, extra, started)
-        _log_row(row, rows, out, writer)
-        _save_checkpoint(model, optimizer, config, epoch, rows, buffer, out)
-        bar.set_postfix(
-            {k: f"{row[k]:.3f}" for k in ("train_ed", "test_ed") if k in row}, refresh=False
-        )
-    bar.close()
     if writer is not None:
         writer.close()
-    save_model(model, config, out / "model.pt", buffer, epoch=int(rows[-1]["epoch"]))
-    return TrainResult(out, model, rows)
+    selection = _selection(config, state, data, stopped_at)
+    if state.best is not None:
+        state.model.load_state_dict(state.best.state)
+    state.model.eval()
+    save_model(state.model, config, out / "model.pt", buffer, selection=selection)
+    atomic_write_json(out / "selection.json", selection, indent=2)
+    return TrainResult(out, state.model, state.rows, selection)
 
 
 def save_model(
-    model: RewardModel, config: TrainConfig, path: Path, buffer: str | Path, epoch: int
+    model: RewardModel,
+    config: TrainConfig,
+    path: Path,
+    buffer: str | Path,
+    epoch: int | None = None,
+    selection: dict[str, Any] | None = None,
 ) -> Path:
-    """Writes the model file: schema version, method, config, state dict and the scales."""
+    """Writes the model file: schema version, method, config, state dict, the scales, the
+    ``epoch`` the state is from and how it was selected (``selection``: its keys, as
+    :func:`train` records them, join the payload; its ``epoch`` wins over ``epoch``)."""
 
     payload: dict[str, Any] = {
         "kind": MODEL_KIND,
@@ -521,6 +537,7 @@ def save_model(
         "method": config.method,
         "config": dataclasses.asdict(config),
         "epoch": epoch,
+        **(selection or {}),
         "buffer": str(Path(buffer).resolve()),
         "feature_names": list(_core.FEATURE_NAMES),
         "feature_scale": list(model.scale().scale),

@@ -1,0 +1,134 @@
+"""The options of ``dse train`` (:class:`TrainConfig`, validated on construction) and the
+model each method starts from (:func:`build_model`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from dse.data.buffer import SPLITS
+from dse.irl.base import RewardModel
+from dse.irl.maths import NUM_ACTIONS, FeatureScale
+from dse.irl.pidirl import PIDIRL, PIDIRLSet
+from dse.irl.piirl import PIIRL, PIIRLSituation
+from dse.irl.pilirl import PILIRL
+from dse.irl.registry import METHODS
+from dse.irl.selection import LR_SCHEDULES, SELECT_METRICS
+
+DEFAULT_LR = {"piirl": 0.05, "piirl-situation": 0.05, "pilirl": 0.05, "pidirl": 1e-3}
+DEFAULT_LR["pidirl-set"] = DEFAULT_LR["pidirl"]
+DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
+# Fields that may differ between a checkpoint and a resumed run.
+RESUMABLE_CHANGES = ("epochs", "patience", "progress", "tensorboard", "threads")
+# What a checkpoint written before a field existed meant by it (it fitted the whole train split).
+LEGACY_FIELDS: dict[str, Any] = {"validation": 0.0}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Options of ``dse train`` (all written to the run's config.json)."""
+
+    method: str = "piirl"  # one of METHODS
+    epochs: int = 20  # EM iterations for pilirl
+    batch_size: int = 32  # cycles per mini-batch
+    lr: float | None = None  # Adam step; None: DEFAULT_LR[method]
+    weight_decay: float = 0.0  # Adam L2 on the parameters (log theta / network weights)
+    seed: int = 0  # initialisation and shuffling
+    clusters: int = 4  # pilirl: number of reward functions N
+    init_std: float | None = None  # linear methods: spread of the random log theta init
+    subset: int = 256  # pidirl: K policies of the encoder input (a multiple of 32)
+    history: int = 5  # pidirl: h, mean of the last h predicted theta at inference
+    test_split: str | None = "test"  # evaluated every epoch for curves only; None: no test
+    validation: float = 0.2  # share of train groups held out for selection; 0: keep last epoch
+    # The validation metric the kept epoch minimises (SELECT_METRICS). The mean optimal-policy
+    # distance d(zeta, pi*) (m), not the NLL: on the demo buffer the validation NLL's mean is
+    # ruled by a few cycles the model is confidently wrong on (up to 1e6 nats for
+    # piirl-situation), so its argmin kept the initialisation where d(zeta, pi*) had improved.
+    select: str = "val_optimal_distance"
+    patience: int = 0  # stop after this many epochs without a better select metric; 0: off
+    lr_schedule: str = "constant"  # "constant", "cosine" or "step" over the epochs (LR_SCHEDULES)
+    keep_checkpoints: int = 2  # newest epoch checkpoints kept on disk
+    threads: int = 2  # torch intra-op threads
+    tensorboard: bool = False  # also log to RUN_DIR/tensorboard (needs the package)
+    progress: bool = True  # tqdm progress bars
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(
+                f"TrainConfig.method must be one of {list(METHODS)}, got {self.method!r}"
+            )
+        positive_ints = ("epochs", "batch_size", "clusters", "subset", "history")
+        for name in (*positive_ints, "keep_checkpoints", "threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {value!r}")
+        if self.method.startswith("pidirl") and self.subset % 32:
+            raise ValueError(f"TrainConfig.subset must be a multiple of 32, got {self.subset}")
+        for name in ("lr", "init_std"):
+            value = getattr(self, name)
+            if value is not None and not (
+                isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+            ):
+                raise ValueError(f"TrainConfig.{name} must be positive or None, got {value!r}")
+        if not (isinstance(self.weight_decay, (int, float)) and self.weight_decay >= 0):
+            raise ValueError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay!r}")
+        self._check_selection()
+        if self.test_split is not None and self.test_split not in SPLITS:
+            raise ValueError(
+                f"TrainConfig.test_split must be one of {sorted(SPLITS)} or None, "
+                f"got {self.test_split!r}"
+            )
+
+    def _check_selection(self) -> None:
+        """Raises ValueError for a bad validation share, select metric, patience or schedule."""
+        v = self.validation
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v < 1.0:
+            raise ValueError(
+                "TrainConfig.validation must be in [0, 1) (a share of the train groups; 0: no "
+                f"validation split), got {v!r}"
+            )
+        if self.select not in SELECT_METRICS:
+            raise ValueError(
+                f"TrainConfig.select must be one of {list(SELECT_METRICS)}, got {self.select!r}"
+            )
+        p = self.patience
+        if isinstance(p, bool) or not isinstance(p, int) or p < 0:
+            raise ValueError(f"TrainConfig.patience must be an integer >= 0, got {p!r}")
+        if p and not v:
+            raise ValueError("TrainConfig.patience needs a validation split (validation > 0)")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(
+                f"TrainConfig.lr_schedule must be one of {list(LR_SCHEDULES)}, "
+                f"got {self.lr_schedule!r}"
+            )
+
+    def resolved(self) -> TrainConfig:
+        """The config with method defaults filled in (what config.json records)."""
+        lr = self.lr if self.lr is not None else DEFAULT_LR[self.method]
+        init = self.init_std if self.init_std is not None else DEFAULT_INIT_STD.get(self.method)
+        return dataclasses.replace(self, lr=lr, init_std=init)
+
+    @property
+    def deep(self) -> bool:
+        return self.method.startswith("pidirl")
+
+
+def build_model(
+    config: TrainConfig, feature_scale: FeatureScale, actions: torch.Tensor | None = None
+) -> RewardModel:
+    """A fresh model of ``config.method`` (``actions``: the (8,) action scale of pidirl)."""
+    c = config.resolved()
+    init = float(c.init_std) if c.init_std is not None else 0.5
+    if c.method == "piirl":
+        return PIIRL(feature_scale, init_std=init, seed=c.seed)
+    if c.method == "piirl-situation":
+        return PIIRLSituation(feature_scale, init_std=init, seed=c.seed)
+    if c.method == "pilirl":
+        return PILIRL(feature_scale, clusters=c.clusters, init_std=init, seed=c.seed)
+    scale_a = actions if actions is not None else torch.ones(NUM_ACTIONS)
+    cls = PIDIRLSet if c.method == "pidirl-set" else PIDIRL
+    return cls(feature_scale, scale_a, subset=c.subset, history=c.history, seed=c.seed)
