@@ -118,6 +118,37 @@ def _add_train(sub: SubParsers) -> None:
     trn.add_argument("--epochs", type=int, default=None)
     trn.add_argument("--batch-size", type=int, default=None, help="cycles per mini-batch")
     trn.add_argument("--lr", type=float, default=None, help="Adam step (method default)")
+    trn.add_argument(
+        "--weight-decay",
+        type=float,
+        default=None,
+        help="L2 on log theta (linear methods), decoupled AdamW decay (pidirl*); default 0",
+    )
+    trn.add_argument(
+        "--lr-schedule",
+        choices=["constant", "cosine", "step"],  # dse.irl.selection.LR_SCHEDULES
+        default=None,
+        help="learning rate over the epochs (default constant)",
+    )
+    trn.add_argument(
+        "--validation",
+        type=float,
+        default=None,
+        help="share of train segments / files held out to select the kept epoch "
+        "(default 0.2; 0: fit all, keep the last epoch)",
+    )
+    trn.add_argument(
+        "--select",
+        choices=["val_nll", "val_optimal_distance", "val_ed"],  # SELECT_METRICS
+        default=None,
+        help="validation metric the kept epoch minimises (default val_optimal_distance)",
+    )
+    trn.add_argument(
+        "--patience",
+        type=int,
+        default=None,
+        help="stop after N epochs without a better validation metric (default 0: off)",
+    )
     trn.add_argument("--seed", type=int, default=None)
     trn.add_argument("--clusters", type=int, default=None, help="pilirl: reward functions N")
     trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")

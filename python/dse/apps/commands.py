@@ -266,6 +266,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         "epochs": args.epochs,
         "batch_size": args.batch_size,
         "lr": args.lr,
+        "weight_decay": args.weight_decay,
+        "lr_schedule": args.lr_schedule,
+        "validation": args.validation,
+        "select": args.select,
+        "patience": args.patience,
         "seed": args.seed,
         "clusters": args.clusters,
         "subset": args.subset,
@@ -279,7 +284,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     overrides = {**base, **{k: v for k, v in given.items() if v is not None}}
     config = load_config(TrainConfig, args.config, **overrides)
     result = train(args.buffer, config, args.out, resume=args.resume)
-    print(json.dumps({"run": str(result.run_dir), **result.metrics[-1]}, indent=2))
+    kept = {k: result.selection.get(k) for k in ("epoch", "selected_by", "best_value")}
+    brief = {"run": str(result.run_dir), "kept": kept, "last": result.metrics[-1]}
+    print(json.dumps(brief, indent=2))
     return 0
 
 

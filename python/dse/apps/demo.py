@@ -66,6 +66,9 @@ class DemoConfig:
     buffer_policies: int = 1024  # policies per buffered cycle
     workers: int = 0  # buffer build processes; 0 = all cores
     train_epochs: int = 5  # per method; 0 skips training, evaluation and the report
+    # Share of the train segments held out to select each method's kept epoch (TrainConfig);
+    # 0: fit all train segments and keep the last epoch.
+    validation: float = 0.2
     closed_loop: bool = True  # export PIDIRL, drive with it in C++, closed-loop evaluation
     reward_cycles: int = 4000  # cycles of the encoder's drive of the course (stops at its end)
 
@@ -221,7 +224,11 @@ def _train_and_report(config: DemoConfig) -> Path:
         print(f"dse demo: training {method}", file=sys.stderr)
         run = runs / method
         train_config = TrainConfig(
-            method=method, epochs=config.train_epochs, seed=config.seed, threads=config.threads
+            method=method,
+            epochs=config.train_epochs,
+            seed=config.seed,
+            threads=config.threads,
+            validation=config.validation,
         )
         train(buffer, train_config, run, resume=(run / "model.pt").exists())
     print(f"dse demo: training {DIRECT_SEARCH}", file=sys.stderr)

@@ -77,6 +77,9 @@ class RealConfig:
     max_cycles_per_file: int = 400  #: Cap per recording (whole drives kept); 0: no cap.
     predictor: str = "constant_velocity"  #: Other road users' future: or "oracle".
     epochs: int = 8  #: Per method (EM iterations for pilirl).
+    #: Share of the training files held out to select each method's kept epoch (TrainConfig);
+    #: 0: fit every training file and keep the last epoch.
+    validation: float = 0.2
     methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
     workers: int = 0  #: Buffer build processes; 0: all cores.
@@ -199,7 +202,8 @@ def _build(config: RealConfig) -> dict[str, Any]:
 
 
 def _train(config: RealConfig, method: str, run: Path) -> dict[str, Any]:
-    """Trains (or resumes) ``method`` into ``run``; returns its last metrics row."""
+    """Trains (or resumes) ``method`` into ``run``; returns its last metrics row (and, for a
+    learned method, ``kept_epoch``: the epoch its model is from and what selected it)."""
     buffer = Path(config.out) / "buffer"
     if method == DIRECT_SEARCH:
         _log(f"training {method}")
@@ -213,9 +217,12 @@ def _train(config: RealConfig, method: str, run: Path) -> dict[str, Any]:
         threads=config.threads,
         subset=config.subset,
         progress=config.progress,
+        validation=config.validation,
     )
     _log(f"training {method} ({config.epochs} epochs)")
-    return train(buffer, train_config, run, resume=True).metrics[-1]
+    result = train(buffer, train_config, run, resume=True)
+    kept = {k: result.selection.get(k) for k in ("epoch", "selected_by", "best_value")}
+    return {**result.metrics[-1], "kept_epoch": kept}
 
 
 def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
@@ -237,6 +244,7 @@ def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
             "evaluate_s": round(t2 - t1, 2),
             "test_ed": summary["ed"]["mean"],
             "test_optimal_distance": summary["optimal_distance"]["mean"],
+            "kept_epoch": last.pop("kept_epoch", None),
             "last_epoch": last,
         }
         _log(
