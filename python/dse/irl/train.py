@@ -146,7 +146,8 @@ def saved_config(run_dir: str | Path) -> dict[str, Any]:
     except (json.JSONDecodeError, KeyError, TypeError) as err:
         raise ValueError(f"{path} is not a dse train config: {err}") from None
     names = {f.name for f in dataclasses.fields(TrainConfig)}
-    return {k: v for k, v in fields.items() if k in names}
+    # A run written before a field existed ran with its legacy meaning (LEGACY_FIELDS).
+    return {**LEGACY_FIELDS, **{k: v for k, v in fields.items() if k in names}}
 
 
 def checkpoints(run_dir: Path) -> list[Path]:

@@ -294,3 +294,22 @@ def test_cli_choices_match_the_library() -> None:
     assert list(opts["select"].choices) == list(SELECT_METRICS)
     assert list(opts["lr_schedule"].choices) == list(LR_SCHEDULES)
     assert TrainConfig().validation == 0.2 and TrainConfig().select == "val_optimal_distance"
+
+
+def test_a_run_from_before_validation_resumes_as_it_was(course: Path, tmp_path: Path) -> None:
+    run = tmp_path / "old"
+    train(course, _config(validation=0.0, epochs=2), run)
+    new = ("validation", "select", "patience", "lr_schedule")
+    config = json.loads((run / "config.json").read_text())
+    config["config"] = {k: v for k, v in config["config"].items() if k not in new}
+    (run / "config.json").write_text(json.dumps(config))
+    for ckpt in (run / "checkpoints").iterdir():
+        payload = torch.load(ckpt, weights_only=True)
+        payload["config"] = {k: v for k, v in payload["config"].items() if k not in new}
+        del payload["best"]
+        torch.save(payload, ckpt)
+    args = ["train", str(course), "--out", str(run), "--epochs", "3", "--resume", "--no-progress"]
+    assert cli.main(args) == 0
+    assert [r["epoch"] for r in _rows(run)] == [0, 1, 2, 3]
+    _, meta = load_model(run)
+    assert meta["epoch"] == 3 and meta["selected_by"].startswith("last epoch")
