@@ -144,6 +144,11 @@ def _add_train(sub: SubParsers) -> None:
         help="validation metric the kept epoch minimises (default val_optimal_distance)",
     )
     trn.add_argument(
+        "--refit",
+        action="store_true",
+        help="after selection, retrain on the whole train split for the selected epochs",
+    )
+    trn.add_argument(
         "--patience",
         type=int,
         default=None,

@@ -271,6 +271,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "validation": args.validation,
         "select": args.select,
         "patience": args.patience,
+        "refit": True if args.refit else None,
         "seed": args.seed,
         "clusters": args.clusters,
         "subset": args.subset,

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -514,10 +515,34 @@ def train(
     selection = _selection(config, state, data, stopped_at)
     if state.best is not None:
         state.model.load_state_dict(state.best.state)
-    state.model.eval()
-    save_model(state.model, config, out / "model.pt", buffer, selection=selection)
+    model = state.model
+    if config.refit:
+        model, selection["refit"] = _refit(buffer, config, out, selection["epoch"], model)
+    model.eval()
+    save_model(model, config, out / "model.pt", buffer, selection=selection)
     atomic_write_json(out / "selection.json", selection, indent=2)
-    return TrainResult(out, state.model, state.rows, selection)
+    return TrainResult(out, model, state.rows, selection)
+
+
+def _refit(
+    buffer: str | Path, config: TrainConfig, out: Path, epochs: int, selected: RewardModel
+) -> tuple[RewardModel, dict[str, Any] | None]:
+    """The model of ``config`` trained on the whole train split for the selected ``epochs``
+    (a run of its own in ``out/refit``, resumed where an interrupted one of the same length
+    lies, else redone), and what the run records about it; the selected model itself (and
+    None) where the selection kept the initialisation."""
+    run = out / "refit"
+    if epochs < 1:
+        return selected, None
+    if run.exists() and saved_config(run).get("epochs") != epochs:
+        shutil.rmtree(run)  # a refit of another length (the selection moved on a resume)
+    whole = dataclasses.replace(config, validation=0.0, epochs=epochs, patience=0, refit=False)
+    result = train(buffer, whole, run, resume=run.exists())
+    return result.model, {
+        "run": str(run),
+        "epochs": epochs,
+        "cycles": int(json.loads((run / "config.json").read_text())["train_cycles"]),
+    }
 
 
 def save_model(

@@ -23,7 +23,7 @@ DEFAULT_LR = {"piirl": 0.05, "piirl-situation": 0.05, "pilirl": 0.05, "pidirl": 
 DEFAULT_LR["pidirl-set"] = DEFAULT_LR["pidirl"]
 DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
 # Fields that may differ between a checkpoint and a resumed run.
-RESUMABLE_CHANGES = ("epochs", "patience", "progress", "tensorboard", "threads")
+RESUMABLE_CHANGES = ("epochs", "patience", "progress", "refit", "tensorboard", "threads")
 # What a checkpoint written before a field existed meant by it (it fitted the whole train split).
 LEGACY_FIELDS: dict[str, Any] = {"validation": 0.0}
 
@@ -50,6 +50,10 @@ class TrainConfig:
     # piirl-situation), so its argmin kept the initialisation where d(zeta, pi*) had improved.
     select: str = "val_optimal_distance"
     patience: int = 0  # stop after this many epochs without a better select metric; 0: off
+    # After selection, retrain on the whole train split (validation groups included) for the
+    # selected number of epochs and keep that model (RUN_DIR/refit/); the held-out groups then
+    # also serve the fit. Needs validation > 0; the test split still never chooses.
+    refit: bool = False
     lr_schedule: str = "constant"  # "constant", "cosine" or "step" over the epochs (LR_SCHEDULES)
     keep_checkpoints: int = 2  # newest epoch checkpoints kept on disk
     threads: int = 2  # torch intra-op threads
@@ -100,6 +104,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.patience must be an integer >= 0, got {p!r}")
         if p and not v:
             raise ValueError("TrainConfig.patience needs a validation split (validation > 0)")
+        if self.refit and not v:
+            raise ValueError("TrainConfig.refit needs a validation split (validation > 0)")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(
                 f"TrainConfig.lr_schedule must be one of {list(LR_SCHEDULES)}, "

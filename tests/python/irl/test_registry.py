@@ -11,7 +11,8 @@ from dse.irl.registry import METHODS, find_runs, sort_methods
 
 
 def test_the_trainer_and_the_tables_use_one_method_list() -> None:
-    assert importlib.import_module("dse.irl.train").METHODS is METHODS
+    # TrainConfig (dse.irl.train_config) validates the method against the registry.
+    assert importlib.import_module("dse.irl.train_config").METHODS is METHODS
     assert METHODS == ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
 
 

@@ -21,6 +21,9 @@ from dse.irl.selection import LR_SCHEDULES, SELECT_METRICS, best_epoch, evaluate
 from dse.irl.train import TrainConfig, train
 
 P, STEPS, CYCLES = 32, 2, 24  # policies, rollout steps, cycles per (drive, segment)
+# A step at which the validation metrics improve for a few epochs and then wander, so that
+# the best epoch is neither the initialisation nor the last (asserted where it matters).
+LR = 0.3
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -202,12 +205,11 @@ def _rows(run: Path) -> list[dict[str, float]]:
 def test_kept_epoch_is_the_validation_argmin_not_the_last(
     course: Path, tmp_path: Path, select: str
 ) -> None:
-    # A large step makes the weights jump around, so the last epoch is not the best.
-    result = train(course, _config(lr=3.0, epochs=8, select=select), tmp_path / "run")
+    result = train(course, _config(lr=LR, epochs=8, select=select), tmp_path / "run")
     rows = _rows(tmp_path / "run")
     values = [r[select] for r in rows]
     kept = int(np.argmin(values))
-    assert kept != len(rows) - 1, values
+    assert 0 < kept < len(rows) - 1, values
     assert result.selection["epoch"] == kept == best_epoch(rows, select)[0]
     assert result.selection["selected_by"] == select
     assert result.selection["best_value"] == pytest.approx(values[kept])
@@ -221,8 +223,8 @@ def test_kept_epoch_is_the_validation_argmin_not_the_last(
 
 
 def test_test_metrics_do_not_choose_the_epoch(course: Path, tmp_path: Path) -> None:
-    with_test = train(course, _config(lr=3.0, epochs=8), tmp_path / "a")
-    without = train(course, _config(lr=3.0, epochs=8, test_split=None), tmp_path / "b")
+    with_test = train(course, _config(lr=LR, epochs=8), tmp_path / "a")
+    without = train(course, _config(lr=LR, epochs=8, test_split=None), tmp_path / "b")
     assert "test_nll" in with_test.metrics[0] and "test_nll" not in without.metrics[0]
     assert with_test.selection["epoch"] == without.selection["epoch"]
     for a, b in zip(with_test.metrics, without.metrics, strict=True):
@@ -242,14 +244,14 @@ def test_initialisation_is_a_candidate(course: Path, tmp_path: Path) -> None:
 
 
 def test_resume_keeps_the_best_epoch(course: Path, tmp_path: Path) -> None:
-    whole = train(course, _config(lr=3.0, epochs=8, keep_checkpoints=1), tmp_path / "whole")
-    cut_at = 5
-    assert whole.selection["epoch"] < cut_at  # the best lies before the cut ...
-    train(course, _config(lr=3.0, epochs=cut_at, keep_checkpoints=1), tmp_path / "cut")
+    whole = train(course, _config(lr=LR, epochs=8, keep_checkpoints=1), tmp_path / "whole")
+    cut_at = 7
+    assert 0 < whole.selection["epoch"] < cut_at  # the best lies before the cut ...
+    train(course, _config(lr=LR, epochs=cut_at, keep_checkpoints=1), tmp_path / "cut")
     ckpts = sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir())
     assert ckpts == [f"epoch_{cut_at:04d}.pt"]  # ... and its own checkpoint is gone
     resumed = train(
-        course, _config(lr=3.0, epochs=8, keep_checkpoints=1), tmp_path / "cut", resume=True
+        course, _config(lr=LR, epochs=8, keep_checkpoints=1), tmp_path / "cut", resume=True
     )
     assert resumed.selection["epoch"] == whole.selection["epoch"]
     assert resumed.selection["best_value"] == pytest.approx(whole.selection["best_value"])
@@ -259,9 +261,10 @@ def test_resume_keeps_the_best_epoch(course: Path, tmp_path: Path) -> None:
 
 
 def test_early_stopping_and_validation_off(course: Path, tmp_path: Path) -> None:
-    full = train(course, _config(lr=3.0, epochs=8), tmp_path / "full")
-    stopped = train(course, _config(lr=3.0, epochs=8, patience=1), tmp_path / "stop")
+    full = train(course, _config(lr=LR, epochs=8), tmp_path / "full")
+    stopped = train(course, _config(lr=LR, epochs=8, patience=1), tmp_path / "stop")
     kept, last = stopped.selection["epoch"], int(stopped.metrics[-1]["epoch"])
+    assert kept > 0
     # It stops after the first epoch that does not beat the best so far ...
     assert last == kept + 1 < 8 and stopped.selection["stopped_early_at"] == last
     assert kept == best_epoch(stopped.metrics, "val_nll")[0]
@@ -270,7 +273,7 @@ def test_early_stopping_and_validation_off(course: Path, tmp_path: Path) -> None
     for a, b in zip(stopped.metrics, full.metrics, strict=False):
         assert a["val_nll"] == pytest.approx(b["val_nll"], rel=1e-6)
 
-    off = train(course, _config(lr=3.0, epochs=3, validation=0.0), tmp_path / "off")
+    off = train(course, _config(lr=LR, epochs=3, validation=0.0), tmp_path / "off")
     assert off.selection["epoch"] == 3 and off.selection["selected_by"].startswith("last epoch")
     assert "val_nll" not in off.metrics[0] and off.selection["validation"] is None
     assert json.loads((tmp_path / "off" / "config.json").read_text())["val_cycles"] == 0
@@ -313,3 +316,22 @@ def test_a_run_from_before_validation_resumes_as_it_was(course: Path, tmp_path: 
     assert [r["epoch"] for r in _rows(run)] == [0, 1, 2, 3]
     _, meta = load_model(run)
     assert meta["epoch"] == 3 and meta["selected_by"].startswith("last epoch")
+
+
+def test_refit_trains_the_selected_epochs_on_the_whole_train_split(
+    course: Path, tmp_path: Path
+) -> None:
+    result = train(course, _config(lr=LR, epochs=8, refit=True), tmp_path / "run")
+    kept = result.selection["epoch"]
+    assert 0 < kept < 8 and result.selection["refit"]["epochs"] == kept
+    assert kept == best_epoch(result.metrics, "val_nll")[0]  # chosen on validation as before
+    alone = train(course, _config(lr=LR, epochs=kept, validation=0.0), tmp_path / "alone")
+    refit = json.loads((tmp_path / "run" / "refit" / "config.json").read_text())
+    whole = json.loads((tmp_path / "alone" / "config.json").read_text())["train_cycles"]
+    assert refit["train_cycles"] == whole == result.selection["refit"]["cycles"]
+    assert refit["config"]["validation"] == 0.0 and refit["config"]["epochs"] == kept
+    a, b = load_model(tmp_path / "run")[0], alone.model
+    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        torch.testing.assert_close(va, vb, msg=k)
+    with pytest.raises(ValueError, match=r"TrainConfig\.refit needs a validation split"):
+        _config(validation=0.0, refit=True)
