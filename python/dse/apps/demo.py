@@ -69,6 +69,10 @@ class DemoConfig:
     # Share of the train segments held out to select each method's kept epoch (TrainConfig);
     # 0: fit all train segments and keep the last epoch.
     validation: float = 0.2
+    # Then retrain each method on every train segment for the selected number of epochs (the
+    # held-out segments are 40 % of the demo's train cycles: without the refit PIDIRL's test
+    # d(zeta, pi*) was 0.98 m instead of 0.79 m).
+    refit: bool = True
     closed_loop: bool = True  # export PIDIRL, drive with it in C++, closed-loop evaluation
     reward_cycles: int = 4000  # cycles of the encoder's drive of the course (stops at its end)
 
@@ -229,6 +233,7 @@ def _train_and_report(config: DemoConfig) -> Path:
             seed=config.seed,
             threads=config.threads,
             validation=config.validation,
+            refit=config.refit and config.validation > 0,
         )
         train(buffer, train_config, run, resume=(run / "model.pt").exists())
     print(f"dse demo: training {DIRECT_SEARCH}", file=sys.stderr)

@@ -80,6 +80,8 @@ class RealConfig:
     #: Share of the training files held out to select each method's kept epoch (TrainConfig);
     #: 0: fit every training file and keep the last epoch.
     validation: float = 0.2
+    #: Then retrain each method on every training file for the selected number of epochs.
+    refit: bool = True
     methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
     workers: int = 0  #: Buffer build processes; 0: all cores.
@@ -218,6 +220,7 @@ def _train(config: RealConfig, method: str, run: Path) -> dict[str, Any]:
         subset=config.subset,
         progress=config.progress,
         validation=config.validation,
+        refit=config.refit and config.validation > 0,
     )
     _log(f"training {method} ({config.epochs} epochs)")
     result = train(buffer, train_config, run, resume=True)
