@@ -223,9 +223,9 @@ def _train(config: RealConfig, method: str, run: Path) -> dict[str, Any]:
         refit=config.refit and config.validation > 0,
     )
     _log(f"training {method} ({config.epochs} epochs)")
-    result = train(buffer, train_config, run, resume=True)
-    kept = {k: result.selection.get(k) for k in ("epoch", "selected_by", "best_value")}
-    return {**result.metrics[-1], "kept_epoch": kept}
+    trained = train(buffer, train_config, run, resume=True)
+    kept = {k: trained.selection.get(k) for k in ("epoch", "selected_by", "best_value")}
+    return {**trained.metrics[-1], "kept_epoch": kept}
 
 
 def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:

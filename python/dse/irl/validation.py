@@ -6,7 +6,8 @@ driver's intent), so the split holds out whole groups, never single cycles:
 
 * a synthetic course buffer: whole **course segments** (``segment_id``, every drive's cycles
   of the segment together, as :func:`dse.sim.playback.segment_splits` holds out test segments),
-  chosen per situation (the label most of the segment's cycles carry);
+  chosen per situation (the segment's ``situation_hindsight`` label, else the label most of
+  its cycles carry);
 * an imported multi-scenario buffer: whole **recording files** (the shards' ``group``
   attribute, e.g. ``us101/USA_US101-3_1_T-1``), chosen per location folder (the part of the
   group before the first ``/``);
@@ -84,7 +85,10 @@ def group_keys(buf: Buffer, positions: np.ndarray, unit: str) -> tuple[np.ndarra
     idx = buf.index
     if unit == "segment":
         keys = np.array([f"segment {int(s)}" for s in idx["segment_id"][positions]], dtype=object)
-        return keys, _majority(idx["situation"][positions].astype(np.int64), keys)
+        # The segment's own label where the buffer has one (schema 2: the course piece's, an
+        # offline split may read it), else the online labels' majority.
+        labels = idx.get("situation_hindsight", idx["situation"])
+        return keys, _majority(labels[positions].astype(np.int64), keys)
     if unit == "file":
         keys = _shard_attr(buf, positions, "group")
         return keys, np.array([k.split("/", 1)[0] for k in keys], dtype=object)

@@ -56,6 +56,7 @@ def _write_buffer(root: Path, shards: list[dict[str, Any]], multi: bool, seed: i
                     "demo_distance": 0.0,
                     "filtered": False,
                     "situation": s["situation"],
+                    "situation_hindsight": s["situation"],
                     "segment_id": s["segment"],
                     "drive_id": s["drive"],
                     "split": SPLITS[s["split"]],
