@@ -57,9 +57,10 @@ SituationRule::SituationRule(const Route& route, SituationParams params)
   if (centerline_.empty() || !(length_m_ > 0.0)) {
     throw std::invalid_argument("SituationRule: the route is empty");
   }
-  for (const RouteStopLine& sl : route.stop_lines()) {
-    if (sl.stop_line.light) stop_lines_.push_back(sl);  // unsignalised lines are always green
-  }
+  // Every stop line marks a junction, signalised or not: a label must not change with an
+  // importer's decision to drop a light (the with-traffic-lights import drops the lights a
+  // recorded vehicle crossed at red, which is known only afterwards).
+  stop_lines_ = route.stop_lines();
   window_cells_ = std::max(1, static_cast<int>(std::lround(params_.turn_window_m / grid_m_)));
   const int cells = static_cast<int>(std::floor(length_m_ / grid_m_));
   // Unwrapped chord heading on the grid, then a prefix count of the turning windows.
@@ -108,7 +109,10 @@ bool SituationRule::stop_line_ahead(double s_m, double v_mps, double t_s) const 
     const double ahead = sl.s_m - s_m;
     if (ahead < -params_.behind_m) continue;
     if (ahead <= reach) return true;
-    if (ahead <= braking && sl.stop_line.state_at(t_s) != LightState::kGreen) return true;
+    if (sl.stop_line.light && ahead <= braking &&
+        sl.stop_line.state_at(t_s) != LightState::kGreen) {
+      return true;
+    }
   }
   return false;
 }

@@ -90,11 +90,14 @@ TEST(SituationRule, SignalisedStopLinesWithinReach) {
   EXPECT_EQ(rule.label({200.0, 13.0, 0.0, kInf}, {}), kSituationLaneFollowing);  // 50 m
 }
 
-TEST(SituationRule, UnsignalisedStopLinesDoNotCount) {
+TEST(SituationRule, UnsignalisedStopLinesCountWithinReachOnly) {
+  // A junction whether or not it has a light (an importer may drop one); without a light the
+  // braking distance does not extend the reach.
   test::StraightRoad road;
   road.stop_lines.push_back({1, 1, 150.0, std::nullopt});
   const SituationRule rule(road.build(test::state_at(0.0, 0.0, 0.0)).route(), params());
-  EXPECT_EQ(rule.label({140.0, 5.0, 0.0, kInf}, {}), kSituationLaneFollowing);
+  EXPECT_EQ(rule.label({140.0, 5.0, 0.0, kInf}, {}), kSituationStopStart);
+  EXPECT_EQ(rule.label({110.0, 13.0, 0.0, kInf}, {}), kSituationLaneFollowing);  // 40 > 39 m
 }
 
 TEST(SituationRule, QueuesAheadInTheLaneOnly) {

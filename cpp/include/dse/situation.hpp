@@ -77,8 +77,8 @@ class SituationRule {
   /// than turn_heading_deg (a turn counts once its start is within reach; near the route end
   /// the last window).
   bool turn_ahead(double s_m, double reach_m) const;
-  /// A signalised stop line inside [s - behind_m, s + reach]; a red or yellow one (its state at
-  /// t) also up to the braking distance v^2 / (2 brake_decel_mps2).
+  /// A stop line (signalised or not: a junction) inside [s - behind_m, s + reach]; one whose
+  /// light is red or yellow at t also up to the braking distance v^2 / (2 brake_decel_mps2).
   bool stop_line_ahead(double s_m, double v_mps, double t_s) const;
   /// A road user present at t (its last sample at or before t: nothing after t is read) within
   /// queue_lateral_m of the route, ahead of s by at most the reach, slower than queue_speed_mps.
