@@ -235,7 +235,7 @@ def _add_real(sub: SubParsers) -> None:
     real.add_argument("--out", type=Path, default=None, help="output directory (runs/real)")
     real.add_argument("--config", type=Path, default=None, help="TOML file with RealConfig fields")
     real.add_argument("--folders", nargs="*", default=None, help="sub-folders of --data to import")
-    real.add_argument("--policies", type=int, default=None, help="policies per cycle (512)")
+    real.add_argument("--policies", type=int, default=None, help="policies per cycle (2048)")
     real.add_argument("--horizon-s", type=float, default=None, help="horizon (3 s)")
     real.add_argument("--min-track-s", type=float, default=None, help="shortest track (4 s)")
     real.add_argument("--stride", type=int, default=None, help="plan every k-th sample (5)")

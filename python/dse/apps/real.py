@@ -57,7 +57,9 @@ __all__ = [
 DEFAULT_DATA = Path("../shared/data/ngsim-commonroad")
 #: Lankershim-2 and Peachtree for the urban situations, US-101 for lane following (issue 6).
 #: Lankershim-1 (median track 1.6 s) adds almost nothing; with-traffic-lights/ repeats files.
-DEFAULT_FOLDERS = ("lankershim-2", "peachtree", "us101")
+#: Every folder of shared/data that adds drives: lankershim-1 (short tracks, still 138 of 4 s
+#: or more) and with-traffic-lights (the only maps with lights and stop lines) included.
+DEFAULT_FOLDERS = ("lankershim-1", "lankershim-2", "peachtree", "us101", "with-traffic-lights")
 
 
 @dataclass(frozen=True)
@@ -68,9 +70,11 @@ class RealConfig:
     out: Path = Path("runs/real")
     #: Sub-folders of ``data`` to import; empty: ``data`` itself (every file below it).
     folders: tuple[str, ...] = DEFAULT_FOLDERS
-    policies: int = 512  #: Policies per buffered cycle (a power of two).
-    #: Planning horizon and situation window (s). 3 s, not the paper's 5 s: the NGSIM tracks
-    #: last 3-17 s, and at 5 s most demonstrations lie > 1 m from every sampled policy (filtered).
+    #: Policies per buffered cycle (a power of two). 2048: at 3 s it filters 32 % of the moving
+    #: training cycles against 40 % at 512 (benchmarks/filter_rate.py, docs/commonroad-import.md).
+    policies: int = 2048
+    #: Planning horizon (s). 3 s, not the paper's 5 s: at 2048 policies 32 % of the moving
+    #: training cycles are filtered at 3 s, 49 % at 4 s and 63 % at 5 s (benchmarks/filter_rate.py).
     horizon_s: float = 3.0
     min_track_s: float = 4.0  #: Shorter recorded tracks are skipped (import and buffer).
     cycle_stride: int = 5  #: Plan at every k-th 10 Hz sample.

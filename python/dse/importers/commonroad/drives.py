@@ -1,5 +1,6 @@
-"""A recorded vehicle as a dse drive: its odometry along the route (smoothed speed, the
-situation labels and segments) and the other recorded vehicles around it as road users.
+"""A recorded vehicle as a dse drive: its odometry along the route (the state of each sample
+from that sample and the ones before it, the hindsight situation labels and segments) and the
+other recorded vehicles around it as road users.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dse.importers.commonroad.reader import (
     ImportConfig,
 )
 from dse.importers.commonroad.situations import hindsight_situations, situation_segments
+from dse.importers.commonroad.smoothing import KalmanParams, kalman_track
 from dse.importers.commonroad.tracks import TrackData
 from dse.util import polyline as pl
 
@@ -23,37 +25,44 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "road_users_near",
-    "smooth",
     "track_odometry",
+    "trailing_acceleration",
     "user_rows",
 ]
 
 
-def smooth(v: FloatArray, window: int) -> FloatArray:
-    if window <= 1 or len(v) < 3:
-        return v
-    window = min(window, len(v) if len(v) % 2 else len(v) - 1)
-    half = window // 2
-    padded = np.pad(v, half, mode="edge")
-    return np.asarray(np.convolve(padded, np.ones(window) / window, mode="valid"), np.float64)
+def trailing_acceleration(t: FloatArray, v: FloatArray, window: int) -> FloatArray:
+    """Acceleration (N,) m/s^2 from speeds ``v`` (N,) at times ``t`` (N,): the backward difference
+    of ``v`` over ``window`` samples (fewer at the start), i.e. the slope of a trailing mean.
+    Sample k reads samples k - window .. k only (the state must not see the future)."""
+    n = len(v)
+    if n < 2:
+        return np.zeros(n)
+    back = np.maximum(np.arange(n) - max(1, window), 0)
+    dt = t - t[back]
+    return np.where(dt > 0, (v - v[back]) / np.where(dt > 0, dt, 1.0), 0.0)
 
 
 def track_odometry(
     track: TrackData, route_points: FloatArray, config: ImportConfig, dt: float, split: str
 ) -> tuple[Odometry, list[dict[str, Any]], dict[str, Any]]:
-    """The rear-axle odometry of a track on its route, the route's segments and stats."""
-    c, sn = np.cos(track.yaw), np.sin(track.yaw)
-    x = track.x - config.center_offset_m * c
-    y = track.y - config.center_offset_m * sn
-    v = np.maximum(track.v, 0.0)
-    window = max(1, round(config.accel_smoothing_s / dt))
-    window += 1 - window % 2  # odd, centred
-    a = np.gradient(smooth(v, window), track.t) if len(v) > 1 else np.zeros_like(v)
+    """The rear-axle odometry of a track on its route, the route's segments and stats. The state
+    of each sample is ``config.smoothing``'s: the causal Kalman estimate or the recorded one."""
+    # The rear axle (the planner's reference point), whose velocity points along the heading.
+    x = track.x - config.center_offset_m * np.cos(track.yaw)
+    y = track.y - config.center_offset_m * np.sin(track.yaw)
+    if config.smoothing == "kalman":
+        params = KalmanParams(config.position_std_m, config.jerk_psd)
+        x, y, yaw, v, a = kalman_track(track.t, x, y, track.yaw, track.v, params)
+    else:
+        yaw = track.yaw
+        v = np.maximum(track.v, 0.0)
+        a = trailing_acceleration(track.t, v, max(1, round(config.accel_smoothing_s / dt)))
     s, _ = pl.project_many(route_points, np.column_stack([x, y]))
-    situation, extra = hindsight_situations(track.t, track.yaw, v, config)
+    situation, extra = hindsight_situations(track.t, yaw, v, config)
     segments, seg_id = situation_segments(s, situation, split)
     odo = Odometry(
-        t=track.t, x=x, y=y, yaw=track.yaw, v=v, a=a, s=s, segment_id=seg_id, situation=situation
+        t=track.t, x=x, y=y, yaw=yaw, v=v, a=a, s=s, segment_id=seg_id, situation=situation
     )
     return odo, segments, extra
 

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dse.importers.commonroad.smoothing import SMOOTHING_MODES
+
 __all__ = [
     "CREDITS",
     "DECIMALS",
@@ -61,7 +63,15 @@ class ImportConfig:
     default_speed_limit_mps: float = 29.0576
     #: Rear axle to vehicle centre (m), the planner's ``VehicleParams().center_offset_m()``.
     center_offset_m: float = 1.35
-    accel_smoothing_s: float = 0.5  #: v is smoothed by a centred moving mean this long before d/dt.
+    #: The vehicle state of each sample: "none" (the recorded position, heading and speed,
+    #: acceleration from a centred moving mean of the speed) or "kalman", a causal constant-
+    #: acceleration Kalman filter on the positions (dse.importers.commonroad.smoothing), which
+    #: filters more demonstrations out (measured: docs/commonroad-import.md).
+    smoothing: str = "none"
+    position_std_m: float = 0.15  #: "kalman": measurement noise of the recorded positions.
+    jerk_psd: float = 2.0  #: "kalman": spectral density of the white jerk (m^2/s^5).
+    #: "none": acceleration = the slope of v over this trailing window (causal).
+    accel_smoothing_s: float = 0.5
     label_horizon_s: float = 5.0  #: Window [t, t + this] the situation of cycle t is read from.
     turn_threshold_deg: float = 30.0  #: Heading span in the window above this: a turn.
     heading_min_speed_mps: float = 2.0  #: Headings of slower samples are ignored (noisy).
@@ -82,6 +92,8 @@ class ImportConfig:
             "min_bound_length_m",
             "default_speed_limit_mps",
             "accel_smoothing_s",
+            "position_std_m",
+            "jerk_psd",
             "label_horizon_s",
             "turn_threshold_deg",
             "heading_min_speed_mps",
@@ -102,6 +114,11 @@ class ImportConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"ImportConfig.{name} must be >= 0, got {value!r}")
+        if self.smoothing not in SMOOTHING_MODES:
+            raise ValueError(
+                f"ImportConfig.smoothing must be one of {list(SMOOTHING_MODES)}, "
+                f"got {self.smoothing!r}"
+            )
         for name in ("max_route_hops", "test_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
