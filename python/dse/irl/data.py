@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from dse import _core
 from dse.data.buffer import SPLITS, Buffer
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
 
@@ -26,11 +27,62 @@ READ_CHUNK = 256  # cycles per Buffer.read call: bounds the transient memory of 
 # 26 MB); smaller calls cost zarr overhead (64 cycles: 1.6 s for the demo train features, 256: 1.2)
 
 
-def subset_indices(policies: int, subset: int) -> np.ndarray:
-    """The fixed, deterministic subset of the encoder's input: every ``policies // subset``-th
-    policy in sampler order, starting at policy 0 (K,) int64. Sampler order is the policy tree's
-    depth-first leaf order, so the subset takes one leaf under each of ``subset`` equal blocks
-    of sibling subtrees and covers the whole tree evenly. Both counts are powers of two."""
+SUBSET_RULES = ("stride", "stratified")  # the rules of subset_indices(), by name
+
+
+def _digits(leaf: np.ndarray, branching: Sequence[int]) -> np.ndarray:
+    """Mixed-radix digits (K, L) of leaf indices ``leaf`` (K,): digit k is the child index at
+    tree level k (level 0 most significant), the policy tree's depth-first leaf order."""
+    out = np.empty((len(leaf), len(branching)), dtype=np.int64)
+    rest = leaf.copy()
+    for k in range(len(branching) - 1, -1, -1):
+        out[:, k] = rest % branching[k]
+        rest //= branching[k]
+    return out
+
+
+def stratified_indices(policies: int, subset: int, branching: Sequence[int]) -> np.ndarray:
+    """The stratified subset (K,) int64 of a tree with ``branching`` (b_0, ..., b_3) children a
+    level (product ``policies``): the stride subset with the child index of every level it does
+    not cover shifted, so that every child index of every level appears ``K / b_k`` times.
+
+    The stride leaf ``i * (P / K)`` has digits ``d_k`` (child index at level k); a level is
+    covered when its ``d_k`` takes all ``b_k`` values over the subset (at P = 1024 = 8*8*4*4,
+    K = 256: levels 0-2; level 3 is always child 0). Covered levels keep ``d_k``; the others
+    get ``d_k' = (d_k + d_0 + sum_{0<j<k} (k - j) d_j) mod b_k`` (stride digits). The shift is
+    a function of the levels above, so the K leaves stay distinct and keep the stride subset's
+    order (position i, not sorted). Level 0 is covered whenever K >= b_0 and b_0 >= b_k, so
+    its weight 1 makes the shift uniform at every level; the weights (k - j) keep two uncovered
+    levels from always taking equal child indices (P = 4096, K = 256: d_3' - d_2' = d_1 mod 8,
+    every pair of children appears; P = 1024, K = 256: d_3' = d_0 + 2 d_1 + d_2 mod 4, every
+    (level j, level 3) pair appears)."""
+    b = [int(x) for x in branching]
+    if int(np.prod(b)) != policies:
+        raise ValueError(f"stratified_indices(): branching {b} does not multiply to {policies}")
+    if subset < b[0]:
+        raise ValueError(f"stratified_indices(): K={subset} must be >= b_0={b[0]}, got {b}")
+    d = _digits(np.arange(subset, dtype=np.int64) * (policies // subset), b)
+    out = d.copy()
+    for k in range(1, len(b)):
+        if len(np.unique(d[:, k])) == b[k]:
+            continue  # covered: the stride subset already holds every child index here
+        shift = d[:, 0] + sum((k - j) * d[:, j] for j in range(1, k))
+        out[:, k] = (d[:, k] + shift) % b[k]
+    leaf = np.zeros(subset, dtype=np.int64)
+    for k in range(len(b)):
+        leaf = leaf * b[k] + out[:, k]
+    return leaf
+
+
+def subset_indices(policies: int, subset: int, rule: str = "stride") -> np.ndarray:
+    """The fixed, deterministic subset of the encoder's input (K,) int64 policy indices into a
+    set of ``policies`` (sampler order = the policy tree's depth-first leaf order, the tree of
+    ``PolicyTreeParams.branching_for(policies)``). Both counts are powers of two.
+
+    ``rule`` "stride": every ``policies // subset``-th policy from policy 0: one leaf under each
+    of ``subset`` equal blocks of sibling subtrees; the deepest levels the blocks do not reach
+    are always child 0 (P = 1024, K = 256: the last control point's first child only).
+    "stratified": :func:`stratified_indices`, every child index of every level."""
     if subset < 1 or policies < 1:
         raise ValueError(f"subset_indices(): counts must be positive, got {policies}, {subset}")
     if subset > policies:
@@ -40,7 +92,12 @@ def subset_indices(policies: int, subset: int) -> np.ndarray:
         )
     if policies % subset:
         raise ValueError(f"subset_indices(): {policies} policies are not divisible by K={subset}")
-    return np.arange(subset, dtype=np.int64) * (policies // subset)
+    if rule == "stride":
+        return np.arange(subset, dtype=np.int64) * (policies // subset)
+    if rule == "stratified":
+        branching = _core.PolicyTreeParams.branching_for(policies)
+        return stratified_indices(policies, subset, branching)
+    raise ValueError(f"subset_indices(): rule must be one of {list(SUBSET_RULES)}, got {rule!r}")
 
 
 @dataclass
@@ -57,7 +114,8 @@ class CycleData:
     int64, the buffered planner's optimal policy under the buffer's theta0; prev (n,) int64
     (-1: none);
     enc_features (n, K, 15), enc_actions (n, K, 8), enc_valid (n, K): the encoder's input
-    subset of each cycle's own policy set (None unless requested).
+    subset of each cycle's own policy set, the policies ``enc_index`` (K,) int64 (its
+    :func:`subset_indices`; all None unless requested).
     """
 
     features: torch.Tensor
@@ -78,6 +136,7 @@ class CycleData:
     enc_actions: torch.Tensor | None = None
     enc_valid: torch.Tensor | None = None
     situation_hindsight: torch.Tensor | None = None
+    enc_index: torch.Tensor | None = None
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -255,10 +314,12 @@ def load_cycles(
     subset: int | None = None,
     progress: bool = False,
     positions: np.ndarray | None = None,
+    subset_rule: str = "stride",
 ) -> CycleData:
     """Loads a split of a buffer into memory (see :class:`CycleData`).
 
-    ``subset``: K, also keep the encoder's input subset (:func:`subset_indices`).
+    ``subset``: K, also keep the encoder's input subset (:func:`subset_indices` by
+    ``subset_rule``, "stride" or "stratified").
     ``positions``: load these buffer positions instead of a whole split (e.g. the fitted or
     validation cycles of :func:`dse.irl.validation.validation_split`); ``split`` then only
     names them (``CycleData.split``, messages), e.g. "fit" or "val".
@@ -268,7 +329,7 @@ def load_cycles(
     positions = _split_positions(buf, split, situations, positions)
     positions, time_s = _order(buf, positions)
     n, num_policies = len(positions), buf.policies
-    sub = subset_indices(num_policies, subset) if subset is not None else None
+    sub = subset_indices(num_policies, subset, subset_rule) if subset is not None else None
     arrays = _PolicyArrays.empty(n, num_policies, sub)
     # The per-cycle labels the buffer's index already holds are taken from it; only the rest is
     # read from the shards (every per-cycle field read costs one zarr call per 8-cycle chunk).
@@ -311,6 +372,7 @@ def load_cycles(
         enc_actions=arrays.enc_actions,
         enc_valid=arrays.enc_valid,
         situation_hindsight=torch.from_numpy(meta["situation_hindsight"].astype(np.int64)),
+        enc_index=torch.from_numpy(sub) if sub is not None else None,
     )
 
 

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from dse.irl.data import CycleData
+from dse.irl.data import CycleData, subset_indices
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
 
 
@@ -21,6 +21,7 @@ def synthetic_cycles(
     subset: int | None = None,
     situations: Sequence[int] | None = None,
     feature_scales: np.ndarray | None = None,
+    subset_rule: str = "stride",
 ) -> tuple[CycleData, np.ndarray]:
     """``cycles`` cycles of ``policies`` policies with features ~ |N(0, 1)| * ``feature_scales``
     (15,) (default: log-uniform over 3 decades, like the planner's raw features), a random
@@ -53,13 +54,14 @@ def synthetic_cycles(
     actions = rng.normal(size=(cycles, policies, NUM_ACTIONS)).astype(np.float32)
     labels = np.asarray(situations)[style] if situations is not None else style + 1
     prev = np.arange(cycles) - 1
-    enc: dict[str, torch.Tensor | None] = {"f": None, "a": None, "v": None}
+    enc: dict[str, torch.Tensor | None] = {"f": None, "a": None, "v": None, "i": None}
     if subset is not None:
-        sub = np.arange(subset) * (policies // subset)
+        sub = subset_indices(policies, subset, subset_rule)
         enc = {
             "f": torch.from_numpy(np.ascontiguousarray(f[:, sub])),
             "a": torch.from_numpy(np.ascontiguousarray(actions[:, sub])),
             "v": torch.from_numpy(np.ascontiguousarray(valid[:, sub])),
+            "i": torch.from_numpy(sub),
         }
     data = CycleData(
         features=torch.from_numpy(f),
@@ -79,5 +81,6 @@ def synthetic_cycles(
         enc_features=enc["f"],
         enc_actions=enc["a"],
         enc_valid=enc["v"],
+        enc_index=enc["i"],
     )
     return data, style
