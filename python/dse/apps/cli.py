@@ -157,6 +157,19 @@ def _add_train(sub: SubParsers) -> None:
     trn.add_argument("--seed", type=int, default=None)
     trn.add_argument("--clusters", type=int, default=None, help="pilirl: reward functions N")
     trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
+    trn.add_argument(
+        "--subset-rule",
+        choices=("stride", "stratified"),
+        default=None,
+        help="pidirl: which K policies (default stratified: every child of every tree level)",
+    )
+    trn.add_argument(
+        "--kernel",
+        type=int,
+        choices=(1, 3),
+        default=None,
+        help="pidirl: conv width along the policy axis (default 3; 1: per policy)",
+    )
     trn.add_argument("--history", type=int, default=None, help="pidirl: inference history h")
     trn.add_argument("--threads", type=int, default=None, help="torch threads")
     trn.add_argument(

@@ -275,6 +275,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "clusters": args.clusters,
         "subset": args.subset,
+        "subset_rule": args.subset_rule,
+        "kernel": args.kernel,
         "history": args.history,
         "threads": args.threads,
         "tensorboard": True if args.tensorboard else None,

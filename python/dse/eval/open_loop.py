@@ -373,7 +373,8 @@ def evaluate_run(
     model, meta = load_model(run)
     buffer, trained_on = _eval_buffer(config, meta)
     subset = model.subset if isinstance(model, PIDIRL) else None
-    data = load_cycles(buffer, config.split, subset=subset)
+    rule = model.subset_rule if isinstance(model, PIDIRL) else "stride"
+    data = load_cycles(buffer, config.split, subset=subset, subset_rule=rule)
     cycles = evaluate_scores(data, model.score(data, config.history), config)
     metrics_path = run / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else None

@@ -2,34 +2,38 @@
 ``g(Theta, f_k, a_k) -> log theta_{k+1}`` trained through the max-ent loss of cycle k+1 (Eq. 9).
 
 **Input.** A policy set has P policies (P varies between buffers); the encoder sees a fixed,
-deterministic subset of K policies in sampler order: every (P / K)-th policy starting at 0
-(:func:`dse.irl.data.subset_indices`; the policy tree's leaf order, so the subset spreads evenly
-over the tree). Per policy, 24 channels: the 15 PI features as ``log1p(f / feature_scale)`` (the
-training buffer's scale; heavy-tailed costs become O(1)), the 8 actions divided by their
-training standard deviation, and the valid mask; invalid policies are zero in all but the mask.
-The encoder's ``forward`` takes the *raw* features and actions, so an exported encoder applies
-the same normalisation itself.
+deterministic subset of K policies (:func:`dse.irl.data.subset_indices`, the model's
+``subset_rule``): "stratified" (the default) holds every child index of every tree level
+``K/b_k`` times; "stride" (every (P / K)-th policy from 0, the rule before it) never sees more
+than child 0 of the deepest levels (P = 1024, K = 256: of the last control point). The rule and
+the P it was trained at are recorded in the model file. Per policy, 24 channels: the 15 PI
+features as ``log1p(f / feature_scale)`` (the training buffer's scale; heavy-tailed costs become
+O(1)), the 8 actions divided by their training standard deviation, and the valid mask; invalid
+policies are zero in all but the mask. The encoder's ``forward`` takes the *raw* features and
+actions, so an exported encoder applies the same normalisation itself.
 
 **Pairing.** Within a drive, the encoder's input for cycle k+1 is the policy set of cycle k (the
 paper's ``theta_{k+1} = g(f_k, a_k)``); a cycle without a predecessor (the first of a drive, or
 after a gap) uses its own policy set. At inference the planner uses the mean of the last ``h``
 predicted ``theta`` (history smoothing, Section V-C).
 
-**Architectures.** ``pidirl``: the paper's network, five blocks of two 1-D convolutions (over the
-policy axis, kernel 3) + average pooling (2), then eight fully connected layers (seven hidden +
-the linear output of 15), ReLU everywhere but the output. ``pidirl-set``: a permutation-
-invariant set encoder, a per-policy MLP and masked mean + max pooling over the valid policies,
-then an MLP head; it does not depend on the sampler order.
+**Architectures.** ``pidirl``: the paper's network, five blocks of two 1-D convolutions (over
+the policy axis, kernel ``kernel``: 3 as in the paper, mixing each policy with its neighbours in
+subset order; 1: per policy, the pooling alone mixes) + average pooling (2), then eight fully
+connected layers (seven hidden + the linear output of 15), ReLU everywhere but the output.
+``pidirl-set``: a permutation-invariant set encoder, a per-policy MLP and masked mean + max
+pooling over the valid policies, then an MLP head; it does not depend on the sampler order.
 """
 
 from collections.abc import Sequence
 from typing import ClassVar
 
+import numpy as np
 import torch
 from torch import nn
 
 from dse.irl.base import EVAL_CHUNK, LOG_THETA_CLAMP, RewardModel
-from dse.irl.data import CycleData
+from dse.irl.data import SUBSET_RULES, CycleData, subset_indices
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES, FeatureScale
 
 IN_CHANNELS = NUM_FEATURES + NUM_ACTIONS + 1
@@ -89,27 +93,36 @@ class PairMean(nn.Module):
         return (x[..., 0::2] + x[..., 1::2]) * 0.5
 
 
+KERNELS = (1, 3)  # ConvEncoder kernel sizes along the policy axis
+
+
 class ConvEncoder(nn.Module):
-    """The paper's network: (B, K, 24) -> (B, 15). K must be a multiple of 2**5 = 32."""
+    """The paper's network: (B, K, 24) -> (B, 15). K must be a multiple of 2**5 = 32;
+    ``kernel`` (policies, odd) is the convolutions' width along the policy axis (zero padded,
+    so the length is kept)."""
 
     def __init__(
         self,
         subset: int = 256,
         channels: Sequence[int] = (32, 32, 64, 64, 64),
         hidden: Sequence[int] = (256, 256, 128, 128, 64, 64, 32),
+        kernel: int = 3,
     ):
         super().__init__()
         if len(channels) != NUM_BLOCKS:
             raise ValueError(f"ConvEncoder: channels must list {NUM_BLOCKS} blocks, got {channels}")
         if subset % 2**NUM_BLOCKS:
             raise ValueError(f"ConvEncoder: subset must be a multiple of 32, got {subset}")
+        if kernel not in KERNELS:
+            raise ValueError(f"ConvEncoder: kernel must be one of {list(KERNELS)}, got {kernel}")
+        pad = kernel // 2
         layers: list[nn.Module] = []
         c_in = IN_CHANNELS
         for c in channels:
             layers += [
-                nn.Conv1d(c_in, c, kernel_size=3, padding=1),
+                nn.Conv1d(c_in, c, kernel_size=kernel, padding=pad),
                 nn.ReLU(),
-                nn.Conv1d(c, c, kernel_size=3, padding=1),
+                nn.Conv1d(c, c, kernel_size=kernel, padding=pad),
                 nn.ReLU(),
                 PairMean(),
             ]
@@ -152,7 +165,10 @@ class SetEncoder(nn.Module):
 
 class PIDIRL(RewardModel):
     """The PIDIRL reward model: ``net`` (ConvEncoder or SetEncoder) plus the input
-    normalisation buffers ``feature_scale`` (15,) and ``action_scale`` (8,). ``forward`` is
+    normalisation buffers ``feature_scale`` (15,) and ``action_scale`` (8,); ``subset_rule``
+    picks the K input policies of a set (:func:`dse.irl.data.subset_indices`), ``policies`` is
+    the P of the training buffer (0: unknown, a model file from before it was recorded), and
+    ``kernel`` the ConvEncoder's width (ignored by the set encoder). ``forward`` is
     TorchScript-compatible (``torch.jit.script(model)``) for the C++ RewardEncoder export.
     (No ``from __future__ import annotations`` in this file: TorchScript reads the annotations.)"""
 
@@ -167,8 +183,15 @@ class PIDIRL(RewardModel):
         history: int = 1,
         set_encoder: bool = False,
         seed: int = 0,
+        subset_rule: str = "stride",
+        kernel: int = 3,
+        policies: int = 0,
     ):
         super().__init__(feature_scale)
+        if subset_rule not in SUBSET_RULES:
+            raise ValueError(
+                f"PIDIRL: subset_rule must be one of {list(SUBSET_RULES)}, got {subset_rule!r}"
+            )
         if history < 1:
             raise ValueError(f"PIDIRL: history must be >= 1, got {history}")
         if action_scale.shape != (NUM_ACTIONS,):
@@ -177,10 +200,19 @@ class PIDIRL(RewardModel):
         self.log_theta_clamp = LOG_THETA_CLAMP  # an attribute, so that TorchScript sees it
         self.subset = subset
         self.history = history
+        self.subset_rule = subset_rule
+        self.kernel = kernel
+        self.policies = policies
         with torch.random.fork_rng():
             torch.manual_seed(seed)
-            self.net: nn.Module = SetEncoder() if set_encoder else ConvEncoder(subset)
+            self.net: nn.Module = (
+                SetEncoder() if set_encoder else ConvEncoder(subset, kernel=kernel)
+            )
             _kaiming(self.net)
+
+    def input_indices(self, policies: int) -> np.ndarray:
+        """The K policies (K,) int64 this model reads of a set of ``policies``."""
+        return subset_indices(policies, self.subset, self.subset_rule)
 
     def forward(
         self, features: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor
@@ -198,6 +230,13 @@ class PIDIRL(RewardModel):
             raise ValueError(
                 f"PIDIRL: the model takes K={self.subset} policies, the data holds "
                 f"{data.enc_features.shape[1]}"
+            )
+        if data.enc_index is not None and not torch.equal(
+            data.enc_index, torch.from_numpy(self.input_indices(data.policies))
+        ):
+            raise ValueError(
+                f"PIDIRL: the data holds another subset than the model's {self.subset_rule!r} "
+                f"rule; load it with load_cycles(subset_rule={self.subset_rule!r})"
             )
         return self(data.enc_features[src], data.enc_actions[src], data.enc_valid[src])
 
@@ -242,5 +281,18 @@ class PIDIRLSet(PIDIRL):
         subset: int = 256,
         history: int = 1,
         seed: int = 0,
+        subset_rule: str = "stride",
+        kernel: int = 3,
+        policies: int = 0,
     ):
-        super().__init__(feature_scale, action_scale, subset, history, set_encoder=True, seed=seed)
+        super().__init__(
+            feature_scale,
+            action_scale,
+            subset,
+            history,
+            set_encoder=True,
+            seed=seed,
+            subset_rule=subset_rule,
+            kernel=kernel,
+            policies=policies,
+        )

@@ -113,7 +113,7 @@ def _model_from_payload(payload: dict[str, Any], path: Path) -> RewardModel:
         config = _saved_config(payload)
     except TypeError as err:
         raise ValueError(f"{path}: config does not match this dse's TrainConfig: {err}") from None
-    model = build_model(config, FeatureScale.ones())
+    model = build_model(config, FeatureScale.ones(), policies=int(payload.get("policies", 0)))
     try:
         model.load_state_dict(payload["state_dict"])
     except RuntimeError as err:
@@ -271,7 +271,11 @@ def _load_split_data(buf: Buffer, config: TrainConfig) -> _Splits:
     (``config.validation`` > 0) and ``config.test_split``; the deep models read
     ``config.subset`` cycles of each."""
     subset = config.subset if config.deep else None
-    kw: dict[str, Any] = {"subset": subset, "progress": config.progress}
+    kw: dict[str, Any] = {
+        "subset": subset,
+        "subset_rule": config.subset_rule,
+        "progress": config.progress,
+    }
     split = None
     if config.validation > 0:
         split = validation_split(buf, config.validation, field="TrainConfig.validation")
@@ -343,7 +347,7 @@ def _initial_state(config: TrainConfig, data: _Splits) -> _State:
     """A fresh model (feature scale from the fitted cycles) before its epoch 0 row."""
     t = data.train
     scale = FeatureScale.from_features(t.features, t.valid)
-    model = build_model(config, scale, action_scale(t) if config.deep else None)
+    model = build_model(config, scale, action_scale(t) if config.deep else None, t.policies)
     best = Best(config.select) if data.val is not None else None
     return _State(model, None, 0, [], best)
 
@@ -367,6 +371,11 @@ def _write_run_config(
     )
 
 
+def _policies(model: RewardModel) -> int:
+    """The policies per set of an encoder's training buffer (0: another method)."""
+    return int(model.policies) if isinstance(model, PIDIRL) else 0
+
+
 def _save_checkpoint(
     optimizer: torch.optim.Optimizer,
     config: TrainConfig,
@@ -388,6 +397,7 @@ def _save_checkpoint(
             "metrics": state.rows,
             "best": state.best.payload() if state.best is not None else None,
             "buffer": str(Path(buffer).resolve()),
+            "policies": _policies(state.model),
         },
         out / "checkpoints" / f"epoch_{state.epoch:04d}.pt",
     )
@@ -571,5 +581,7 @@ def save_model(
     }
     if isinstance(model, PIDIRL):
         payload["action_scale"] = [float(x) for x in model.action_scale]
+        # The P its subset rule was applied to: with the rule, the exact input policies.
+        payload["policies"] = _policies(model)
     _atomic_save(payload, path)
     return path

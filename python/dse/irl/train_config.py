@@ -12,8 +12,9 @@ import torch
 
 from dse.data.buffer import SPLITS
 from dse.irl.base import RewardModel
+from dse.irl.data import SUBSET_RULES
 from dse.irl.maths import NUM_ACTIONS, FeatureScale
-from dse.irl.pidirl import PIDIRL, PIDIRLSet
+from dse.irl.pidirl import KERNELS, PIDIRL, PIDIRLSet
 from dse.irl.piirl import PIIRL, PIIRLSituation
 from dse.irl.pilirl import PILIRL
 from dse.irl.registry import METHODS
@@ -24,8 +25,9 @@ DEFAULT_LR["pidirl-set"] = DEFAULT_LR["pidirl"]
 DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
 # Fields that may differ between a checkpoint and a resumed run.
 RESUMABLE_CHANGES = ("epochs", "patience", "progress", "refit", "tensorboard", "threads")
-# What a checkpoint written before a field existed meant by it (it fitted the whole train split).
-LEGACY_FIELDS: dict[str, Any] = {"validation": 0.0}
+# What a checkpoint written before a field existed meant by it (it fitted the whole train split,
+# its encoder read the stride subset through kernel-3 convolutions).
+LEGACY_FIELDS: dict[str, Any] = {"validation": 0.0, "subset_rule": "stride", "kernel": 3}
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,10 @@ class TrainConfig:
     clusters: int = 4  # pilirl: number of reward functions N
     init_std: float | None = None  # linear methods: spread of the random log theta init
     subset: int = 256  # pidirl: K policies of the encoder input (a multiple of 32)
+    # pidirl: which K policies (dse.irl.data.subset_indices): "stratified" holds every child
+    # index of every tree level; "stride" (every P/K-th) only child 0 of the deepest levels.
+    subset_rule: str = "stratified"
+    kernel: int = 3  # pidirl: conv width along the policy axis (3: the paper's; 1: per policy)
     history: int = 5  # pidirl: h, mean of the last h predicted theta at inference
     test_split: str | None = "test"  # evaluated every epoch for curves only; None: no test
     validation: float = 0.2  # share of train groups held out for selection; 0: keep last epoch
@@ -72,6 +78,15 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be a positive integer, got {value!r}")
         if self.method.startswith("pidirl") and self.subset % 32:
             raise ValueError(f"TrainConfig.subset must be a multiple of 32, got {self.subset}")
+        if self.subset_rule not in SUBSET_RULES:
+            raise ValueError(
+                f"TrainConfig.subset_rule must be one of {list(SUBSET_RULES)}, "
+                f"got {self.subset_rule!r}"
+            )
+        if self.kernel not in KERNELS:
+            raise ValueError(
+                f"TrainConfig.kernel must be one of {list(KERNELS)}, got {self.kernel}"
+            )
         for name in ("lr", "init_std"):
             value = getattr(self, name)
             if value is not None and not (
@@ -124,9 +139,13 @@ class TrainConfig:
 
 
 def build_model(
-    config: TrainConfig, feature_scale: FeatureScale, actions: torch.Tensor | None = None
+    config: TrainConfig,
+    feature_scale: FeatureScale,
+    actions: torch.Tensor | None = None,
+    policies: int = 0,
 ) -> RewardModel:
-    """A fresh model of ``config.method`` (``actions``: the (8,) action scale of pidirl)."""
+    """A fresh model of ``config.method`` (``actions``: the (8,) action scale of pidirl;
+    ``policies``: the P of its training buffer, 0 if unknown)."""
     c = config.resolved()
     init = float(c.init_std) if c.init_std is not None else 0.5
     if c.method == "piirl":
@@ -137,4 +156,13 @@ def build_model(
         return PILIRL(feature_scale, clusters=c.clusters, init_std=init, seed=c.seed)
     scale_a = actions if actions is not None else torch.ones(NUM_ACTIONS)
     cls = PIDIRLSet if c.method == "pidirl-set" else PIDIRL
-    return cls(feature_scale, scale_a, subset=c.subset, history=c.history, seed=c.seed)
+    return cls(
+        feature_scale,
+        scale_a,
+        subset=c.subset,
+        history=c.history,
+        seed=c.seed,
+        subset_rule=c.subset_rule,
+        kernel=c.kernel,
+        policies=policies,
+    )

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+import dse
 from dse.irl import PIDIRL, PIIRL, PILIRL, FeatureScale, PIDIRLSet, PIIRLSituation
 from dse.irl.data import subset_indices
 from dse.irl.synthetic import synthetic_cycles
@@ -168,6 +169,81 @@ def test_subset_rule_is_every_kth_policy_in_sampler_order() -> None:
     np.testing.assert_array_equal(subset_indices(256, 256), np.arange(256))
     with pytest.raises(ValueError, match="exceeds the buffer's 128 policies"):
         subset_indices(128, 256)
+
+
+def _child_indices(leaf: np.ndarray, branching: list[int]) -> np.ndarray:
+    """(K, 4) child index at each tree level of leaves in depth-first order (level 0 first),
+    written out here from the tree's layout (PolicyTree::parent: node / branching[level])."""
+    out = np.empty((len(leaf), len(branching)), dtype=np.int64)
+    node = leaf.copy()
+    for level in range(len(branching) - 1, -1, -1):
+        out[:, level] = node % branching[level]
+        node = node // branching[level]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("policies", "subset"),
+    [(1024, 256), (512, 256), (2048, 256), (4096, 256), (1024, 32), (256, 64), (64, 32)],
+)
+def test_stratified_subset_holds_every_child_of_every_level_equally_often(
+    policies: int, subset: int
+) -> None:
+    branching = list(dse.PolicyTreeParams.branching_for(policies))
+    sub = subset_indices(policies, subset, "stratified")
+    assert sub.dtype == np.int64 and len(np.unique(sub)) == subset
+    assert sub.min() >= 0 and sub.max() < policies
+    child = _child_indices(sub, branching)
+    for level, b in enumerate(branching):
+        counts = np.bincount(child[:, level], minlength=b)
+        np.testing.assert_array_equal(counts, np.full(b, subset // b), err_msg=f"level {level}")
+    # What it fixes: the stride subset misses children of the last control point (only child 0
+    # where P / K >= b_3).
+    stride = _child_indices(subset_indices(policies, subset), branching)
+    if policies > subset:
+        assert len(set(stride[:, -1])) < branching[-1]
+    np.testing.assert_array_equal(subset_indices(policies, subset, "stratified"), sub)
+
+
+def test_stratified_subset_at_p1024_pairs_the_last_level_with_every_other() -> None:
+    """P = 1024 = 8*8*4*4, K = 256: levels 0-2 as the stride subset (its order kept), the last
+    control point's child takes all 4 values beside every child of each level above."""
+    sub = subset_indices(1024, 256, "stratified")
+    child = _child_indices(sub, [8, 8, 4, 4])
+    stride = _child_indices(subset_indices(1024, 256), [8, 8, 4, 4])
+    np.testing.assert_array_equal(child[:, :3], stride[:, :3])
+    for level, b in enumerate([8, 8, 4]):
+        assert len(set(zip(child[:, level], child[:, 3], strict=True))) == b * 4
+    with pytest.raises(ValueError, match="rule must be one of"):
+        subset_indices(1024, 256, "random")
+
+
+def test_pidirl_refuses_data_of_another_subset_rule() -> None:
+    data, _, _ = _data(8, [np.ones(15)], cycles=3, policies=64, subset=32)  # stride
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model = PIDIRL(scale, torch.ones(8), subset=32, subset_rule="stratified").eval()
+    with pytest.raises(ValueError, match="another subset than the model's 'stratified' rule"):
+        model.infer_log_theta(data)
+    data, _, _ = _data(8, [np.ones(15)], cycles=3, policies=64, subset=32, subset_rule="stratified")
+    assert model.infer_log_theta(data).shape == (3, 15)
+
+
+@pytest.mark.parametrize("kernel", [1, 3])
+def test_conv_kernel_is_the_width_along_the_policy_axis(kernel: int) -> None:
+    """Kernel 1 is per policy: changing one policy's input changes only its own column of the
+    first convolution; kernel 3 also its two neighbours'."""
+    scale = FeatureScale.ones()
+    model = PIDIRL(scale, torch.ones(8), subset=32, kernel=kernel).eval()
+    convs = [m for m in model.net.modules() if isinstance(m, torch.nn.Conv1d)]
+    assert len(convs) == 10 and all(c.kernel_size == (kernel,) for c in convs)
+    x = torch.rand((1, 24, 32))
+    y = x.clone()
+    y[0, :, 10] += 1.0
+    with torch.no_grad():
+        changed = (convs[0](x) - convs[0](y)).abs().sum(1)[0] > 0
+    assert changed.nonzero().squeeze(1).tolist() == list(range(10 - kernel // 2, 11 + kernel // 2))
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        PIDIRL(scale, torch.ones(8), subset=32, kernel=5)
 
 
 # torch 2.13 deprecates torch.jit.script, but the C++ RewardEncoder (libtorch) loads TorchScript.
