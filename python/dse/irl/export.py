@@ -35,7 +35,7 @@ from torch import nn
 from dse import _core
 from dse.data.buffer import SPLITS, Buffer, BufferError, read_manifest
 from dse.irl.base import RewardModel
-from dse.irl.data import CycleData, subset_indices
+from dse.irl.data import CycleData
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
 from dse.irl.pidirl import PIDIRL, PIDIRLSet
 from dse.irl.piirl import NUM_SITUATIONS, PIIRL, PIIRLSituation
@@ -79,21 +79,34 @@ class ExportConfig:
 
 
 class ExportedEncoder(nn.Module):
-    """The TorchScript-exported PIDIRL encoder: raw subset in, raw theta out.
+    """The TorchScript-exported PIDIRL encoder: raw policies in, raw theta out.
 
-    ``forward(features (B, K, 15) float32, actions (B, K, 8) float32, valid (B, K) bool)``
+    ``forward(features (B, N, 15) float32, actions (B, N, 8) float32, valid (B, N) bool)``
     returns ``exp(log theta_norm) / feature_scale`` (B, 15) float32, the planner's weights for
-    the raw features. Input shapes are checked, so that a wrong input fails with a message
-    rather than inside a convolution."""
+    the raw features. A "stride" model takes its subset, N = K (the C++ runtime gathers every
+    P/K-th policy); any other rule takes the whole set, N = ``policies`` (the training P), and
+    gathers its K policies ``input_index`` itself, so that the C++ runtime, which only knows
+    the stride gather, hands it all P (``encoder.subset`` = P) and runs the same inputs as
+    Python. Input shapes are checked, so that a wrong input fails with a message rather than
+    inside a convolution."""
 
     feature_scale: torch.Tensor
+    input_index: torch.Tensor
 
-    def __init__(self, model: PIDIRL):
+    def __init__(self, model: PIDIRL, policies: int = 0):
         super().__init__()
         self.model = model
         self.subset = int(model.subset)
         self.fixed_subset = not isinstance(model, PIDIRLSet)  # the conv net needs exactly K
         self.register_buffer("feature_scale", model.feature_scale.clone())
+        self.gather = model.subset_rule != "stride"
+        self.policies = int(policies) if self.gather else self.subset
+        if self.gather and self.policies < self.subset:
+            raise ValueError(
+                f"export: a {model.subset_rule!r} encoder needs its training P, got {policies}"
+            )
+        index = model.input_indices(self.policies) if self.gather else np.arange(self.subset)
+        self.register_buffer("input_index", torch.from_numpy(np.asarray(index, dtype=np.int64)))
 
     def forward(
         self, features: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor
@@ -108,7 +121,13 @@ class ExportedEncoder(nn.Module):
             raise ValueError("dse encoder: actions and features must have the same B and K")
         if valid.size(0) != features.size(0) or valid.size(1) != features.size(1):
             raise ValueError("dse encoder: valid and features must have the same B and K")
-        if self.fixed_subset and features.size(1) != self.subset:
+        if self.gather:
+            if features.size(1) != self.policies:
+                raise ValueError("dse encoder: this encoder takes the whole set of its P policies")
+            features = features.index_select(1, self.input_index)
+            actions = actions.index_select(1, self.input_index)
+            valid = valid.index_select(1, self.input_index)
+        elif self.fixed_subset and features.size(1) != self.subset:
             raise ValueError("dse encoder: the conv encoder takes exactly its subset K policies")
         log_theta = self.model(features, actions, valid.to(torch.bool))
         return torch.exp(log_theta) / self.feature_scale
@@ -126,9 +145,10 @@ def _jit_deprecation_ignored(name: str) -> Iterator[None]:
         yield
 
 
-def script_encoder(model: PIDIRL) -> torch.jit.ScriptModule:
-    """``torch.jit.script`` of :class:`ExportedEncoder` (eval mode)."""
-    wrapper = ExportedEncoder(model).eval()
+def script_encoder(model: PIDIRL, policies: int = 0) -> torch.jit.ScriptModule:
+    """``torch.jit.script`` of :class:`ExportedEncoder` (eval mode); ``policies``: the
+    training P (needed by every rule but "stride")."""
+    wrapper = ExportedEncoder(model, policies).eval()
     with _jit_deprecation_ignored("script"):
         return torch.jit.script(wrapper)
 
@@ -218,12 +238,7 @@ def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> d
         "dse_version": str(_core.__version__),
     }
     if isinstance(model, PIDIRL):
-        out["encoder"] = {
-            "architecture": "set" if isinstance(model, PIDIRLSet) else "conv",
-            "subset": int(model.subset),
-            "subset_rule": "stride",
-            "history": int(model.history),
-        }
+        out["encoder"] = _encoder_metadata(model, out["trained_on"]["policies"])
     elif isinstance(model, PILIRL):
         out["theta_c"] = _raw(model, model.log_theta)
         out["psi"] = model.psi.double().tolist()
@@ -240,6 +255,34 @@ def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> d
         if not (np.isfinite(values).all() and (values >= 0).all()):
             raise ValueError(f"export: {key} holds non-finite or negative weights")
     return out
+
+
+def _encoder_metadata(model: PIDIRL, trained_policies: int) -> dict[str, Any]:
+    """The ``encoder`` object: what the C++ runtime gathers (``subset`` policies, every
+    P/subset-th: ``subset_rule`` stays "stride", the one rule it knows) and, under ``input``,
+    the K policies the network reads (rule, K, the training P, the indices). A "stride" model
+    gets K; any other rule gets subset = P and gathers ``input.indices`` inside the module."""
+    policies = int(model.policies or trained_policies)
+    gather = model.subset_rule != "stride"
+    if gather and policies < model.subset:
+        raise ValueError(
+            f"export: a {model.subset_rule!r} encoder needs the P it was trained at; the model "
+            "file predates it and the training buffer is gone"
+        )
+    index = model.input_indices(policies) if policies else None
+    return {
+        "architecture": "set" if isinstance(model, PIDIRLSet) else "conv",
+        "subset": policies if gather else int(model.subset),
+        "subset_rule": "stride",
+        "history": int(model.history),
+        "kernel": int(model.kernel),
+        "input": {
+            "rule": model.subset_rule,
+            "k": int(model.subset),
+            "policies": policies,
+            "indices": index.tolist() if index is not None else None,
+        },
+    }
 
 
 # ------------------------------------------------------------------------------------------
@@ -306,7 +349,13 @@ def contiguous_cycles(data: CycleData, start: int, count: int) -> CycleData:
     fields: dict[str, Any] = {}
     for f in dataclasses.fields(data):
         value = getattr(data, f.name)
-        if isinstance(value, torch.Tensor) and value.dim() > 0 and value.shape[0] == len(data):
+        per_cycle = f.name != "enc_index"  # (K,): the subset's policies, not one per cycle
+        if (
+            per_cycle
+            and isinstance(value, torch.Tensor)
+            and value.dim() > 0
+            and value.shape[0] == len(data)
+        ):
             value = value[idx].clone()
         fields[f.name] = value
     fields["prev"] = torch.arange(-1, count - 1)
@@ -315,13 +364,12 @@ def contiguous_cycles(data: CycleData, start: int, count: int) -> CycleData:
 
 
 def _full_actions(data: CycleData, model: RewardModel) -> np.ndarray:
-    """(n, P, 8) actions where the encoder reads them (its stride subset), zero elsewhere: the
+    """(n, P, 8) actions where the encoder reads them (its subset), zero elsewhere: the
     buffer split in memory keeps only the subset's actions."""
     n, num_policies = len(data), data.policies
     actions = np.zeros((n, num_policies, NUM_ACTIONS), dtype=np.float32)
     if isinstance(model, PIDIRL) and data.enc_actions is not None:
-        sub = np.arange(model.subset) * (num_policies // model.subset)
-        actions[:, sub] = data.enc_actions.numpy()
+        actions[:, model.input_indices(num_policies)] = data.enc_actions.numpy()
     return actions
 
 
@@ -389,8 +437,9 @@ def _verification_data(model: RewardModel, buffer: str, cycles: int) -> CycleDat
         raise ValueError(f"export check: buffer {buffer} holds non-finite features")
     n = len(positions)
     enc_f = enc_a = enc_v = None
+    sub = None
     if isinstance(model, PIDIRL):
-        sub = torch.from_numpy(subset_indices(buf.policies, model.subset))
+        sub = torch.from_numpy(model.input_indices(buf.policies))
         enc_f, enc_a = features[:, sub].contiguous(), actions[:, sub].contiguous()
         enc_v = valid[:, sub].contiguous()
     zeros = torch.zeros(n, dtype=torch.int64)
@@ -412,6 +461,7 @@ def _verification_data(model: RewardModel, buffer: str, cycles: int) -> CycleDat
         enc_features=enc_f,
         enc_actions=enc_a,
         enc_valid=enc_v,
+        enc_index=sub,
     )
 
 
@@ -425,8 +475,9 @@ def _synthetic_data(model: RewardModel, cycles: int, policies: int) -> CycleData
     features = torch.where(valid.unsqueeze(-1), features, torch.zeros_like(features))
     ints = torch.zeros(n, dtype=torch.int64)
     enc_f = enc_a = enc_v = None
+    sub = None
     if isinstance(model, PIDIRL):
-        sub = torch.arange(model.subset) * (p // model.subset)
+        sub = torch.from_numpy(model.input_indices(p))
         enc_f, enc_v = features[:, sub].clone(), valid[:, sub].clone()
         enc_a = torch.randn((n, model.subset, NUM_ACTIONS), generator=gen) * model.action_scale
     return CycleData(
@@ -447,6 +498,7 @@ def _synthetic_data(model: RewardModel, cycles: int, policies: int) -> CycleData
         enc_features=enc_f,
         enc_actions=enc_a,
         enc_valid=enc_v,
+        enc_index=sub,
     )
 
 
@@ -480,14 +532,17 @@ def export_run(
         data = _verification_data(model, meta["trained_on"]["buffer"], config.verify_cycles)
         if data is None:
             policies = meta["trained_on"]["policies"] or (
-                model.subset if isinstance(model, PIDIRL) else 64
+                meta["encoder"]["input"]["policies"] or model.subset
+                if isinstance(model, PIDIRL)
+                else 64
             )
             data = _synthetic_data(model, config.verify_cycles, policies)
         path.parent.mkdir(parents=True, exist_ok=True)
         # Published only once the file read back from FILE.tmp reproduces the model.
         with atomic_path(path) as tmp:
             if isinstance(model, PIDIRL):
-                save_scripted(script_encoder(model), tmp, meta)
+                enc = meta["encoder"]
+                save_scripted(script_encoder(model, enc["input"]["policies"]), tmp, meta)
             else:
                 tmp.write_text(json.dumps(meta, indent=1) + "\n")
             module, back = load_exported_tmp(tmp, want)

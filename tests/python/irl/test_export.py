@@ -10,6 +10,7 @@ import subprocess
 import sys
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from dse.data.scenario import read_scenario, write_scenario
 from dse.data.trajectory import Drive
 from dse.eval.closed_loop import human_drives, segment_scenario
 from dse.eval.closed_loop_metrics import Course, drive_samples
-from dse.irl import PIDIRL, load_cycles, load_model
+from dse.irl import PIDIRL, load_cycles, load_model, subset_indices
 from dse.irl.export import (
     ExportConfig,
     contiguous_cycles,
@@ -75,27 +76,49 @@ def course(tmp_path_factory) -> tuple[Path, Path, dict[str, Path]]:
     return path, buffer, runs
 
 
+STRIDE = "pidirl-stride-k1"  # the encoder of the stride subset rule and kernel 1
+
+
 @pytest.fixture(scope="module")
-def exported(course, tmp_path_factory) -> dict[str, Path]:
-    """Every method exported through the command line."""
+def stride_run(course, tmp_path_factory) -> Path:
+    """A pidirl run with the stride subset rule (the C++ runtime gathers its K policies)
+    and per-policy (kernel 1) convolutions, on the course buffer."""
+    config = TrainConfig(
+        method="pidirl",
+        epochs=1,
+        subset=SUBSET,
+        subset_rule="stride",
+        kernel=1,
+        batch_size=16,
+        progress=False,
+        threads=1,
+    )
+    return train(course[1], config, tmp_path_factory.mktemp("stride") / STRIDE).run_dir
+
+
+@pytest.fixture(scope="module")
+def exported(course, stride_run, tmp_path_factory) -> dict[str, Path]:
+    """Every method (and the stride encoder) exported through the command line."""
     out = tmp_path_factory.mktemp("models")
     files = {}
-    for method, run in course[2].items():
+    for method, run in {**course[2], STRIDE: stride_run}.items():
         suffix = ".pt" if method.startswith("pidirl") else ".json"
         files[method] = out / f"{method}{suffix}"
         assert main(["export", str(run), "--out", str(files[method])]) == 0
     return files
 
 
-def test_export_writes_the_file_contract(course, exported) -> None:
+def test_export_writes_the_file_contract(course, stride_run, exported) -> None:
     _, buffer, runs = course
-    for method, path in exported.items():
-        model, saved = load_model(runs[method])
+    runs = {**runs, STRIDE: stride_run}
+    for name, path in exported.items():
+        method = "pidirl" if name == STRIDE else name
+        model, saved = load_model(runs[name])
         module, meta = load_exported(path)
         assert meta["kind"] == "dse-reward-model" and meta["schema_version"] == 1
         assert meta["method"] == method
         assert meta["feature_names"] == list(dse.FEATURE_NAMES)
-        assert meta["run_id"] == f"{method}@epoch{saved['epoch']}"
+        assert meta["run_id"] == f"{runs[name].name}@epoch{saved['epoch']}"
         assert meta["trained_on"] == {
             "buffer": str(Path(buffer).resolve()),
             "scenarios": ["urban-course"],
@@ -127,24 +150,43 @@ def test_export_writes_the_file_contract(course, exported) -> None:
             assert np.asarray(meta["theta_c"]).shape == (4, 15)
             np.testing.assert_allclose(sum(meta["psi"]), 1.0, rtol=1e-6)
         else:
-            assert isinstance(model, PIDIRL) and module is not None
-            assert meta["model"] == "encoder"
-            assert meta["encoder"] == {
-                "architecture": "set" if method == "pidirl-set" else "conv",
-                "subset": SUBSET,
-                "subset_rule": "stride",
-                "history": model.history,
-            }
-            gen = torch.Generator().manual_seed(3)
-            f = torch.rand((3, SUBSET, 15), generator=gen) * model.feature_scale * 4
-            a = torch.randn((3, SUBSET, 8), generator=gen)
-            v = torch.rand((3, SUBSET), generator=gen) > 0.3
-            with torch.no_grad():
-                torch.testing.assert_close(module(f, a, v), model.theta_raw(model(f, a, v)))
-            with pytest.raises(torch.jit.Error, match=r"features must have shape \(B, K, 15\)"):
-                module(f[..., :14], a, v)
+            _check_encoder_file(name, model, module, meta)
         for key in ("theta", "theta_c", "psi"):
             assert np.all(np.asarray(meta.get(key, [])) >= 0)
+
+
+def _check_encoder_file(name: str, model: Any, module: Any, meta: dict[str, Any]) -> None:
+    """An encoder file: the ``encoder`` object records the subset rule, K, P, the indices
+    and the kernel; the module reads the same policies as the model (a "stride" model takes
+    its K, any other rule the whole set of P, gathering its K itself)."""
+    assert isinstance(model, PIDIRL) and module is not None
+    assert meta["model"] == "encoder"
+    rule = "stride" if name == STRIDE else "stratified"
+    index = subset_indices(POLICIES, SUBSET, rule)
+    assert model.subset_rule == rule and model.policies == POLICIES
+    assert meta["encoder"] == {
+        "architecture": "set" if name == "pidirl-set" else "conv",
+        "subset": SUBSET if rule == "stride" else POLICIES,
+        "subset_rule": "stride",  # the C++ gather: every P/subset-th policy
+        "history": model.history,
+        "kernel": 1 if name == STRIDE else 3,
+        "input": {"rule": rule, "k": SUBSET, "policies": POLICIES, "indices": index.tolist()},
+    }
+    gen = torch.Generator().manual_seed(3)
+    f = torch.rand((3, POLICIES, 15), generator=gen) * model.feature_scale * 4
+    a = torch.randn((3, POLICIES, 8), generator=gen)
+    v = torch.rand((3, POLICIES), generator=gen) > 0.3
+    sub = torch.from_numpy(index)
+    expected = model.theta_raw(model(f[:, sub], a[:, sub], v[:, sub]))
+    n = meta["encoder"]["subset"]
+    stride = torch.arange(n) * (POLICIES // n)  # what EncoderReward hands the module
+    with torch.no_grad():
+        torch.testing.assert_close(module(f[:, stride], a[:, stride], v[:, stride]), expected)
+    with pytest.raises(torch.jit.Error, match=r"features must have shape \(B, K, 15\)"):
+        module(f[..., :14], a, v)
+    if rule != "stride":
+        with pytest.raises(torch.jit.Error, match="takes the whole set of its P policies"):
+            module(f[:, sub], a[:, sub], v[:, sub])
 
 
 def test_export_refuses_bad_output_and_keeps_the_old_file(course, tmp_path, capsys) -> None:
@@ -178,10 +220,13 @@ def test_export_without_the_buffer_checks_on_synthetic_cycles(course, tmp_path) 
     assert meta["trained_on"] == {"buffer": str(tmp_path / "gone"), "scenarios": [], "policies": 0}
 
 
-def _parity_cycles(buffer: Path, method: str) -> torch.Tensor:
+def _parity_cycles(buffer: Path, model: Any) -> torch.Tensor:
     """8 consecutive train cycles of the drive, as a drive of their own, with situation labels
     switching through every value (0: none) and one cycle without any valid policy."""
-    data = load_cycles(buffer, "train", subset=SUBSET if method.startswith("pidirl") else None)
+    if isinstance(model, PIDIRL):
+        data = load_cycles(buffer, "train", subset=SUBSET, subset_rule=model.subset_rule)
+    else:
+        data = load_cycles(buffer, "train")
     cycles = contiguous_cycles(data, 10, 8)
     cycles.situation = torch.tensor([4, 4, 3, 3, 1, 2, 0, 4])
     cycles.valid[4] = False
@@ -208,14 +253,14 @@ def _cycles_json(cycles, actions: np.ndarray, path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_dse_infer_equals_the_python_model(course, exported, method, tmp_path) -> None:
+@pytest.mark.parametrize("method", [*METHODS, STRIDE])
+def test_dse_infer_equals_the_python_model(course, stride_run, exported, method, tmp_path) -> None:
     _, buffer, runs = course
-    model, _ = load_model(runs[method])
-    cycles = _parity_cycles(buffer, method)
+    model, _ = load_model({**runs, STRIDE: stride_run}[method])
+    cycles = _parity_cycles(buffer, model)
     actions = np.zeros((len(cycles), POLICIES, 8), np.float32)
-    if cycles.enc_actions is not None:
-        actions[:, :: POLICIES // SUBSET] = cycles.enc_actions.numpy()
+    if cycles.enc_actions is not None and isinstance(model, PIDIRL):
+        actions[:, model.input_indices(POLICIES)] = cycles.enc_actions.numpy()
     expected = model.score(cycles)["theta_raw"].double().numpy()
     module, meta = load_exported(exported[method])
     reference = online_theta(
@@ -239,7 +284,7 @@ def test_dse_infer_equals_the_python_model(course, exported, method, tmp_path) -
     result = json.loads(out.read_text())
     assert result["failures"] == 0 and result["status"] == ["ok"] * len(cycles)
     np.testing.assert_allclose(np.asarray(result["theta"]), expected, rtol=RTOL)
-    if method in ("pidirl", "pidirl-set", "pilirl"):
+    if method in ("pidirl", "pidirl-set", "pilirl", STRIDE):
         assert np.ptp(expected, axis=0).max() > 0  # the weights really change between cycles
 
 
