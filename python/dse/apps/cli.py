@@ -161,7 +161,7 @@ def _add_train(sub: SubParsers) -> None:
         "--subset-rule",
         choices=("stride", "stratified"),
         default=None,
-        help="pidirl: which K policies (default stratified: every child of every tree level)",
+        help="pidirl: which K policies (default stride; stratified: every child of every level)",
     )
     trn.add_argument(
         "--kernel",

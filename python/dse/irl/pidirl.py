@@ -3,9 +3,9 @@
 
 **Input.** A policy set has P policies (P varies between buffers); the encoder sees a fixed,
 deterministic subset of K policies (:func:`dse.irl.data.subset_indices`, the model's
-``subset_rule``): "stratified" (the default) holds every child index of every tree level
-``K/b_k`` times; "stride" (every (P / K)-th policy from 0, the rule before it) never sees more
-than child 0 of the deepest levels (P = 1024, K = 256: of the last control point). The rule and
+``subset_rule``): "stratified" holds every child index of every tree level ``K/b_k`` times;
+"stride" (every (P / K)-th policy from 0, the default) never sees more than child 0 of the
+deepest levels (P = 1024, K = 256: of the last control point). The rule and
 the P it was trained at are recorded in the model file. Per policy, 24 channels: the 15 PI
 features as ``log1p(f / feature_scale)`` (the training buffer's scale; heavy-tailed costs become
 O(1)), the 8 actions divided by their training standard deviation, and the valid mask; invalid

@@ -43,9 +43,11 @@ class TrainConfig:
     clusters: int = 4  # pilirl: number of reward functions N
     init_std: float | None = None  # linear methods: spread of the random log theta init
     subset: int = 256  # pidirl: K policies of the encoder input (a multiple of 32)
-    # pidirl: which K policies (dse.irl.data.subset_indices): "stratified" holds every child
-    # index of every tree level; "stride" (every P/K-th) only child 0 of the deepest levels.
-    subset_rule: str = "stratified"
+    # pidirl: which K policies (dse.irl.data.subset_indices): "stride" (every P/K-th) sees only
+    # child 0 of the deepest tree levels, "stratified" every child of every level. Stride and
+    # kernel 3 stay the defaults: on the demo buffer's validation segments (3 seeds, docs/irl.md)
+    # they gave the lowest mean d(zeta, pi*); the other variants were within seed noise.
+    subset_rule: str = "stride"
     kernel: int = 3  # pidirl: conv width along the policy axis (3: the paper's; 1: per policy)
     history: int = 5  # pidirl: h, mean of the last h predicted theta at inference
     test_split: str | None = "test"  # evaluated every epoch for curves only; None: no test

@@ -69,7 +69,13 @@ def course(tmp_path_factory) -> tuple[Path, Path, dict[str, Path]]:
     runs = {}
     for method in METHODS:
         config = TrainConfig(
-            method=method, epochs=1, subset=SUBSET, batch_size=16, progress=False, threads=1
+            method=method,
+            epochs=1,
+            subset=SUBSET,
+            subset_rule="stratified",  # the encoders gather their subset inside the module
+            batch_size=16,
+            progress=False,
+            threads=1,
         )
         runs[method] = train(buffer, config, root / "runs" / method).run_dir
     torch.set_num_threads(threads)
