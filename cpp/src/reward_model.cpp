@@ -75,6 +75,33 @@ std::string read_file(const std::string& path) {
   return ss.str();
 }
 
+RowMatrixXd read_psi_by_situation(const json& doc, int clusters, const std::string& path) {
+  const json& by = member(doc, "psi_by_situation", path);
+  if (!by.is_object()) fail(path, "psi_by_situation must be {\"1\": [...], ..., \"4\": [...]}");
+  RowMatrixXd out(4, clusters);
+  for (int s = 1; s <= 4; ++s) {
+    const std::string key = std::to_string(s);
+    const std::string field = "psi_by_situation." + key;
+    if (!by.contains(key)) fail(path, "psi_by_situation has no situation \"" + key + "\"");
+    const json& row = by.at(key);
+    if (!row.is_array() || static_cast<int>(row.size()) != clusters) {
+      fail(path, field + " must have one prior per cluster (" + std::to_string(clusters) +
+                     "), got " + row.dump());
+    }
+    for (int c = 0; c < clusters; ++c) {
+      if (!row[c].is_number() || !std::isfinite(row[c].get<double>()) || row[c].get<double>() < 0) {
+        fail(path, field + "[" + std::to_string(c) + "] must be a finite number >= 0, got " +
+                       row[c].dump());
+      }
+      out(s - 1, c) = row[c].get<double>();
+    }
+    const double sum = out.row(s - 1).sum();
+    if (!(sum > 0.0)) fail(path, field + " must not be all zero");
+    out.row(s - 1) /= sum;
+  }
+  return out;
+}
+
 }  // namespace
 
 // --- metadata ---
@@ -185,7 +212,18 @@ std::unique_ptr<RewardModel> load_json_reward_model(const std::string& path) {
       prior[c] = psi[c].get<double>();
     }
     if (!(prior.sum() > 0.0)) fail(path, "psi must not be all zero");
-    return std::make_unique<MixtureReward>(theta, prior / prior.sum(), info);
+    prior /= prior.sum();
+    // "online_rule" (absent in files written before it existed: the paper's rule).
+    const std::string rule =
+        doc.contains("online_rule") && doc.at("online_rule").is_string()
+            ? doc.at("online_rule").get<std::string>()
+            : (doc.contains("online_rule") ? std::string("<not a string>") : std::string("paper"));
+    if (rule == "paper") return std::make_unique<MixtureReward>(theta, prior, info);
+    if (rule != "situation") {
+      fail(path,
+           "online_rule must be \"paper\" or \"situation\", got " + doc.at("online_rule").dump());
+    }
+    return std::make_unique<MixtureReward>(theta, prior, read_psi_by_situation(doc, n, path), info);
   }
   fail(path,
        "model \"" + info.model + "\" is not a JSON model (an encoder is a TorchScript archive)");
@@ -251,15 +289,41 @@ MixtureReward::MixtureReward(const RowMatrixXd& theta_c, const Eigen::VectorXd& 
   reset();
 }
 
+MixtureReward::MixtureReward(const RowMatrixXd& theta_c, const Eigen::VectorXd& psi,
+                             const RowMatrixXd& psi_by_situation, RewardModelInfo info)
+    : MixtureReward(theta_c, psi, std::move(info)) {
+  if (psi_by_situation.rows() != 4 || psi_by_situation.cols() != psi_.size()) {
+    throw std::invalid_argument("MixtureReward: psi_by_situation must be (4, N)");
+  }
+  psi_by_situation_ = psi_by_situation;
+}
+
 void MixtureReward::reset() { beta_ = psi_; }
 
-void MixtureReward::initial_theta(const RewardContext&, Eigen::Ref<Eigen::VectorXd> theta) {
-  beta_ = psi_;
+void MixtureReward::situation_beta(int situation) {
+  if (situation >= 1 && situation <= 4) {
+    beta_ = psi_by_situation_.row(situation - 1).transpose();
+  } else {
+    beta_ = psi_;
+  }
+}
+
+void MixtureReward::initial_theta(const RewardContext& first, Eigen::Ref<Eigen::VectorXd> theta) {
+  if (by_situation()) {
+    situation_beta(first.situation);
+  } else {
+    beta_ = psi_;
+  }
   theta.noalias() = theta_c_.transpose() * beta_;
 }
 
-void MixtureReward::infer(const PolicySet& set, const RewardContext&,
+void MixtureReward::infer(const PolicySet& set, const RewardContext& next,
                           Eigen::Ref<Eigen::VectorXd> theta) {
+  if (by_situation()) {
+    situation_beta(next.situation);
+    theta.noalias() = theta_c_.transpose() * beta_;
+    return;
+  }
   const int opt = set.optimal_index;
   const int p_count = static_cast<int>(set.valid.size());
   const bool usable = set.num_valid > 0 && opt >= 0 && opt < p_count && set.valid[opt] &&

@@ -202,6 +202,50 @@ TEST(MixtureReward, BetaIsThePosteriorOfThePreviousOptimalPolicy) {
   EXPECT_TRUE(model.beta().isApprox(psi));
 }
 
+TEST(MixtureReward, TheSituationRuleTakesThePriorOfTheNextLabel) {
+  json doc = meta("mixture");
+  doc["theta_c"] = {weights(1.0), weights(3.0)};
+  doc["psi"] = {0.5, 0.5};
+  doc["online_rule"] = "situation";
+  doc["psi_by_situation"] = {
+      {"1", {1.0, 0.0}}, {"2", {0.0, 2.0}}, {"3", {1.0, 3.0}}, {"4", {0.5, 0.5}}};
+  auto model = load_reward_model(write_json("mixture_situation.json", doc));
+  Eigen::VectorXd theta(kNumFeatures);
+  model->initial_theta(RewardContext{2}, theta);
+  EXPECT_DOUBLE_EQ(theta[0], 3.0);  // cluster 1 alone
+  const PolicySet set = make_set(3);
+  const double want[5] = {2.0, 1.0, 3.0, 2.5, 2.0};  // label 0 (none): psi
+  for (int s = 0; s <= 4; ++s) {
+    model->infer(set, RewardContext{s}, theta);
+    EXPECT_DOUBLE_EQ(theta[0], want[s]) << "label " << s;
+  }
+  // Allocation-free like every model; the set is not read.
+  PolicySet empty;
+  EXPECT_EQ(test::allocations_of([&] { model->infer(empty, RewardContext{3}, theta); }), 0);
+  // Bad tables are named.
+  const std::vector<std::pair<std::function<void(json&)>, std::string>> bad = {
+      {[](json& d) { d["online_rule"] = "sticky"; }, "online_rule must be"},
+      {[](json& d) { d.erase("psi_by_situation"); }, "missing field \"psi_by_situation\""},
+      {[](json& d) { d["psi_by_situation"].erase("3"); }, "has no situation \"3\""},
+      {[](json& d) { d["psi_by_situation"]["2"] = {1.0}; }, "psi_by_situation.2 must have one"},
+      {[](json& d) {
+         d["psi_by_situation"]["4"] = {-1.0, 1.0};
+       },
+       "psi_by_situation.4[0] must be a finite number >= 0"},
+      {[](json& d) {
+         d["psi_by_situation"]["1"] = {0.0, 0.0};
+       },
+       "must not be all zero"},
+  };
+  for (size_t i = 0; i < bad.size(); ++i) {
+    json d = doc;
+    bad[i].first(d);
+    const std::string path = write_json("mixture_bad_" + std::to_string(i) + ".json", d);
+    EXPECT_THAT([&] { load_reward_model(path); }, ThrowsMessage<std::invalid_argument>(AllOf(
+                                                      HasSubstr(path), HasSubstr(bad[i].second))));
+  }
+}
+
 // --- the encoder over a fake runtime ---
 
 class FakeRuntime : public EncoderRuntime {

@@ -90,20 +90,29 @@ class SituationReward : public RewardModel {
   RowMatrixXd theta_;  // (4, 15)
 };
 
-/// PILIRL: theta_c (N, 15), priors psi (N). After each cycle beta ∝ psi * p(pi* | theta_c) over
-/// the valid policies, theta = sum_c beta_c theta_c; the first cycle and the one after a cycle
-/// without a valid policy use beta = psi.
+/// PILIRL: theta_c (N, 15), priors psi (N), theta = sum_c beta_c theta_c, with beta from one of
+/// two online rules (python/dse/irl/pilirl.py). "paper": after each cycle beta ∝ psi *
+/// p(pi* | theta_c) over the valid policies; the first cycle and the one after a cycle without a
+/// valid policy use beta = psi. "situation": beta = row s - 1 of psi_by_situation (4, N) for the
+/// next cycle's online label s (psi outside 1..4); the policy set is not read.
 class MixtureReward : public RewardModel {
  public:
+  /// The paper's rule.
   MixtureReward(const RowMatrixXd& theta_c, const Eigen::VectorXd& psi, RewardModelInfo info = {});
+  /// The situation rule: psi_by_situation (4, N), rows summing to 1.
+  MixtureReward(const RowMatrixXd& theta_c, const Eigen::VectorXd& psi,
+                const RowMatrixXd& psi_by_situation, RewardModelInfo info = {});
   void reset() override;
   void initial_theta(const RewardContext& first, Eigen::Ref<Eigen::VectorXd> theta) override;
   void infer(const PolicySet& set, const RewardContext& next,
              Eigen::Ref<Eigen::VectorXd> theta) override;
   const Eigen::VectorXd& beta() const { return beta_; }
+  bool by_situation() const { return psi_by_situation_.rows() > 0; }
 
  private:
+  void situation_beta(int situation);  // beta = the prior of that label (no allocation)
   RowMatrixXd theta_c_;
+  RowMatrixXd psi_by_situation_;  // (4, N) with the situation rule, else empty
   Eigen::VectorXd psi_, log_psi_, beta_, lse_, best_;
 };
 

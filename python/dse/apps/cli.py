@@ -156,6 +156,13 @@ def _add_train(sub: SubParsers) -> None:
     )
     trn.add_argument("--seed", type=int, default=None)
     trn.add_argument("--clusters", type=int, default=None, help="pilirl: reward functions N")
+    trn.add_argument(
+        "--online-rule",
+        choices=("situation", "paper"),
+        default=None,
+        help="pilirl: the mixture while driving (default situation: the training posterior of "
+        "the cycle's online label; paper: from the previous optimal policy)",
+    )
     trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
     trn.add_argument(
         "--subset-rule",

@@ -274,6 +274,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "refit": True if args.refit else None,
         "seed": args.seed,
         "clusters": args.clusters,
+        "online_rule": args.online_rule,
         "subset": args.subset,
         "subset_rule": args.subset_rule,
         "kernel": args.kernel,

@@ -54,6 +54,7 @@ from dse.util.config import write_config
 
 __all__ = [
     "EVAL_DIR",
+    "EXTRA_SCORES",
     "EvaluateConfig",
     "ed_reduction",
     "evaluate_baseline",
@@ -65,6 +66,9 @@ __all__ = [
 ]
 
 EVAL_DIR = "evaluation"
+#: Per-cycle scores some methods add (``RewardModel.score_extras``), summarised when present:
+#: PILIRL's ED / NLL under the training-time posterior and its paper-rule ED and d(zeta, pi*).
+EXTRA_SCORES = ("ed_posterior", "nll_posterior", "ed_paper", "optimal_distance_paper")
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,9 @@ def summarize(
         "per_segment": {},
         "per_situation": {},
     }
+    extras = {k: _stats(cycles[k]) for k in EXTRA_SCORES if k in cycles}
+    if extras:
+        out["extra_scores"] = extras
     for s in np.unique(seg):
         m = seg == s
         out["per_segment"][str(int(s))] = {
@@ -259,6 +266,8 @@ def evaluate_scores(
         "optimal": s["optimal"][t].numpy(),
         "optimal_distance": s["optimal_distance"][t].numpy(),
         "demo_distance": demo_d[t].numpy(),
+        # The method's own extra scores (PILIRL: its posterior and paper-rule figures).
+        **{k: s[k][t].numpy() for k in EXTRA_SCORES if k in s},
     }
     if config.expert:
         e = expert_metrics(data, s["optimal"], config.match_threshold_m, theta_raw)

@@ -242,6 +242,10 @@ def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> d
     elif isinstance(model, PILIRL):
         out["theta_c"] = _raw(model, model.log_theta)
         out["psi"] = model.psi.double().tolist()
+        out["online_rule"] = model.online_rule
+        out["psi_by_situation"] = {
+            str(s + 1): row.double().tolist() for s, row in enumerate(model.psi_by_situation)
+        }
     elif isinstance(model, PIIRLSituation):
         out["theta_by_situation"] = {
             str(s + 1): _raw(model, model.log_theta[s]) for s in range(NUM_SITUATIONS)

@@ -8,17 +8,23 @@ N reward functions ``theta_c`` and priors ``psi(c)``. Each training epoch is one
   ``-sum_D sum_c beta_c log p(pi^D | theta_c)`` (Eq. 5), whose gradient in ``theta_c`` is
   ``beta_c (f_D - E_p[f])`` (Eq. 6): a generalised EM step (the M-step improves, not maximises).
 
-Online (no demonstration while driving), the mixture for cycle k+1 is inferred from the optimal
-policy of cycle k under the reward used at cycle k: ``beta_c ∝ psi(c) p(pi*_k | theta_c)``, and the
-planner gets the single linear reward ``theta_{k+1} = sum_c beta_c theta_c`` (its optimal policy
-and the reported weights use it), while ED and -log p(pi^D) are taken under the latent model's
-own policy distribution ``sum_c beta_c p(pi | theta_c)``. A cycle without a previous cycle (drive
-start, a gap) uses the priors ``psi``.
+Online (no demonstration while driving) the mixture beta of a cycle comes from one of two rules
+(``online_rule``), and the planner gets the single linear reward ``theta = sum_c beta_c theta_c``
+(its optimal policy and the reported weights use it), while ED and -log p(pi^D) are taken under
+the latent model's own policy distribution ``sum_c beta_c p(pi | theta_c)``:
+
+* ``"situation"`` (default): ``beta = psi_s``, the mean training posterior (E-step) of the
+  training cycles with the cycle's online situation label s (dse._core.SituationRule: known at
+  the cycle's time), shrunk towards ``psi`` by ``SITUATION_PRIOR_CYCLES`` pseudo-cycles;
+* ``"paper"``: the paper's rule, ``beta_c ∝ psi(c) p(pi*_{k-1} | theta_c)`` from the optimal
+  policy of the previous cycle under the reward used there (the priors at a drive start or a
+  gap). The evidence is the planner's own choice, so the rule can only confirm the mixture it
+  started from; :meth:`score` reports its figures beside the chosen rule's (``*_paper``).
 """
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -28,6 +34,14 @@ from dse.irl.base import EVAL_CHUNK, LOG_THETA_CLAMP, RewardModel
 from dse.irl.data import CycleData
 from dse.irl.maths import NUM_FEATURES, FeatureScale
 
+#: The PILIRL online rules (module docstring).
+ONLINE_RULES = ("situation", "paper")
+#: Situation ids 1..N_SITUATIONS get their own prior row (others use psi).
+N_SITUATIONS = 4
+#: Pseudo-cycles of ``psi`` mixed into each situation's mean posterior (a rare label stays near
+#: the global priors).
+SITUATION_PRIOR_CYCLES = 10.0
+
 
 class PILIRL(RewardModel):
     """``log_theta`` (N, 15) parameters; ``psi`` (N,) a buffer (the M-step sets it in closed
@@ -35,8 +49,14 @@ class PILIRL(RewardModel):
     than PIIRL, so that the clusters can separate)."""
 
     method: ClassVar[str] = "pilirl"
-    score_extras: ClassVar[tuple[str, ...]] = ("ed_posterior", "nll_posterior")
+    score_extras: ClassVar[tuple[str, ...]] = (
+        "ed_posterior",
+        "nll_posterior",
+        "ed_paper",
+        "optimal_distance_paper",
+    )
     psi: torch.Tensor
+    psi_by_situation: torch.Tensor
 
     def __init__(
         self,
@@ -44,16 +64,31 @@ class PILIRL(RewardModel):
         clusters: int = 4,
         init_std: float = 1.0,
         seed: int = 0,
+        online_rule: str = "situation",
     ):
         super().__init__(feature_scale)
         if clusters < 1:
             raise ValueError(f"PILIRL: clusters must be >= 1, got {clusters}")
+        if online_rule not in ONLINE_RULES:
+            raise ValueError(
+                f"PILIRL: online_rule must be one of {list(ONLINE_RULES)}, got {online_rule!r}"
+            )
+        self.online_rule = online_rule
         gen = torch.Generator().manual_seed(seed)
         self.log_theta = nn.Parameter(
             init_std * torch.randn((clusters, NUM_FEATURES), generator=gen)
         )
         self.register_buffer("psi", torch.full((clusters,), 1.0 / clusters))
+        self.register_buffer("psi_by_situation", torch.full((N_SITUATIONS, clusters), 1 / clusters))
         self._beta: torch.Tensor | None = None
+
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        """As torch's; a model saved before ``psi_by_situation`` existed gets ``psi`` in every
+        row (its online rule is then "paper", the only one it had: see TrainConfig)."""
+        if "psi" in state_dict and "psi_by_situation" not in state_dict:
+            state_dict = dict(state_dict)
+            state_dict["psi_by_situation"] = state_dict["psi"].expand(N_SITUATIONS, -1).clone()
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     @property
     def clusters(self) -> int:
@@ -95,7 +130,19 @@ class PILIRL(RewardModel):
         self._beta = beta
         targets = data.target_indices
         self.psi.copy_(beta[targets].mean(0))
+        situation = data.situation[targets]
+        for s in range(1, N_SITUATIONS + 1):
+            b = beta[targets][situation == s]
+            prior = SITUATION_PRIOR_CYCLES * self.psi
+            self.psi_by_situation[s - 1] = (b.sum(0) + prior) / (len(b) + SITUATION_PRIOR_CYCLES)
         return {"mixture_ll": ll, **{f"psi_{c}": float(p) for c, p in enumerate(self.psi)}}
+
+    def situation_prior(self, situation: torch.Tensor) -> torch.Tensor:
+        """``psi_s`` (n, N) of the online labels ``situation`` (n,) (``psi`` outside 1..4)."""
+        g = situation.long() - 1
+        inside = (g >= 0) & (g < N_SITUATIONS)
+        rows = self.psi_by_situation[g.clamp(0, N_SITUATIONS - 1)]
+        return torch.where(inside.unsqueeze(1), rows, self.psi.expand(len(g), -1))
 
     def batch_loss(self, data: CycleData, idx: torch.Tensor) -> torch.Tensor:
         if self._beta is None or self._beta.shape[0] != len(data):
@@ -110,10 +157,14 @@ class PILIRL(RewardModel):
         return theta.log().expand(len(idx), -1)
 
     @torch.no_grad()
-    def online_pass(self, data: CycleData, scores: bool = True) -> dict[str, torch.Tensor]:
-        """The online cluster mixture of every cycle, in drive order (module docstring): beta
-        (n, N) from the optimal policy of the previous cycle under the reward used there, and
-        ``optimal`` (n,) that policy (index 0 where no policy is valid).
+    def online_pass(
+        self, data: CycleData, scores: bool = True, rule: str | None = None
+    ) -> dict[str, torch.Tensor]:
+        """The online cluster mixture of every cycle, in drive order (module docstring), under
+        ``rule`` (default: the model's ``online_rule``): beta (n, N) ("situation": the prior of
+        the cycle's label; "paper": from the optimal policy of the previous cycle under the
+        reward used there), and ``optimal`` (n,) the planner's choice under the mixed reward
+        (index 0 where no policy is valid).
 
         The recursion is sequential (cycle k's mixture picks the policy that is cycle k+1's
         evidence), so the batched torch work is done per chunk (each cluster's values and
@@ -125,6 +176,12 @@ class PILIRL(RewardModel):
         theta_c)`` with the online beta, and ``ed_posterior`` / ``nll_posterior`` with the
         training-time posterior beta of the demonstration itself (E-step, Eq. 3)."""
         n, clusters = len(data), self.clusters
+        rule = rule or self.online_rule
+        by_label = (
+            self.situation_prior(data.situation).numpy().astype(np.float64)
+            if rule == "situation"
+            else None
+        )
         log_psi_t = self.psi.clamp(min=1e-12).log()
         log_psi = log_psi_t.numpy().astype(np.float64)
         psi = self.psi.numpy().astype(np.float64)
@@ -146,7 +203,9 @@ class PILIRL(RewardModel):
             ok = valid.any(1).numpy()
             for i in range(hi - lo):
                 k = lo + i
-                if prev[k] < 0 or evidence is None:
+                if by_label is not None:
+                    beta = by_label[k]
+                elif prev[k] < 0 or evidence is None:
                     beta = psi
                 else:
                     z = log_psi + evidence
@@ -197,11 +256,16 @@ class PILIRL(RewardModel):
         weights are those of the planner's mixed linear reward. Adds ``ed_posterior`` and
         ``nll_posterior`` (:attr:`score_extras`): the same under the training-time posterior
         mixture (beta from the demonstration itself), what the clustering achieves when the
-        cluster is known, against which the online rule is measured."""
+        cluster is known, against which the online rule is measured; and ``ed_paper`` /
+        ``optimal_distance_paper``: ED and d(zeta, pi*) under the paper's online rule."""
         s = self.online_pass(data)
         opt = s["optimal"]
+        paper = s if self.online_rule == "paper" else self.online_pass(data, rule="paper")
+        dist = data.distance
         return {
-            **{k: s[k] for k in ("ed", "nll", *self.score_extras)},
+            **{k: s[k] for k in ("ed", "nll", "ed_posterior", "nll_posterior")},
+            "ed_paper": paper["ed"],
+            "optimal_distance_paper": dist.gather(1, paper["optimal"].view(-1, 1)).squeeze(1),
             "optimal": opt,
             "optimal_distance": data.distance.gather(1, opt.view(-1, 1)).squeeze(1),
             "theta_raw": self.theta_raw(self.mixed_log_theta(s["beta"])),

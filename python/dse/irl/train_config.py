@@ -16,7 +16,7 @@ from dse.irl.data import SUBSET_RULES
 from dse.irl.maths import NUM_ACTIONS, FeatureScale
 from dse.irl.pidirl import KERNELS, PIDIRL, PIDIRLSet
 from dse.irl.piirl import PIIRL, PIIRLSituation
-from dse.irl.pilirl import PILIRL
+from dse.irl.pilirl import ONLINE_RULES, PILIRL
 from dse.irl.registry import METHODS
 from dse.irl.selection import LR_SCHEDULES, SELECT_METRICS
 
@@ -27,7 +27,12 @@ DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
 RESUMABLE_CHANGES = ("epochs", "patience", "progress", "refit", "tensorboard", "threads")
 # What a checkpoint written before a field existed meant by it (it fitted the whole train split,
 # its encoder read the stride subset through kernel-3 convolutions).
-LEGACY_FIELDS: dict[str, Any] = {"validation": 0.0, "subset_rule": "stride", "kernel": 3}
+LEGACY_FIELDS: dict[str, Any] = {
+    "validation": 0.0,
+    "subset_rule": "stride",
+    "kernel": 3,
+    "online_rule": "paper",
+}
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,10 @@ class TrainConfig:
     weight_decay: float = 0.0  # Adam L2 on the parameters (log theta / network weights)
     seed: int = 0  # initialisation and shuffling
     clusters: int = 4  # pilirl: number of reward functions N
+    # pilirl: how the cluster mixture of a cycle is inferred while driving (ONLINE_RULES;
+    # dse.irl.pilirl): "situation", the training posterior of the cycle's online label, or
+    # "paper", the paper's rule from the previous optimal policy (both are reported).
+    online_rule: str = "situation"
     init_std: float | None = None  # linear methods: spread of the random log theta init
     subset: int = 256  # pidirl: K policies of the encoder input (a multiple of 32)
     # pidirl: which K policies (dse.irl.data.subset_indices): "stride" (every P/K-th) sees only
@@ -80,6 +89,11 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be a positive integer, got {value!r}")
         if self.method.startswith("pidirl") and self.subset % 32:
             raise ValueError(f"TrainConfig.subset must be a multiple of 32, got {self.subset}")
+        if self.online_rule not in ONLINE_RULES:
+            raise ValueError(
+                f"TrainConfig.online_rule must be one of {list(ONLINE_RULES)}, "
+                f"got {self.online_rule!r}"
+            )
         if self.subset_rule not in SUBSET_RULES:
             raise ValueError(
                 f"TrainConfig.subset_rule must be one of {list(SUBSET_RULES)}, "
@@ -155,7 +169,13 @@ def build_model(
     if c.method == "piirl-situation":
         return PIIRLSituation(feature_scale, init_std=init, seed=c.seed)
     if c.method == "pilirl":
-        return PILIRL(feature_scale, clusters=c.clusters, init_std=init, seed=c.seed)
+        return PILIRL(
+            feature_scale,
+            clusters=c.clusters,
+            init_std=init,
+            seed=c.seed,
+            online_rule=c.online_rule,
+        )
     scale_a = actions if actions is not None else torch.ones(NUM_ACTIONS)
     cls = PIDIRLSet if c.method == "pidirl-set" else PIDIRL
     return cls(

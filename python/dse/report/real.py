@@ -184,15 +184,18 @@ def _situation_count_lines(
     imported: dict[str, Any],
     test_targets: dict[int, int],
 ) -> list[str]:
-    """The table of cycles per kinematic situation: in the import, the buffer's splits and the
-    held-out cycles with a demonstration."""
+    """The table of cycles per situation: the import's hindsight labels, the buffer's online
+    labels in both splits and the held-out cycles with a demonstration."""
     L = [
-        "\nKinematic situation labels (cycles; the import counts every sample with a full "
-        "horizon of future, the buffer the played-back ones):\n"
+        "\nSituation labels (cycles). The import's column counts every sample with a full "
+        "horizon of future by its hindsight label (read off the recorded next seconds: it cuts "
+        "segments, no model reads it); the buffer's columns count the played-back cycles by "
+        "their online label (the map ahead, the road users now and the past: what every model "
+        "and table reads):\n"
     ]
     L.append(
-        "| situation | import, all samples at horizon | buffer train | buffer test "
-        "| test with a demonstration |"
+        "| situation | import (hindsight), all samples at horizon | buffer train (online) "
+        "| buffer test (online) | test with a demonstration |"
     )
     L.append("|---|---|---|---|---|")
     at_h = imported.get("situations_cycles_at_horizon", {})

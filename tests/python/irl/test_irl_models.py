@@ -82,12 +82,45 @@ def test_em_raises_the_likelihood_on_a_two_style_mixture() -> None:
     np.testing.assert_allclose(float(model.psi.sum()), 1.0, rtol=1e-5)
 
 
+def test_pilirl_situation_rule_takes_the_posterior_of_the_online_label() -> None:
+    """The default online rule: the mean training posterior of each label (shrunk towards psi),
+    which on two styles labelled 1 and 2 finds them, and drives better than the paper's rule."""
+    rng = np.random.default_rng(3)
+    data, _style, _ = _data(2, [_true_theta(rng, 1.0), _true_theta(rng, 1.0)], cycles=400)
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model = PILIRL(scale, clusters=2, init_std=1.0, seed=0)
+    assert model.online_rule == "situation"
+    optimizer = torch.optim.Adam(model.parameters(), lr=0.05)
+    from dse.irl.train import run_epoch
+
+    for e in range(15):
+        run_epoch(model, optimizer, data, 32, seed=e)
+    beta = model.posterior(data)  # the E-step of the next epoch: one M-step later
+    rows = model.psi_by_situation
+    torch.testing.assert_close(rows[2:], model.psi.expand(2, -1))  # labels without cycles
+    assert rows[0].argmax() != rows[1].argmax() and rows[:2].max(1).values.min() > 0.7
+    assert abs(float(rows[0, 0]) - float(beta[data.situation == 1, 0].mean())) < 0.1
+    s = model.score(data)
+    online = model.online_pass(data)["beta"]
+    torch.testing.assert_close(online, rows[data.situation - 1])
+    t = data.target
+    assert float(s["optimal_distance"][t].mean()) <= float(s["optimal_distance_paper"][t].mean())
+    assert float(s["ed"][t].mean()) < float(s["ed_paper"][t].mean())
+    # A model file written before the rule existed loads, its psi in every row.
+    state = {k: v for k, v in model.state_dict().items() if k != "psi_by_situation"}
+    old = PILIRL(scale, clusters=2, online_rule="paper")
+    old.load_state_dict(state)
+    torch.testing.assert_close(old.psi_by_situation, model.psi.expand(4, -1))
+    with pytest.raises(ValueError, match="online_rule must be one of"):
+        PILIRL(scale, online_rule="sticky")
+
+
 def _two_style_pilirl(theta_seed: int, model_seed: int, cycles: int, psi: list[float]):
     """Cycles of two random styles and an untrained PILIRL with the priors ``psi``."""
     rng = np.random.default_rng(theta_seed)
     data, _, _ = _data(3, [_true_theta(rng), _true_theta(rng)], cycles=cycles)
     scale = FeatureScale.from_features(data.features, data.valid)
-    model = PILIRL(scale, clusters=len(psi), seed=model_seed)
+    model = PILIRL(scale, clusters=len(psi), seed=model_seed, online_rule="paper")
     with torch.no_grad():
         model.psi.copy_(torch.tensor(psi))
     return data, model
