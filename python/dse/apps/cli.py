@@ -103,6 +103,38 @@ def _add_buffer(sub: SubParsers) -> None:
     show.set_defaults(func="cmd_buffer_show")
 
 
+def _add_method_options(trn: argparse.ArgumentParser) -> None:
+    """The options of ``dse train`` that only one method reads."""
+    trn.add_argument("--clusters", type=int, default=None, help="pilirl: reward functions N")
+    trn.add_argument(
+        "--online-rule",
+        choices=("situation", "paper"),
+        default=None,
+        help="pilirl: the mixture while driving (default situation: the training posterior of "
+        "the cycle's online label; paper: from the previous optimal policy)",
+    )
+    trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
+    trn.add_argument(
+        "--subset-rule",
+        choices=("stride", "stratified"),
+        default=None,
+        help="pidirl: which K policies (default stride; stratified: every child of every level)",
+    )
+    trn.add_argument(
+        "--kernel",
+        type=int,
+        choices=(1, 3),
+        default=None,
+        help="pidirl: conv width along the policy axis (default 3; 1: per policy)",
+    )
+    trn.add_argument("--history", type=int, default=None, help="pidirl: inference history h")
+    trn.add_argument(
+        "--budget", type=int, default=None, help="direct-search: objective evaluations (400)"
+    )
+    trn.add_argument("--popsize", type=int, default=None, help="direct-search: CMA-ES lambda (12)")
+    trn.add_argument("--sigma0", type=float, default=None, help="direct-search: step in log θ (1)")
+
+
 def _add_train(sub: SubParsers) -> None:
     trn = sub.add_parser("train", help="train a reward model (inverse RL) on a cycle buffer")
     trn.add_argument("buffer", type=Path)
@@ -155,35 +187,8 @@ def _add_train(sub: SubParsers) -> None:
         help="stop after N epochs without a better validation metric (default 0: off)",
     )
     trn.add_argument("--seed", type=int, default=None)
-    trn.add_argument("--clusters", type=int, default=None, help="pilirl: reward functions N")
-    trn.add_argument(
-        "--online-rule",
-        choices=("situation", "paper"),
-        default=None,
-        help="pilirl: the mixture while driving (default situation: the training posterior of "
-        "the cycle's online label; paper: from the previous optimal policy)",
-    )
-    trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
-    trn.add_argument(
-        "--subset-rule",
-        choices=("stride", "stratified"),
-        default=None,
-        help="pidirl: which K policies (default stride; stratified: every child of every level)",
-    )
-    trn.add_argument(
-        "--kernel",
-        type=int,
-        choices=(1, 3),
-        default=None,
-        help="pidirl: conv width along the policy axis (default 3; 1: per policy)",
-    )
-    trn.add_argument("--history", type=int, default=None, help="pidirl: inference history h")
+    _add_method_options(trn)
     trn.add_argument("--threads", type=int, default=None, help="torch threads")
-    trn.add_argument(
-        "--budget", type=int, default=None, help="direct-search: objective evaluations (400)"
-    )
-    trn.add_argument("--popsize", type=int, default=None, help="direct-search: CMA-ES lambda (12)")
-    trn.add_argument("--sigma0", type=float, default=None, help="direct-search: step in log θ (1)")
     trn.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     trn.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")
