@@ -15,6 +15,7 @@ __all__ = [
     "baseline_lines",
     "learned",
     "motion_lines",
+    "motion_section",
 ]
 
 #: Column / row labels of the baselines, in :data:`dse.irl.registry.BASELINES` order.
@@ -128,4 +129,20 @@ def motion_lines(
                 continue
             cells = [_cell(g, key) if g.get("cycles") else "n/a" for g in groups]
             L.append(f"| {label}, {motion} | {count} | " + " | ".join(cells) + " |")
+    return L
+
+
+def motion_section(
+    evals: dict[str, dict[str, Any]], names: dict[int, str], cycles: str
+) -> list[str]:
+    """The per situation x moving / standing tables with counts (mean d(ζ,π*), normalised ED)
+    of every baseline and method; ``cycles`` names the cycles (e.g. "Test cycles")."""
+    rule = next((e["motion_rule"] for e in evals.values() if "motion_rule" in e), "")
+    L = [
+        f"\n{cycles} per situation, split by motion ({rule}). Mean d(ζ, π*) in m (uniform: its "
+        "ED in brackets):\n"
+    ]
+    L += motion_lines(evals, names)
+    L.append("\nNormalised ED, (ED − floor) / (ED_uniform − floor):\n")
+    L += motion_lines(evals, names, "normalised_ed")
     return L

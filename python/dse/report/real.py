@@ -33,7 +33,7 @@ from dse.eval.open_loop import (
 from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
-from dse.report.baselines import baseline_lines, learned, motion_lines
+from dse.report.baselines import baseline_lines, learned, motion_section
 from dse.report.tables import distance_cell
 from dse.util.fmt import fmt
 from dse.viz.buffer_cycle import plot_buffer_cycle
@@ -281,17 +281,9 @@ def _distance_lines(
 def _baseline_section(h: str, evals: dict[str, dict[str, Any]], names: dict[int, str]) -> list[str]:
     """The baselines subsection: the pooled table and the per situation x moving / standing
     tables (mean d(ζ,π*), normalised ED) with counts, held-out files."""
-    rule = next((e["motion_rule"] for e in evals.values() if "motion_rule" in e), "")
     L = [f"\n{h}# Baselines, moving and standing\n"]
     L += baseline_lines(evals)
-    L.append(
-        f"\nHeld-out cycles per situation, split by motion ({rule}). Mean d(ζ, π*) in m "
-        "(uniform: its ED in brackets):\n"
-    )
-    L += motion_lines(evals, names)
-    L.append("\nNormalised ED, (ED − floor) / (ED_uniform − floor):\n")
-    L += motion_lines(evals, names, "normalised_ed")
-    return L
+    return L + motion_section(evals, names, "Held-out cycles")
 
 
 def _weights_drive_lines(

@@ -32,7 +32,7 @@ from dse.eval.open_loop import (
 )
 from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
-from dse.report.baselines import baseline_lines, learned, motion_lines
+from dse.report.baselines import baseline_lines, learned, motion_section
 from dse.report.closed_loop import report_section
 from dse.report.real import real_section
 from dse.report.tables import distance_cell, reduction_cell, relative_pct, situation_mean
@@ -187,16 +187,10 @@ def _overview_lines(
 def _motion_section(ordered: dict[str, dict[str, Any]], names: dict[int, str]) -> list[str]:
     """Per situation x moving / standing with counts: mean d(ζ,π*) and normalised ED of every
     baseline and method (test split)."""
-    rule = next((e["motion_rule"] for e in ordered.values() if "motion_rule" in e), "")
-    L = ["\n## Per situation, moving and standing\n"]
-    L.append(
-        f"Test cycles per situation, split by motion ({rule}). Mean d(ζ, π*) in m (uniform: "
-        "its ED in brackets):\n"
-    )
-    L += motion_lines(ordered, names)
-    L.append("\nNormalised ED, (ED − floor) / (ED_uniform − floor):\n")
-    L += motion_lines(ordered, names, "normalised_ed")
-    return L
+    return [
+        "\n## Per situation, moving and standing",
+        *motion_section(ordered, names, "Test cycles"),
+    ]
 
 
 def _convergence_lines(
