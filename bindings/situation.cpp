@@ -3,10 +3,12 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <string>
 #include <vector>
 
 #include "common.hpp"
+#include "dse/check.hpp"
 
 namespace py = pybind11;
 using namespace dse;
@@ -68,6 +70,9 @@ void init_situation(py::module_& m) {
           "label",
           [](const SituationRule& r, double s_m, double v_mps, double t_s, double since_standing_s,
              const std::vector<RoadUser>& users) {
+            require(std::isfinite(s_m), "SituationRule.label()", "s_m", "be finite", s_m);
+            require(std::isfinite(v_mps), "SituationRule.label()", "v_mps", "be finite", v_mps);
+            require(std::isfinite(t_s), "SituationRule.label()", "t_s", "be finite", t_s);
             return r.label({s_m, v_mps, t_s, since_standing_s}, users);
           },
           py::arg("s_m"), py::arg("v_mps"), py::arg("t_s"),

@@ -91,6 +91,7 @@ double SituationRule::reach_m(double v_mps) const {
 }
 
 bool SituationRule::turn_ahead(double s_m, double reach_m) const {
+  if (!std::isfinite(s_m) || !std::isfinite(reach_m)) return false;  // no position: no map
   const int windows = static_cast<int>(turn_prefix_.size()) - 1;
   const double lo = std::max(0.0, s_m - params_.behind_m);
   const double hi = s_m + reach_m;
@@ -103,6 +104,7 @@ bool SituationRule::turn_ahead(double s_m, double reach_m) const {
 }
 
 bool SituationRule::stop_line_ahead(double s_m, double v_mps, double t_s) const {
+  if (!std::isfinite(s_m)) return false;
   const double reach = reach_m(v_mps);
   const double braking = v_mps * v_mps / (2.0 * params_.brake_decel_mps2);
   for (const RouteStopLine& sl : stop_lines_) {
@@ -119,6 +121,7 @@ bool SituationRule::stop_line_ahead(double s_m, double v_mps, double t_s) const 
 
 bool SituationRule::queue_ahead(double s_m, double v_mps, double t_s,
                                 const std::vector<RoadUser>& users) const {
+  if (!std::isfinite(s_m)) return false;
   const double reach = reach_m(v_mps);
   const Point2 here = centerline_.point_at(s_m);
   const double radius = reach + params_.queue_lateral_m;

@@ -179,6 +179,9 @@ TEST(SituationRule, BadInputIsRefusedByName) {
     EXPECT_NE(std::string(e.what()).find("v[1]"), std::string::npos) << e.what();
   }
   EXPECT_THROW(label_drive(rule, {0.1, 0.0}, s, {0.0, 0.0}, {}), std::invalid_argument);
+  // The real-time call never throws: no position, no map.
+  EXPECT_EQ(rule.label({std::nan(""), 5.0, 0.0, kInf}, {}), kSituationLaneFollowing);
+  EXPECT_EQ(rule.label({100.0, std::nan(""), 0.0, kInf}, {}), kSituationTurn);
   EXPECT_THROW(label_drive(rule, t, {0.0}, {0.0, 0.0}, {}), std::invalid_argument);
 }
 

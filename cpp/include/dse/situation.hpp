@@ -84,7 +84,8 @@ class SituationRule {
   /// queue_lateral_m of the route, ahead of s by at most the reach, slower than queue_speed_mps.
   bool queue_ahead(double s_m, double v_mps, double t_s, const std::vector<RoadUser>& users) const;
   /// The label 1..4: stop/start when standing now, started within restart_s, a stop line or a
-  /// queue ahead; turn when the route ahead turns (see above).
+  /// queue ahead; turn when the route ahead turns (see above). Never throws: a non-finite
+  /// position reads no map (lane following unless standing); callers validate their input.
   int label(const SituationInput& in, const std::vector<RoadUser>& users) const;
 
  private:

@@ -76,6 +76,8 @@ def test_bad_drives_and_parameters_are_refused_by_name(straight):
         _core.label_drive(rule, t[::-1], np.zeros(3), np.zeros(3))
     with pytest.raises(ValueError, match="one entry per sample"):
         _core.label_drive(rule, t, np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match="s_m must be finite"):
+        rule.label(float("nan"), 1.0, 0.0)
     params = _core.SituationParams()
     params.reach_time_s = 0.0
     with pytest.raises(ValueError, match="reach_time_s must be > 0"):
