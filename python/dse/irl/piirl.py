@@ -1,9 +1,10 @@
 """PIIRL: path-integral linear maximum-entropy IRL (the paper's Section III-A).
 
 One reward ``theta`` for all data, or, with ``per_situation``, one ``theta`` per situation label
-1..4 chosen a priori from the cycle's label (the paper's "segment specific PIIRL"). ``theta > 0``
-is parameterised as ``exp(log theta)``; the gradient of the loss in ``theta`` is
-``f_D - E_p[f]`` (Eq. 2), here obtained by autograd through the exp.
+1..4 chosen by the cycle's online label (``dse._core.SituationRule``, known at the cycle's time;
+the paper's "segment specific PIIRL"). ``theta > 0`` is parameterised as ``exp(log theta)``; the
+gradient of the loss in ``theta`` is ``f_D - E_p[f]`` (Eq. 2), here obtained by autograd
+through the exp.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ class PIIRL(RewardModel):
 
 
 class PIIRLSituation(PIIRL):
-    """PIIRL with one reward per a-priori situation label."""
+    """PIIRL with one reward per online situation label."""
 
     method: ClassVar[str] = "piirl-situation"
 
