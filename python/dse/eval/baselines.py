@@ -26,6 +26,7 @@ from dse.irl.direct_search import (
     RESULT_FILE,
     DirectSearchConfig,
     DirectSearchResult,
+    buffer_fingerprint,
     fit_direct_search,
     load_direct_search,
     theta0_of,
@@ -132,6 +133,7 @@ class DirectSearchCache:
             if (
                 result is not None
                 and result.buffer == key
+                and result.buffer_fingerprint == buffer_fingerprint(Buffer(train_buffer))
                 and result.config.same_search(self.config)
             ):
                 self._found[key] = (result, f"cache {cache}")

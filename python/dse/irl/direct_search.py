@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -55,6 +56,7 @@ __all__ = [
     "RESULT_FILE",
     "DirectSearchConfig",
     "DirectSearchResult",
+    "buffer_fingerprint",
     "direct_search",
     "fit_direct_search",
     "load_direct_search",
@@ -137,6 +139,9 @@ class DirectSearchResult:
     buffer: str
     config: DirectSearchConfig
     split: str = "train"
+    #: :func:`buffer_fingerprint` of the buffer it was fitted on ("" in results written before):
+    #: a cached result is reused only for the same buffer contents, not just the same path.
+    buffer_fingerprint: str = ""
 
     def to_json(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -152,6 +157,18 @@ class DirectSearchResult:
             return cls(**values)
         except (KeyError, TypeError) as err:
             raise ValueError(f"not a direct-search result: {err}") from None
+
+
+def buffer_fingerprint(buffer: Buffer) -> str:
+    """SHA-256 of the buffer's manifest (parameters, the content digests of its scenario and
+    drives, code version) and of its index (every cycle's split, labels, segment, drive,
+    filtered flag): what a cached search result must match to be reused. Cheap (no shard data
+    is read); a build from other drives or with other parameters changes the manifest."""
+    h = hashlib.sha256((buffer.root / "manifest.json").read_bytes())
+    for name in sorted(buffer.index):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(buffer.index[name]).tobytes())
+    return h.hexdigest()
 
 
 def theta0_of(buffer: Buffer) -> np.ndarray:
@@ -345,6 +362,7 @@ def direct_search(
         seconds=time.perf_counter() - started,
         buffer=str(Path(data.buffer).resolve()),
         config=config,
+        buffer_fingerprint=buffer_fingerprint(Buffer(data.buffer)),
     )
     return result, rows
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +77,8 @@ def _cycle(rng: np.random.Generator, seg: int, k: int, split: str) -> dict[str, 
 
 
 def _write_buffer(root: Path, horizon_s: float = 1.0, seed: int = 0) -> Path:
-    manifest = {
+    manifest: dict[str, object] = {
+        "inputs": {"drives_sha256": [f"seed {seed}"]},  # as a playback build records them
         "policies": P,
         "steps": STEPS,
         "planner": f"PlannerParams(policies={P}, horizon_s={horizon_s:g}, dt_s=0.1)",
@@ -224,6 +226,22 @@ def test_direct_search_baseline_is_fitted_on_train_of_the_training_buffer(
     again = json.loads((run / "evaluation" / "summary.json").read_text())
     assert again["baselines"]["direct_search"]["source"].startswith("cache ")
     assert again["baselines"]["direct_search"]["theta"] == ds["theta"]
+
+
+def test_a_cached_direct_search_is_not_reused_for_a_rebuilt_buffer(tmp_path: Path) -> None:
+    """The cache matches the buffer (its manifest, with the digests of its drives, and its
+    index), not its path: rebuilt from other drives at the same path, it gets a new search."""
+    train_buffer = _write_buffer(tmp_path / "train", seed=1)
+    run = tmp_path / "piirl"
+    args = ["train", str(train_buffer), "--method", "piirl", "--out", str(run), "--epochs", "1"]
+    assert main([*args, "--no-progress", "--threads", "1"]) == 0
+    evaluate = ["evaluate", str(run), "--direct-search-budget", "49", "--no-progress"]
+    assert main(evaluate) == 0
+    shutil.rmtree(train_buffer)
+    _write_buffer(train_buffer, seed=2)
+    assert main(evaluate) == 0
+    summary = json.loads((run / "evaluation" / "summary.json").read_text())
+    assert summary["baselines"]["direct_search"]["source"].startswith("fitted now")
 
 
 def test_bad_input_names_the_field(buffer: Path, tmp_path: Path, capsys) -> None:
