@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,7 +55,6 @@ from dse.util.config import write_config
 
 __all__ = [
     "EVAL_DIR",
-    "EXTRA_SCORES",
     "EvaluateConfig",
     "ed_reduction",
     "evaluate_baseline",
@@ -66,9 +66,6 @@ __all__ = [
 ]
 
 EVAL_DIR = "evaluation"
-#: Per-cycle scores some methods add (``RewardModel.score_extras``), summarised when present:
-#: PILIRL's ED / NLL under the training-time posterior and its paper-rule ED and d(zeta, pi*).
-EXTRA_SCORES = ("ed_posterior", "nll_posterior", "ed_paper", "optimal_distance_paper")
 
 
 @dataclass(frozen=True)
@@ -173,9 +170,11 @@ def summarize(
     name: str,
     cycles: dict[str, np.ndarray],
     metrics: list[dict[str, float]] | None = None,
+    extras: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The summary of per-target-cycle arrays ``cycles``: means overall, per segment and per
-    situation, the ED curve reduction (from ``metrics`` rows) and the expert block."""
+    situation, the ED curve reduction (from ``metrics`` rows), the expert block and, under
+    ``extra_scores``, the method's own ``extras`` (``RewardModel.score_extras``)."""
     seg, sit = cycles["segment_id"], cycles["situation"]
     out: dict[str, Any] = {
         "method": name,
@@ -187,9 +186,8 @@ def summarize(
         "per_segment": {},
         "per_situation": {},
     }
-    extras = {k: _stats(cycles[k]) for k in EXTRA_SCORES if k in cycles}
     if extras:
-        out["extra_scores"] = extras
+        out["extra_scores"] = {k: _stats(cycles[k]) for k in extras}
     for s in np.unique(seg):
         m = seg == s
         out["per_segment"][str(int(s))] = {
@@ -247,9 +245,13 @@ def ed_reduction(metrics: list[dict[str, float]]) -> dict[str, float]:
 
 
 def evaluate_scores(
-    data: CycleData, s: dict[str, torch.Tensor], config: EvaluateConfig
+    data: CycleData,
+    s: dict[str, torch.Tensor],
+    config: EvaluateConfig,
+    extras: Sequence[str] = (),
 ) -> dict[str, np.ndarray]:
-    """Per-target-cycle arrays from a model's online scores ``s`` (``RewardModel.score``)."""
+    """Per-target-cycle arrays from a model's online scores ``s`` (``RewardModel.score``), the
+    method's ``extras`` (``RewardModel.score_extras``) among them."""
     t = data.target
     theta_raw = s["theta_raw"]
     rows = torch.arange(len(data))
@@ -267,7 +269,7 @@ def evaluate_scores(
         "optimal_distance": s["optimal_distance"][t].numpy(),
         "demo_distance": demo_d[t].numpy(),
         # The method's own extra scores (PILIRL: its posterior and paper-rule figures).
-        **{k: s[k][t].numpy() for k in EXTRA_SCORES if k in s},
+        **{k: s[k][t].numpy() for k in extras},
     }
     if config.expert:
         e = expert_metrics(data, s["optimal"], config.match_threshold_m, theta_raw)
@@ -384,10 +386,11 @@ def evaluate_run(
     subset = model.subset if isinstance(model, PIDIRL) else None
     rule = model.subset_rule if isinstance(model, PIDIRL) else "stride"
     data = load_cycles(buffer, config.split, subset=subset, subset_rule=rule)
-    cycles = evaluate_scores(data, model.score(data, config.history), config)
+    extras = model.score_extras
+    cycles = evaluate_scores(data, model.score(data, config.history), config, extras)
     metrics_path = run / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else None
-    summary = summarize(str(meta["method"]), cycles, metrics)
+    summary = summarize(str(meta["method"]), cycles, metrics, extras)
     cache = (
         direct_search
         if direct_search is not None

@@ -201,23 +201,28 @@ class PILIRL(RewardModel):
             # the mixture of the clusters' values needs no mask per cycle).
             value = logits.masked_fill(~valid.unsqueeze(1), -1e30).numpy()
             ok = valid.any(1).numpy()
-            for i in range(hi - lo):
-                k = lo + i
-                if by_label is not None:
-                    beta = by_label[k]
-                elif prev[k] < 0 or evidence is None:
-                    beta = psi
-                else:
-                    z = log_psi + evidence
-                    e = np.exp(z - z.max())
-                    beta = e / e.sum()
-                betas[k] = beta
-                if not ok[i]:
-                    evidence = None
-                    continue
-                # The planner's choice under the mixed reward sum_c beta_c theta_c.
-                optimal[k] = int(np.argmax(beta.astype(np.float32) @ value[i]))
-                evidence = lp[i, :, optimal[k]].astype(np.float64)
+            if by_label is not None:
+                # No recursion: the chunk's mixtures and choices at once (index 0 where no
+                # policy is valid, as below).
+                betas[lo:hi] = by_label[lo:hi]
+                mixed = np.einsum("cn,cnp->cp", by_label[lo:hi].astype(np.float32), value)
+                optimal[lo:hi] = np.where(ok, mixed.argmax(1), 0)
+            else:  # the paper's rule: cycle k's choice is cycle k+1's evidence
+                for i in range(hi - lo):
+                    k = lo + i
+                    if prev[k] < 0 or evidence is None:
+                        beta = psi
+                    else:
+                        z = log_psi + evidence
+                        e = np.exp(z - z.max())
+                        beta = e / e.sum()
+                    betas[k] = beta
+                    if not ok[i]:
+                        evidence = None
+                        continue
+                    # The planner's choice under the mixed reward sum_c beta_c theta_c.
+                    optimal[k] = int(np.argmax(beta.astype(np.float32) @ value[i]))
+                    evidence = lp[i, :, optimal[k]].astype(np.float64)
             if not scores:
                 continue
             # ED of each cluster's own distribution (c, N), and log p(pi^D | theta_c) (c, N):

@@ -19,10 +19,10 @@ import pytest
 
 import dse
 from dse.apps.cli import main
-from dse.data.buffer import Buffer, BufferError
+from dse.data.buffer import SITUATIONS, Buffer, BufferError
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario
-from dse.importers.commonroad import LABEL_NAMES, ImportConfig, import_commonroad
+from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.data import load_cycles
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
 from dse.sim.playback import SEGMENT_ID_STRIDE, PlaybackConfig, build_buffer
@@ -130,7 +130,7 @@ def test_many_scenarios_in_one_buffer(multi: dict[str, Any]) -> None:
     assert np.isfinite(state["ego_state"]).all()
     info = buf.info()
     assert info["scenarios"] == 6 and info["drives"] == 6
-    assert set(info["splits"]["train"]["by_situation"]) <= set(LABEL_NAMES.values())
+    assert set(info["splits"]["train"]["by_situation"]) <= set(SITUATIONS.values())
 
 
 def test_load_cycles_of_a_multi_scenario_buffer(multi: dict[str, Any]) -> None:

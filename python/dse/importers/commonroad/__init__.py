@@ -25,14 +25,12 @@ from dse.importers.commonroad.reader import (
 )
 from dse.importers.commonroad.route import match_route
 from dse.importers.commonroad.situations import (
-    LABEL_NAMES,
     hindsight_situations,
     situation_segments,
 )
 from dse.importers.commonroad.tracks import TrackData, check_track, read_tracks
 
 __all__ = [
-    "LABEL_NAMES",
     "CommonRoadImportError",
     "FileResult",
     "ImportConfig",

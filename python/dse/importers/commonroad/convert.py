@@ -62,6 +62,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from dse.data.buffer import SITUATIONS
 from dse.data.odometry import Odometry, validate_odometry
 from dse.data.scenario import (
     FORMAT_NAME,
@@ -90,7 +91,6 @@ from dse.importers.commonroad.reader import (
     read_commonroad,
 )
 from dse.importers.commonroad.route import extend_route, match_route, route_stop_lines_of
-from dse.importers.commonroad.situations import LABEL_NAMES
 from dse.importers.commonroad.tracks import TrackData, check_track, read_tracks
 from dse.util import polyline as pl
 from dse.util.io import atomic_write_text
@@ -326,10 +326,10 @@ def _record_track(
     samples, and its entry in ``result.tracks`` (``offsets``: median and maximum distance of the
     track from its route, m)."""
     oid = sc["source"]["obstacle_id"]
-    labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation)
+    labels = Counter(SITUATIONS[int(k)] for k in odo.situation)
     t_end = float(odo.t[-1])
     at_h = odo.t + config.label_horizon_s <= t_end + 1e-9
-    horizon_labels = Counter(LABEL_NAMES[int(k)] for k in odo.situation[at_h])
+    horizon_labels = Counter(SITUATIONS[int(k)] for k in odo.situation[at_h])
     result.situations.update(labels)
     result.cycles_at_horizon.update(horizon_labels)
     result.standing += standing
@@ -524,7 +524,7 @@ class ImportSummary:
             "tracks": self.tracks,
             "seconds": round(self.seconds, 3),
             "files_per_s": round(len(self.results) / self.seconds, 3) if self.seconds else 0.0,
-            "situation_ids": {str(k): v for k, v in LABEL_NAMES.items()},
+            "situation_ids": {str(k): v for k, v in SITUATIONS.items()},
             "situations_all_samples": dict(situations),
             "situations_cycles_at_horizon": dict(at_h),
             "standing_samples": sum(r.standing for r in self.results),

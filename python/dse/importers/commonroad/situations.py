@@ -14,11 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dse.data.buffer import SITUATIONS
 from dse.importers.commonroad.reader import ImportConfig
 
 __all__ = [
-    "LABEL_NAMES",
     "hindsight_situations",
     "situation_segments",
 ]
@@ -28,9 +26,6 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 logger = logging.getLogger(__name__)
-
-#: Names of the situation ids this importer assigns: the project's ids 1..4.
-LABEL_NAMES: dict[int, str] = SITUATIONS
 
 
 # --------------------------------------------------------------------------------------------
