@@ -1,5 +1,5 @@
 """Layer 3, pictures: policy sets, buffered cycles, courses, evaluation curves and closed-loop
-drives, as PNG files.
+drives (also among recorded traffic, with GIF animations), as PNG and GIF files.
 """
 
 from dse.viz.buffer_cycle import (
@@ -30,13 +30,21 @@ from dse.viz.style import (
     METHOD_COLORS,
     SITUATION_COLORS,
 )
+from dse.viz.traffic_loop import (
+    VIEW_MARGIN_M,
+    animate_traffic_drive,
+    plot_traffic_drive,
+    road_user_boxes_at,
+)
 
 __all__ = [
     "METHOD_COLORS",
     "NUM_BINS",
     "PAPER_BIN_M",
     "SITUATION_COLORS",
+    "VIEW_MARGIN_M",
     "XY",
+    "animate_traffic_drive",
     "bin_edges",
     "plot_buffer_cycle",
     "plot_closed_loop",
@@ -46,6 +54,8 @@ __all__ = [
     "plot_policy_set",
     "plot_segment_bars",
     "plot_timing",
+    "plot_traffic_drive",
     "plot_weights_per_cycle",
+    "road_user_boxes_at",
     "road_users_at",
 ]

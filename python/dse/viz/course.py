@@ -14,6 +14,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
+from numpy.typing import ArrayLike
 
 from dse.data.scenario import SITUATION_NAMES, ScenarioDoc, route_centerline, validate_scenario
 from dse.util import polyline as pl
@@ -40,6 +41,21 @@ def _view_box(
     if extent is not None:
         lo, hi = np.array([extent[0], extent[2]]), np.array([extent[1], extent[3]])
     return lo, hi
+
+
+def _box_corners(
+    x: ArrayLike, y: ArrayLike, yaw: ArrayLike, length_m: ArrayLike, width_m: ArrayLike
+) -> np.ndarray:
+    """(..., 4, 2) corners in m of oriented boxes centred at (``x``, ``y``) m with heading
+    ``yaw`` rad and size ``length_m`` x ``width_m`` (all broadcast together), counter-clockwise
+    from the front right: front right, front left, rear left, rear right."""
+    x, y, yaw, hl, hw = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (x, y, yaw, length_m, width_m))
+    )
+    dx = 0.5 * hl[..., None] * np.array([1.0, 1.0, -1.0, -1.0])
+    dy = 0.5 * hw[..., None] * np.array([-1.0, 1.0, 1.0, -1.0])
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    return np.stack([x[..., None] + c * dx - s * dy, y[..., None] + s * dx + c * dy], axis=-1)
 
 
 def _draw_lanes(ax: Any, scenario: ScenarioDoc) -> None:
@@ -74,12 +90,7 @@ def _draw_route(ax: Any, scenario: ScenarioDoc, route_pts: np.ndarray, s_cum: np
 def _draw_objects_and_stop_lines(ax: Any, scenario: ScenarioDoc) -> None:
     """The parked cars as rectangles and the stop lines (red) across their lanes."""
     for ob in scenario.get("objects", []):
-        cy, sy = math.cos(ob["yaw"]), math.sin(ob["yaw"])
-        hl, hw = 0.5 * ob["length_m"], 0.5 * ob["width_m"]
-        corners = [
-            (ob["x"] + cy * dx - sy * dy, ob["y"] + sy * dx + cy * dy)
-            for dx, dy in ((hl, -hw), (hl, hw), (-hl, hw), (-hl, -hw))
-        ]
+        corners = _box_corners(ob["x"], ob["y"], ob["yaw"], ob["length_m"], ob["width_m"])
         ax.add_patch(Polygon(corners, closed=True, fc="0.35", ec="black", lw=0.3, zorder=4))
     by_id = {lane["id"]: lane for lane in scenario["lanes"]}
     for stop in scenario.get("stop_lines", []):
