@@ -32,6 +32,7 @@ add_library(dse_core STATIC
   cpp/src/road_model.cpp
   cpp/src/scenario.cpp
   cpp/src/predictor.cpp
+  cpp/src/footprint.cpp
   cpp/src/feature_maps.cpp
   cpp/src/vehicle_model.cpp
   cpp/src/policy_tree.cpp
@@ -112,6 +113,7 @@ if(DSE_BUILD_PYTHON)
     bindings/demonstration.cpp
     bindings/reward_model.cpp
     bindings/situation.cpp
+    bindings/footprint.cpp
     bindings/closed_loop.cpp
   )
   target_link_libraries(_core PRIVATE dse_core)

@@ -40,5 +40,6 @@ void init_features(py::module_& m) {
       .value("RED_LIGHT", kRedLight)
       .value("LAT_ACCEL_LIMIT", kLatAccelLimit)
       .value("OFF_MAP", kOffMap)
-      .value("NOT_EVALUATED", kNotEvaluated);
+      .value("NOT_EVALUATED", kNotEvaluated)
+      .value("ROAD_USER_CONTACT", kRoadUserContact);
 }

@@ -15,6 +15,7 @@ void init_demonstration(py::module_& m);
 void init_reward_model(py::module_& m);
 void init_situation(py::module_& m);
 void init_closed_loop(py::module_& m);
+void init_footprint(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "dse._core: the C++ planner core (private; use the dse package)";
@@ -31,4 +32,5 @@ PYBIND11_MODULE(_core, m) {
   init_reward_model(m);
   init_situation(m);
   init_closed_loop(m);
+  init_footprint(m);
 }

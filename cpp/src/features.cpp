@@ -44,6 +44,9 @@ void FeatureContext::configure(const FeatureParams& features, const VehicleParam
   num_stops = 0;
   half_length = static_cast<float>(0.5 * vehicle.length_m);
   radius = static_cast<float>(0.5 * vehicle.width_m);
+  half_width = 0.5 * vehicle.width_m;
+  box_radius = std::hypot(0.5 * vehicle.length_m, half_width);
+
   wheelbase_m = vehicle.wheelbase_m;
   max_lat_accel = static_cast<float>(vehicle.max_lat_accel_mps2);
   inv_sigma = static_cast<float>(1.0 / params.proximity_sigma_m);

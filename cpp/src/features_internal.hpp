@@ -13,6 +13,7 @@
 
 #include "dse/feature_maps.hpp"
 #include "dse/features.hpp"
+#include "dse/footprint.hpp"
 #include "dse/predictor.hpp"
 #include "dse/types.hpp"
 #include "dse/vehicle_model.hpp"
@@ -53,6 +54,8 @@ struct FeatureContext {
   std::vector<float> weight;  ///< (N + 1) gamma^(k dt) * dt: the weight of step k
   float radius{0};            ///< ego circle radius (half the width), m
   float half_length{0};       ///< vehicle centre to front bumper, m
+  double half_width{0};       ///< of the ego's box, m
+  double box_radius{0};       ///< half the ego box's diagonal, m
   double wheelbase_m{0};
   float max_lat_accel{0};  ///< |a_lat| above this is invalid, m/s^2
   float inv_sigma{0}, inv_sigma_stop{0}, curb_margin{0};
@@ -65,6 +68,10 @@ struct FeatureContext {
   /// route lane), ascending.
   std::vector<float> obstacles;
   const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null)
+  /// Per predicted user: 1 when a policy overlapping its predicted box is invalid; 0 for a user
+  /// behind the ego's rear bumper at planning time (the follower's to avoid) or already in
+  /// contact then (unavoidable). Users past its size are not checked.
+  std::vector<uint8_t> user_checked;
   // The start of the cycle.
   float s0{0};        ///< route s of the root's vehicle centre
   float s_front0{0};  ///< ... of its front bumper
@@ -143,6 +150,18 @@ struct StepKinematics {
       if (!(d2 < kRoadUserCutoffM2)) continue;
       const float c_user = static_cast<float>(std::sqrt(d2) - pred.radius(u)) - ctx.radius;
       prox += std::exp(-std::max(0.0f, c_user) * ctx.inv_sigma);
+      // Contact: the ego's box against the user's predicted box (near ones only).
+      if (static_cast<size_t>(u) < ctx.user_checked.size() && ctx.user_checked[u]) {
+        const double reach = ctx.box_radius + pred.box_radius(u);
+        if (d2 <= reach * reach) {
+          const Point2& h = pred.heading(k, u);
+          const OrientedBox ego{st.px,      st.py,           st.cos_yaw,
+                                st.sin_yaw, ctx.half_length, ctx.half_width};
+          const OrientedBox other{
+              q.x(), q.y(), h.x(), h.y(), pred.half_length(u), pred.half_width(u)};
+          if (boxes_overlap(ego, other)) invalid |= kRoadUserContact;
+        }
+      }
     }
   }
   const float s_front = ch[kChRouteS] + ctx.half_length;
@@ -173,6 +192,44 @@ struct StepKinematics {
   f[kLatOvershooting] += w * over * over;
   f[kLaneChangeDelay] += (std::abs(lat) > ch[kChHalfWidth]) ? w : 0.0f;
   f[kStateClass] += w * (1.0f - std::clamp(ch[kChDrivable], 0.0f, 1.0f));
+}
+
+/// The contact check of the ego's box (centre (px, py), heading (cos_yaw, sin_yaw)) at a step
+/// against the curb and object distance maps (end_circles): the centre's sample `ch` decides
+/// most steps; a box near a curb or object looks up the two end circles. Adds kCurbContact /
+/// kObjectContact to `invalid`, or kOffMap when an end circle is outside the window.
+[[gnu::always_inline]] inline void footprint_step(const FeatureContext& ctx,
+                                                  const FeatureMaps& maps, double px, double py,
+                                                  double cos_yaw, double sin_yaw, const float* ch,
+                                                  uint8_t& invalid) {
+  const double hl = ctx.half_length, hw = ctx.half_width;
+  const EndCircles curb = end_circles(ch[kChCurb], hl, hw);
+  const EndCircles object = end_circles(ch[kChObject], hl, hw);
+  if (curb.contact) invalid |= kCurbContact;
+  if (object.contact) invalid |= kObjectContact;
+  const bool check_curb = !curb.contact && !curb.clear;
+  const bool check_object = !object.contact && !object.clear;
+  if (!check_curb && !check_object) return;
+  for (const double sign : {1.0, -1.0}) {
+    float c_curb = 0.0f, c_object = 0.0f;
+    const double oc = sign * curb.offset, oo = sign * object.offset;
+    if (check_curb) {
+      if (!maps.sample_clearance(px + oc * cos_yaw, py + oc * sin_yaw, &c_curb, &c_object)) {
+        invalid |= kOffMap;
+        return;
+      }
+      if (c_curb <= curb.radius) invalid |= kCurbContact;
+    }
+    if (check_object) {
+      // The same point when both need it (the common offset case costs one lookup).
+      if (!(check_curb && oo == oc) &&
+          !maps.sample_clearance(px + oo * cos_yaw, py + oo * sin_yaw, &c_curb, &c_object)) {
+        invalid |= kOffMap;
+        return;
+      }
+      if (c_object <= object.radius) invalid |= kObjectContact;
+    }
+  }
 }
 
 /// Sets the end features 12-14 of `f` from the last state: `ch` its map sample, `v_end` its

@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "dse/check.hpp"
+#include "dse/footprint.hpp"
 #include "features_internal.hpp"
 
 namespace dse {
@@ -121,6 +122,7 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
   internal::FeatureContext& fc = ctx_->features;
   fc.configure(params_.features, params_.vehicle, params_.tree.dt_s, N);
   fc.obstacles.reserve(scenario_.road.objects().size() + kReservedUserObstacles);
+  fc.user_checked.reserve(kReservedUserObstacles);
   fc.predictor = &predictor_;
   ctx_->center_offset = static_cast<float>(params_.vehicle.center_offset_m());
 }
@@ -273,6 +275,7 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
 
   // Obstacles in the route lane at the end of the horizon, in route arc length.
   predictor_.predict(scenario_.road_users, time_s, dt, N);
+  mark_checked_users();
   fc.obstacles.clear();
   float ch[kNumChannels];
   for (const StaticObject& obj : scenario_.road.objects()) {
@@ -291,6 +294,21 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
   }
   std::sort(fc.obstacles.begin(), fc.obstacles.end());
   fc.set_min_progress(speed_limit0, params_.tree.horizon_s);
+}
+
+void Planner::mark_checked_users() {
+  internal::FeatureContext& fc = ctx_->features;
+  const VehicleState& s = result_.state;
+  const OrientedBox ego = vehicle_box(s, params_.vehicle);
+  fc.user_checked.resize(predictor_.num_users());
+  for (int u = 0; u < predictor_.num_users(); ++u) {
+    const Point2& p = predictor_.position(0, u);
+    const Point2& h = predictor_.heading(0, u);
+    const OrientedBox other{
+        p.x(), p.y(), h.x(), h.y(), predictor_.half_length(u), predictor_.half_width(u)};
+    const double ahead = (p.x() - ego.cx) * ego.cos_yaw + (p.y() - ego.cy) * ego.sin_yaw;
+    fc.user_checked[u] = ahead >= -ego.half_length && !boxes_overlap(ego, other) ? 1 : 0;
+  }
 }
 
 void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
@@ -348,6 +366,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     // Accumulate the step's features.
     const internal::StepKinematics kin{v, a, st.kappa, steer_rate, jerk, cy, sy, px, py};
     internal::accumulate_step(fc, k0 + j, kin, to.ch, f, invalid, s_front_prev);
+    internal::footprint_step(fc, maps_, px, py, cy, sy, to.ch, invalid);
   }
   // At standstill a braking command only holds the car: the next segment starts from zero
   // acceleration (otherwise "hold, then ramp up from the negative command" is cheaper than

@@ -108,8 +108,8 @@ Scenario Scenario::from_json(const std::string& text) {
     fail(root + ".format", "must be \"dse-scenario\", got " + format.dump());
   }
   const int version = integer(doc, root, "version");
-  if (version != kScenarioFormatVersion) {
-    fail(root + ".version", "must be " + std::to_string(kScenarioFormatVersion) + ", got " +
+  if (version < 1 || version > kScenarioFormatVersion) {
+    fail(root + ".version", "must be in [1, " + std::to_string(kScenarioFormatVersion) + "], got " +
                                 std::to_string(version) + " (written by another dse version?)");
   }
   Scenario sc;
@@ -222,6 +222,13 @@ Scenario Scenario::from_json(const std::string& text) {
   sc.ego.yaw = number(je, "ego", "yaw");
   sc.ego.v = number(je, "ego", "v");
   if (sc.ego.v < 0.0) fail("ego.v", "must be >= 0, got " + format_value(sc.ego.v));
+  // Version 2: the start's acceleration and steering (version 1 starts with both at zero).
+  if (version >= 2) {
+    sc.ego.a = number_or(je, "ego", "a", 0.0);
+    sc.ego.steer = number_or(je, "ego", "steer", 0.0);
+  } else if (je.contains("a") || je.contains("steer")) {
+    fail("ego", "has a or steer, which need format version 2, got version 1");
+  }
 
   const json& jseg = optional_array(doc, root, "segments");
   for (size_t i = 0; i < jseg.size(); ++i) {
@@ -298,7 +305,8 @@ std::string Scenario::to_json() const {
         {{"id", u.id}, {"length_m", u.length_m}, {"width_m", u.width_m}, {"trajectory", rows}});
   }
   doc["route"] = route_lanes;
-  doc["ego"] = {{"x", ego.x}, {"y", ego.y}, {"yaw", ego.yaw}, {"v", ego.v}};
+  doc["ego"] = {{"x", ego.x}, {"y", ego.y}, {"yaw", ego.yaw},
+                {"v", ego.v}, {"a", ego.a}, {"steer", ego.steer}};
   doc["segments"] = json::array();
   for (const Segment& s : segments) {
     doc["segments"].push_back({{"id", s.id},

@@ -11,6 +11,7 @@ void VehicleParams::validate() const {
   require(wheelbase_m > 0.0, "wheelbase_m", "be positive", wheelbase_m);
   require(length_m > 0.0, "length_m", "be positive", length_m);
   require(width_m > 0.0, "width_m", "be positive", width_m);
+  require(length_m >= width_m, "length_m", "be >= width_m (the footprint's long axis)", length_m);
   require(max_steer_rad > 0.0 && max_steer_rad < M_PI_2, "max_steer_rad", "be in (0, pi/2)",
           max_steer_rad);
   require(max_steer_rate_radps > 0.0, "max_steer_rate_radps", "be positive", max_steer_rate_radps);

@@ -58,8 +58,12 @@ __all__: list[str] = [
     "TrafficLight",
     "VehicleParams",
     "VehicleState",
+    "box_meets_segment",
+    "boxes_overlap",
     "default_theta",
     "drive_closed_loop",
+    "drive_contacts",
+    "end_circles",
     "integrate_step",
     "label_drive",
     "load_json_reward_model",
@@ -256,6 +260,8 @@ class InvalidReason:
       OFF_MAP
 
       NOT_EVALUATED
+
+      ROAD_USER_CONTACT
     """
 
     CURB_CONTACT: typing.ClassVar[InvalidReason]  # value = <InvalidReason.CURB_CONTACT: 1>
@@ -264,10 +270,13 @@ class InvalidReason:
     OBJECT_CONTACT: typing.ClassVar[InvalidReason]  # value = <InvalidReason.OBJECT_CONTACT: 2>
     OFF_MAP: typing.ClassVar[InvalidReason]  # value = <InvalidReason.OFF_MAP: 16>
     RED_LIGHT: typing.ClassVar[InvalidReason]  # value = <InvalidReason.RED_LIGHT: 4>
+    ROAD_USER_CONTACT: typing.ClassVar[
+        InvalidReason
+    ]  # value = <InvalidReason.ROAD_USER_CONTACT: 64>
     VALID: typing.ClassVar[InvalidReason]  # value = <InvalidReason.VALID: 0>
     __members__: typing.ClassVar[
         dict[str, InvalidReason]
-    ]  # value = {'VALID': <InvalidReason.VALID: 0>, 'CURB_CONTACT': <InvalidReason.CURB_CONTACT: 1>, 'OBJECT_CONTACT': <InvalidReason.OBJECT_CONTACT: 2>, 'RED_LIGHT': <InvalidReason.RED_LIGHT: 4>, 'LAT_ACCEL_LIMIT': <InvalidReason.LAT_ACCEL_LIMIT: 8>, 'OFF_MAP': <InvalidReason.OFF_MAP: 16>, 'NOT_EVALUATED': <InvalidReason.NOT_EVALUATED: 32>}
+    ]  # value = {'VALID': <InvalidReason.VALID: 0>, 'CURB_CONTACT': <InvalidReason.CURB_CONTACT: 1>, 'OBJECT_CONTACT': <InvalidReason.OBJECT_CONTACT: 2>, 'RED_LIGHT': <InvalidReason.RED_LIGHT: 4>, 'LAT_ACCEL_LIMIT': <InvalidReason.LAT_ACCEL_LIMIT: 8>, 'OFF_MAP': <InvalidReason.OFF_MAP: 16>, 'NOT_EVALUATED': <InvalidReason.NOT_EVALUATED: 32>, 'ROAD_USER_CONTACT': <InvalidReason.ROAD_USER_CONTACT: 64>}
     def __and__(self, other: typing.Any) -> typing.Any: ...
     def __eq__(self, other: typing.Any) -> bool: ...
     def __ge__(self, other: typing.Any) -> bool: ...
@@ -1094,6 +1103,16 @@ class VehicleState:
     def __repr__(self) -> str: ...
     def to_array(self) -> list[float]: ...
 
+def box_meets_segment(box: typing.Any, p: typing.Any, q: typing.Any) -> bool:
+    """
+    True when the segment [p, q] meets the box (cx, cy, yaw, length, width).
+    """
+
+def boxes_overlap(a: typing.Any, b: typing.Any) -> bool:
+    """
+    True when two oriented boxes (cx, cy, yaw, length, width) overlap or touch (separating axes).
+    """
+
 def default_theta() -> typing.Annotated[list[float], pybind11_stubgen.typing_ext.FixedSize(15)]:
     """
     The hand-tuned baseline weights (15,) for raw features.
@@ -1113,6 +1132,23 @@ def drive_closed_loop(
 ) -> dict:
     """
     Drives closed loop under fixed weights theta (15,); returns a dict of per-cycle arrays (time_s, state (C, 6), status, optimal_index, value, num_valid, fallback_brake, route_s_m, lateral_m, total_ms, map_ms, theta (C, 15) the weights each cycle planned with, situation (the online label), segment_situation (the scenario segment's, 0: none; analysis only), reward_status (RewardStatus values), inference_ms).
+    """
+
+def drive_contacts(
+    scenario: Scenario,
+    t: typing.Any,
+    states: typing.Any,
+    vehicle: VehicleParams,
+    ttc_horizon_s: float = 3.0,
+    stop_speed_mps: float = 0.05,
+) -> dict:
+    """
+    Contacts of a drive (times t (T,), rear-axle states (T, 6)) with the scenario, the ego as its rectangle: curb (T,) meets a road boundary, object (T,) overlaps a static object, user_contacts (K, 2) [sample, road_users index] pairs of overlapping boxes (road users at their recorded state then), ttc_s (T,) the time to collision at constant velocity within ttc_horizon_s (inf: none; not while standing, nor for users behind the rear bumper).
+    """
+
+def end_circles(clearance: float, half_length: float, half_width: float) -> dict:
+    """
+    What a clearance at a box's centre leaves to check: {contact, clear, offset, radius} of the two end circles (the planner's curb / object contact check).
     """
 
 def integrate_step(
@@ -1189,6 +1225,6 @@ NUM_ACTIONS: int = 8
 NUM_CONTROL_POINTS: int = 4
 NUM_FEATURES: int = 15
 REWARD_SCHEMA_VERSION: int = 1
-SCENARIO_FORMAT_VERSION: int = 1
+SCENARIO_FORMAT_VERSION: int = 2
 STATE_DIM: int = 6
 __version__: str = "0.1.0"

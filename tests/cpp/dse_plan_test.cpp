@@ -58,7 +58,7 @@ class DsePlan : public ::testing::Test {
 
   // A short run of the straight scenario into dir_/out with extra arguments.
   Result run_straight(const std::string& extra = "") {
-    return run("'" + test::data_path("straight.json") + "' --cycles 3 --policies 256 --out '" +
+    return run("'" + test::data_path("straight.json") + "' --cycles 3 --policies 1024 --out '" +
                (dir_ / "out").string() + "' " + extra);
   }
 
@@ -97,7 +97,7 @@ TEST_F(DsePlan, AGoodRunWritesTrajectorySummaryAndConfig) {
   EXPECT_EQ(json::parse(r.out), summary);
   // config.json: the full resolved configuration.
   const json config = json::parse(read_text(out / "config.json"));
-  EXPECT_EQ(config.at("policies"), 256);
+  EXPECT_EQ(config.at("policies"), 1024);
   EXPECT_EQ(config.at("cycles"), 3);
   EXPECT_EQ(config.at("scenario_name"), "straight-two-lanes");
   ASSERT_EQ(config.at("theta").size(), static_cast<size_t>(kNumFeatures));
@@ -128,8 +128,8 @@ TEST_F(DsePlan, BadScenariosFailWithAClearMessage) {
   const std::vector<Case> cases = {
       {(dir_ / "missing.json").string(), "cannot read scenario file"},
       {write("malformed.json", "{\"format\": \"dse-scenario\", \"version\": "), "malformed JSON"},
-      {scenario_with("v2.json", [](json& d) { d["version"] = 2; }),
-       "scenario.version must be 1, got 2"},
+      {scenario_with("v3.json", [](json& d) { d["version"] = 3; }),
+       "scenario.version must be in [1, 2], got 3"},
       {scenario_with("width.json", [](json& d) { d["lanes"][0]["width_m"] = -3.5; }),
        "lanes[0].width_m must be positive, got -3.5"},
   };

@@ -9,6 +9,7 @@
 #include <memory>
 #include <tuple>
 
+#include "dse/footprint.hpp"
 #include "dse/planner.hpp"
 #include "test_scenarios.hpp"
 
@@ -590,20 +591,26 @@ TEST_F(Features, TouchingACurbIsInvalid) {
   params.tree.branching = {8, 4, 2, 1};
   StraightRoad road;
   road.curb(-1.75);
-  // The centre starts 1.35 m from the curb: a clearance of 0.45 m.
-  const PolicySet& set = plan(road.build(state_at(10.0, -0.4, 5.0)), params);
+  // The centre starts 1.55 m from the curb: a clearance of 0.65 m for the car's rectangle.
+  const PolicySet& set = plan(road.build(state_at(10.0, -0.2, 5.0)), params);
   int touching = 0, clear = 0;
   for (int p = 0; p < set.features.rows(); ++p) {
     const RowMatrixXd s = states(p);
     double clearance = 1e9;
     for (int k = 1; k < s.rows(); ++k) {
-      clearance = std::min(clearance, test::centre_of(s, k, kL).y() + 1.75 - kRadius);
+      // The rectangle's lowest corner above the curb at y = -1.75.
+      const double yaw = s(k, 2);
+      const double low =
+          test::centre_of(s, k, kL).y() - 2.25 * std::abs(std::sin(yaw)) - kRadius * std::cos(yaw);
+      clearance = std::min(clearance, low + 1.75);
     }
     const bool contact = set.invalid_reason[p] & kCurbContact;
+    // The check covers the rectangle's ends with circles: it may flag a turned car up to their
+    // over-cover (< 0.3 m) early, and the raster is 0.2 m.
     if (clearance < -0.2) {
       EXPECT_TRUE(contact) << "policy " << p << ", clearance " << clearance;
       ++touching;
-    } else if (clearance > 0.2) {
+    } else if (clearance > 0.5) {
       EXPECT_FALSE(contact) << "policy " << p << ", clearance " << clearance;
       ++clear;
     }
@@ -619,20 +626,22 @@ TEST_F(Features, TouchingAStaticObjectIsInvalid) {
   const PolicySet& set =
       plan(StraightRoad().object(40.0, 0.0, 4.0, 1.8).build(state_at(10.0, 0.0, 10.0)), params);
   int hit = 0, missed = 0;
+  const OrientedBox object = OrientedBox::make(40.0, 0.0, 0.0, 4.0, 1.8);
   for (int p = 0; p < set.features.rows(); ++p) {
     const RowMatrixXd s = states(p);
-    double clearance = 1e9;
+    // The car's rectangle shrunk and grown by 0.2 m on every side: certainly in contact, or
+    // certainly clear (the distance maps are rasterised at 0.2 m).
+    bool deep = false, near = false;
     for (int k = 1; k < s.rows(); ++k) {
       const Point2 c = test::centre_of(s, k, kL);
-      const double dx = std::max(std::abs(c.x() - 40.0) - 2.0, 0.0);
-      const double dy = std::max(std::abs(c.y()) - 0.9, 0.0);
-      clearance = std::min(clearance, std::hypot(dx, dy) - kRadius);
+      deep |= boxes_overlap(OrientedBox::make(c.x(), c.y(), s(k, 2), 4.1, 1.4), object);
+      near |= boxes_overlap(OrientedBox::make(c.x(), c.y(), s(k, 2), 4.9, 2.2), object);
     }
     const bool contact = set.invalid_reason[p] & kObjectContact;
-    if (clearance < -0.2) {
+    if (deep) {
       EXPECT_TRUE(contact) << "policy " << p;
       ++hit;
-    } else if (clearance > 0.2) {
+    } else if (!near) {
       EXPECT_FALSE(contact) << "policy " << p;
       ++missed;
     }

@@ -152,7 +152,18 @@ TEST(Scenario, BadDocumentsNameTheField) {
   };
   const std::vector<Case> cases = {
       {[](json& d) { d["format"] = "other"; }, "scenario.format must be \"dse-scenario\""},
-      {[](json& d) { d["version"] = 2; }, "scenario.version must be 1, got 2"},
+      {[](json& d) { d["version"] = 3; }, "scenario.version must be in [1, 2], got 3"},
+      {[](json& d) { d["version"] = 0; }, "scenario.version must be in [1, 2], got 0"},
+      {[](json& d) {
+         d["version"] = 1;
+         d["ego"]["a"] = 1.0;
+       },
+       "ego has a or steer, which need format version 2, got version 1"},
+      {[](json& d) {
+         d["version"] = 2;
+         d["ego"]["steer"] = "x";
+       },
+       "ego.steer must be a number"},
       {[](json& d) { d["version"] = "1"; }, "scenario.version must be an integer"},
       {[](json& d) { d.erase("lanes"); }, "scenario.lanes is missing"},
       {[](json& d) { d["lanes"] = json::array(); }, "lanes must hold at least one lane, got 0"},
@@ -242,7 +253,26 @@ TEST_F(ScenarioFile, ParseErrorsNameTheFileAndTheField) {
   const std::string v3 = write("v3.json", doc.dump());
   EXPECT_THAT([&] { Scenario::load(v3); },
               ThrowsMessage<std::invalid_argument>(
-                  AllOf(HasSubstr(v3), HasSubstr("version must be 1, got 3"))));
+                  AllOf(HasSubstr(v3), HasSubstr("version must be in [1, 2], got 3"))));
+}
+
+TEST_F(ScenarioFile, Version2CarriesTheStartAccelerationAndSteering) {
+  json doc = straight_doc();
+  doc["version"] = 2;
+  doc["ego"]["a"] = -1.25;
+  doc["ego"]["steer"] = 0.05;
+  const Scenario sc = Scenario::from_json(doc.dump());
+  EXPECT_DOUBLE_EQ(sc.ego.a, -1.25);
+  EXPECT_DOUBLE_EQ(sc.ego.steer, 0.05);
+  const Scenario back = Scenario::from_json(sc.to_json());
+  EXPECT_DOUBLE_EQ(back.ego.a, -1.25);
+  EXPECT_DOUBLE_EQ(back.ego.steer, 0.05);
+  // Version 1 starts with both at zero.
+  json v1 = straight_doc();
+  v1["version"] = 1;
+  const Scenario old = Scenario::from_json(v1.dump());
+  EXPECT_EQ(old.ego.a, 0.0);
+  EXPECT_EQ(old.ego.steer, 0.0);
 }
 
 TEST_F(ScenarioFile, SavedTextLoadsBack) {

@@ -83,6 +83,25 @@ class FeatureMaps {
     return true;
   }
 
+  /// Bilinear sample of the curb and object clearances only (kChCurb, kChObject) at (x, y), as
+  /// sample() would give them; false (outputs untouched) outside the window.
+  inline bool sample_clearance(double x, double y, float* curb, float* object) const {
+    const double gx = (x - x0_) * inv_res_ - 0.5;
+    const double gy = (y - y0_) * inv_res_ - 0.5;
+    if (!(gx >= 0.0 && gy >= 0.0 && gx < n_ - 1 && gy < n_ - 1)) return false;
+    const int ix = static_cast<int>(gx), iy = static_cast<int>(gy);
+    const float fx = static_cast<float>(gx - ix), fy = static_cast<float>(gy - iy);
+    const float* c00 = data_.data() + (static_cast<size_t>(iy) * n_ + ix) * kNumChannels;
+    const float* c01 = c00 + kNumChannels;
+    const float* c10 = c00 + static_cast<size_t>(n_) * kNumChannels;
+    const float* c11 = c10 + kNumChannels;
+    const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
+    *curb = w00 * c00[kChCurb] + w01 * c01[kChCurb] + w10 * c10[kChCurb] + w11 * c11[kChCurb];
+    *object =
+        w00 * c00[kChObject] + w01 * c01[kChObject] + w10 * c10[kChObject] + w11 * c11[kChObject];
+    return true;
+  }
+
   /// One channel as an (n, n) float image, row = y index (row 0 at origin_y). A copy.
   cv::Mat channel(int channel) const;
 

@@ -33,10 +33,13 @@
 //                        not green at planning time and to a route obstacle (zero when a stop
 //                        is required right ahead)
 //
-// Map lookups use the vehicle centre (rear axle + wheelbase / 2); the ego's footprint is a circle
-// of radius width / 2 there. A policy is invalid when that circle touches a curb or a static
-// object, when its front crosses a stop line while the light is red, when |a_lat| exceeds the
-// vehicle's physical limit, or when it leaves the feature-map window.
+// Map lookups use the vehicle centre (rear axle + wheelbase / 2); the features' ego circle has
+// radius width / 2 there. A policy is invalid when its footprint touches a curb or a static
+// object (its rectangle against the distance maps: the centre's clearance, then two circles
+// covering the ends beyond it, footprint.hpp end_circles), when its box overlaps a road user's
+// predicted box (users behind the ego's rear bumper or already in contact at planning time
+// excepted), when its front crosses a stop line while the light is red, when |a_lat| exceeds
+// the vehicle's physical limit, or when it leaves the feature-map window.
 #pragma once
 
 #include <array>
@@ -78,7 +81,8 @@ enum InvalidReason : uint8_t {
   kRedLight = 4,
   kLatAccelLimit = 8,
   kOffMap = 16,
-  kNotEvaluated = 32,  ///< the deadline came first
+  kNotEvaluated = 32,     ///< the deadline came first
+  kRoadUserContact = 64,  ///< the ego's box overlaps a road user's predicted box
 };
 
 }  // namespace dse

@@ -109,6 +109,8 @@ class Planner {
   struct Context;
   bool check_inputs(const VehicleState& state, const Eigen::Ref<const Eigen::VectorXd>& theta);
   void prepare_context(double time_s, float speed_limit0);
+  /// Which predicted users the contact check covers (FeatureContext::user_checked).
+  void mark_checked_users();
   void rollout(int level, int node, const Carry& from, Carry& to);
   void finish_leaf(int leaf, const Carry& carry);
   void descend(int level, int node, const Carry& parent, Carry* carries);

@@ -44,14 +44,27 @@ class Predictor {
   int num_steps() const { return steps_; }
   /// Centre of user u at step k (k in [0, steps]); NaN when the user has left (oracle mode).
   const Point2& position(int k, int u) const { return positions_[k * num_users_ + u]; }
+  /// (cos, sin) of user u's heading at step k.
+  const Point2& heading(int k, int u) const { return headings_[k * num_users_ + u]; }
   double radius(int u) const { return radii_[u]; }
+  /// Half length and half width of user u's box.
+  double half_length(int u) const { return half_extents_[u].x(); }
+  double half_width(int u) const { return half_extents_[u].y(); }
+  /// Half the diagonal of user u's box.
+  double box_radius(int u) const { return box_radii_[u]; }
+  /// Index of user u in the `users` passed to predict().
+  int source(int u) const { return sources_[u]; }
 
  private:
   PredictionMode mode_;
   int num_users_{0};
   int steps_{0};
   std::vector<Point2> positions_;
+  std::vector<Point2> headings_;
   std::vector<double> radii_;
+  std::vector<Point2> half_extents_;
+  std::vector<double> box_radii_;
+  std::vector<int> sources_;
 };
 
 }  // namespace dse

@@ -11,7 +11,9 @@
 
 namespace dse {
 
-inline constexpr int kScenarioFormatVersion = 1;
+/// Version 2 adds the ego's start acceleration and steering (`ego.a`, `ego.steer`); version 1
+/// files are still read (both zero).
+inline constexpr int kScenarioFormatVersion = 2;
 
 /// A situation label over a route interval (DESIGN.md "Situations": 1..4).
 struct Segment {

@@ -1,8 +1,8 @@
-"""The dse scenario format (docs/scenario-format.md, format "dse-scenario", version 1): its
-situation ids, validation with errors naming the field path and the bad value, atomic JSON
-I/O, the route helpers every layer shares (route centreline, lane starts, stop lines along the
-route) and the traffic-light schedule (the C++ core's ``TrafficLight::state_at``, through the
-bindings). Units: metres, radians, seconds, m/s.
+"""The dse scenario format (docs/scenario-format.md, format "dse-scenario", version 2; version 1
+is still read): its situation ids, validation with errors naming the field path and the bad value,
+atomic JSON I/O, the route helpers every layer shares (route centreline, lane starts, stop lines
+along the route) and the traffic-light schedule (the C++ core's ``TrafficLight::state_at``,
+through the bindings). Units: metres, radians, seconds, m/s.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, TypedDict
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
@@ -78,12 +78,15 @@ class RoadUserDoc(TypedDict):
 
 
 class EgoDoc(TypedDict):
-    """The ego's start state (rear axle)."""
+    """The ego's start state (rear axle); ``a`` and ``steer`` from format version 2 on (0 when
+    absent)."""
 
     x: float
     y: float
     yaw: float
     v: float
+    a: NotRequired[float]
+    steer: NotRequired[float]
 
 
 class SegmentDoc(TypedDict, total=False):
@@ -97,11 +100,11 @@ class SegmentDoc(TypedDict, total=False):
 
 
 class ScenarioDoc(TypedDict, total=False):
-    """A scenario document (docs/scenario-format.md, version 1) as :func:`read_scenario` returns
-    it and :func:`write_scenario` writes it: ``format``, ``version``, ``lanes``, ``route`` and
-    ``ego`` are required (checked by :func:`validate_scenario`), the rest optional. ``split``
-    and ``source`` are written by the CommonRoad import (the recording's split and origin),
-    ``generator`` by the course generator (its parameters)."""
+    """A scenario document (docs/scenario-format.md, versions 1 and 2) as :func:`read_scenario`
+    returns it and :func:`write_scenario` writes it: ``format``, ``version``, ``lanes``,
+    ``route`` and ``ego`` are required (checked by :func:`validate_scenario`), the rest
+    optional. ``split`` and ``source`` are written by the CommonRoad import (the recording's
+    split and origin), ``generator`` by the course generator (its parameters)."""
 
     format: str
     version: int
@@ -150,7 +153,8 @@ __all__ = [
 
 
 FORMAT_NAME = "dse-scenario"
-FORMAT_VERSION = 1
+#: Version 2 adds the ego's start acceleration and steering; version 1 files are still read.
+FORMAT_VERSION = 2
 
 SITUATION_SHARP_TURN = 1
 SITUATION_TURN_AT_LIGHT = 2
@@ -356,8 +360,14 @@ def validate_scenario(scenario: object, where: str = "validate_scenario()") -> N
     if fmt != FORMAT_NAME:
         raise ck.fail("format", f'must be "{FORMAT_NAME}"', fmt)
     version = ck.req(sc, "", "version")
-    if isinstance(version, bool) or not isinstance(version, int) or version != FORMAT_VERSION:
-        raise ck.fail("version", f"must be {FORMAT_VERSION} (this reader's version)", version)
+    if (
+        isinstance(version, bool)
+        or not isinstance(version, int)
+        or not 1 <= version <= FORMAT_VERSION
+    ):
+        raise ck.fail(
+            "version", f"must be in [1, {FORMAT_VERSION}] (this reader's versions)", version
+        )
     if "name" in sc and not isinstance(sc["name"], str):
         raise ck.fail("name", "must be a string", sc["name"])
     lane_len, successors = _check_lanes(ck, sc)
@@ -475,6 +485,11 @@ def _check_route_ego_segments(
     v = ck.number(ck.req(ego, "ego", "v"), "ego.v")
     if v < 0.0:
         raise ck.fail("ego.v", "must be >= 0", v)
+    for key in ("a", "steer"):
+        if key in ego:
+            if sc["version"] < 2:
+                raise ck.fail(f"ego.{key}", "needs format version 2", sc["version"])
+            ck.number(ego[key], f"ego.{key}")
     segments = ck.arr(sc.get("segments", []), "segments")
     ck.unique_ids(segments, "segments")
     for i, seg in enumerate(segments):

@@ -26,7 +26,7 @@ def test_load_and_round_trip(straight, data_dir):
 @pytest.mark.parametrize(
     ("mutate", "match"),
     [
-        (lambda d: d.update(version=2), r"scenario.version must be 1, got 2"),
+        (lambda d: d.update(version=3), r"scenario.version must be in \[1, 2\], got 3"),
         (lambda d: d.update(format="other"), r"scenario.format must be \"dse-scenario\""),
         (lambda d: d.pop("lanes"), r"scenario.lanes is missing"),
         (

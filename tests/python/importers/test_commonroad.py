@@ -522,8 +522,14 @@ def test_imported_drive_plays_back_into_a_buffer(synthetic: dict[str, Any], tmp_
     assert set(cycles["situation_hindsight"].tolist()) <= {1, 4}
     sample = np.searchsorted(odo.t, np.sort(cycles["time_s"]) - 1e-9)
     online = online_situations(core, odo)[sample]
-    np.testing.assert_array_equal(cycles["situation"][np.argsort(cycles["time_s"])], online)
-    assert np.isfinite(cycles["demo_distance"]).all()
+    order = np.argsort(cycles["time_s"])
+    np.testing.assert_array_equal(cycles["situation"][order], online)
+    # At the first sample vehicle 102 is 0.5 m ahead of the ego's bumper and 3 m/s slower:
+    # every policy runs into its predicted box, so there is no valid policy (and no distance);
+    # every later cycle has one.
+    status, distance = cycles["status"][order], cycles["demo_distance"][order]
+    assert status[0] == int(dse.PlanStatus.NO_VALID_POLICY)
+    assert np.isfinite(distance[1:]).all()
 
 
 def test_cli_import(synthetic: dict[str, Any], tmp_path: Path, capsys: Any) -> None:

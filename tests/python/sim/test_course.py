@@ -53,7 +53,7 @@ def test_default_course_is_valid_and_sized_for_a_few_thousand_cycles(
 ) -> None:
     validate_scenario(course)
     assert course["format"] == "dse-scenario"
-    assert course["version"] == 1
+    assert course["version"] == 2
     length = _route_length(course)
     assert 1500.0 <= length <= 3000.0
     assert course["ego"]["v"] >= 0.0
@@ -389,7 +389,7 @@ def _mutations() -> list[tuple[str, Any, str]]:
 
     return [
         ("format", set_(["format"], "other"), r"format must be \"dse-scenario\""),
-        ("version", set_(["version"], 2), r"version must be 1 .*got 2"),
+        ("version", set_(["version"], 3), r"version must be in \[1, 2\] .*got 3"),
         ("missing route", delete(["route"]), r"route is missing"),
         ("no lanes", set_(["lanes"], []), r"lanes must hold at least one lane"),
         (
