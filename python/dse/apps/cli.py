@@ -271,8 +271,31 @@ def _add_real(sub: SubParsers) -> None:
     real.add_argument("--epochs", type=int, default=None, help="per method (8)")
     real.add_argument("--methods", nargs="+", default=None, help="default: all five")
     real.add_argument("--workers", type=int, default=None, help="buffer processes (0: all cores)")
+    real.add_argument(
+        "--closed-loop-drives",
+        type=int,
+        default=None,
+        help="held-out drives driven closed loop among recorded traffic (120; 0: all; -1: none)",
+    )
     real.add_argument("--no-progress", action="store_true", help="no progress bars")
     real.set_defaults(func="cmd_real")
+
+
+def _add_closed_loop(sub: SubParsers) -> None:
+    cl = sub.add_parser(
+        "closed-loop",
+        help="drive held-out imported drives among their recorded traffic with every run",
+    )
+    cl.add_argument("imported", type=Path, nargs="+", help="dse import commonroad output folders")
+    cl.add_argument("--runs", type=Path, nargs="+", required=True, help="run folders (one buffer)")
+    cl.add_argument("--out", type=Path, required=True, help="output directory")
+    cl.add_argument("--config", type=Path, default=None, help="TOML with TrafficLoopConfig fields")
+    cl.add_argument("--split", choices=["train", "test"], default=None, help="(test)")
+    cl.add_argument("--max-drives", type=int, default=None, help="cap, round-robin (120; 0: all)")
+    cl.add_argument("--workers", type=int, default=None, help="processes (0: all cores)")
+    cl.add_argument("--no-animations", action="store_true", help="pictures without GIFs")
+    cl.add_argument("--no-progress", action="store_true", help="no progress bars")
+    cl.set_defaults(func="cmd_closed_loop")
 
 
 def _add_import(sub: SubParsers) -> None:
@@ -306,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report(sub)
     _add_real(sub)
     _add_import(sub)
+    _add_closed_loop(sub)
     return parser
 
 

@@ -14,12 +14,14 @@ from tqdm import tqdm
 from dse.apps.closed_loop import main_closed_loop
 from dse.apps.demo import DemoConfig, run_demo
 from dse.apps.real import config_from_args, run_real
+from dse.apps.traffic_loop import run_traffic
 from dse.data.buffer import Buffer
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario, write_scenario
 from dse.eval.baselines import DirectSearchCache
 from dse.eval.closed_loop import ClosedLoopConfig
 from dse.eval.open_loop import EvaluateConfig, evaluate_run
+from dse.eval.traffic_loop import TrafficLoopConfig
 from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.direct_search import DirectSearchConfig, train_direct_search
 from dse.irl.export import ExportConfig, export_run
@@ -358,6 +360,21 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_real(args: argparse.Namespace) -> int:
     summary = run_real(config_from_args(args))
     print(json.dumps({"report": summary["report"], **summary["timings"]}, indent=2))
+    return 0
+
+
+def cmd_closed_loop(args: argparse.Namespace) -> int:
+    config = load_config(
+        TrafficLoopConfig,
+        args.config,
+        split=args.split,
+        max_drives=args.max_drives,
+        workers=args.workers,
+        animations=False if args.no_animations else None,
+        progress=False if args.no_progress else None,
+    )
+    run_traffic(list(args.imported), list(args.runs), args.out, config)
+    print(f"wrote {args.out / 'summary.json'} and {args.out / 'closed_loop.csv'}")
     return 0
 
 

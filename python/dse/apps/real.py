@@ -8,7 +8,9 @@
    and the direct-search baseline (:func:`dse.irl.direct_search.train_direct_search`);
 4. evaluate each on the held-out files beside theta0, uniform, floor and direct search
    (:func:`dse.eval.open_loop.evaluate_run`);
-5. write the report's real-data section (:func:`dse.report.real.write_real_report`).
+5. drive the held-out drives closed loop among their recorded traffic with theta0 and every run
+   (:func:`dse.eval.traffic_loop.evaluate_traffic`, ``OUT/closed_loop/``);
+6. write the report's real-data section (:func:`dse.report.real.write_real_report`).
 
 Layout of ``OUT`` (every stage resumes: a finished stage is reused, a killed one goes on)::
 
@@ -16,6 +18,7 @@ Layout of ``OUT`` (every stage resumes: a finished stage is reused, a killed one
     OUT/import/              dse import commonroad output (summary.json, import_config.json)
     OUT/buffer/              the multi-scenario buffer (build_config.json beside the manifest)
     OUT/runs/<method>/       one training run per method, with evaluation/
+    OUT/closed_loop/         the closed loop among recorded traffic (summary.json, closed_loop.csv)
     OUT/real_summary.json    stage timings and counts
     OUT/report.md            the real-data section (plots in OUT/report_files/)
 
@@ -35,8 +38,11 @@ from typing import Any
 
 from tqdm import tqdm
 
+from dse.apps.traffic_loop import run_traffic
 from dse.eval.baselines import DirectSearchCache
+from dse.eval.closed_loop import CLOSED_LOOP_DIR
 from dse.eval.open_loop import EvaluateConfig, evaluate_run
+from dse.eval.traffic_loop import TrafficLoopConfig
 from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.direct_search import DirectSearchConfig, train_direct_search
 from dse.irl.registry import DIRECT_SEARCH, TRAINABLE
@@ -91,6 +97,9 @@ class RealConfig:
     workers: int = 0  #: Buffer build processes; 0: all cores.
     threads: int = 2  #: torch threads for training and evaluation.
     pictures: int = 4  #: Real test cycles drawn in the report.
+    #: Closed loop among recorded traffic (dse.eval.traffic_loop) over at most this many
+    #: held-out drives, round-robin over the recordings; 0: every held-out drive; -1: skip it.
+    closed_loop_drives: int = 120
     seed: int = 0
     progress: bool = True
 
@@ -111,6 +120,11 @@ class RealConfig:
         for name in ("cycle_stride", "epochs", "subset", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RealConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.closed_loop_drives < -1:
+            raise ValueError(
+                "RealConfig.closed_loop_drives must be >= -1 (-1: no closed loop), got "
+                f"{self.closed_loop_drives}"
+            )
         for name in ("max_cycles_per_file", "workers", "pictures"):
             if getattr(self, name) < 0:
                 raise ValueError(f"RealConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -261,6 +275,31 @@ def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
     return results
 
 
+def _closed_loop(config: RealConfig) -> dict[str, Any]:
+    """The closed-loop stage over the held-out drives with every trained run (resumes from the
+    drives it finished); returns its targets and per-method summary."""
+    out = Path(config.out)
+    _log(f"closed loop among recorded traffic into {out / CLOSED_LOOP_DIR}")
+    traffic = TrafficLoopConfig(
+        max_drives=config.closed_loop_drives,
+        workers=config.workers,
+        seed=config.seed,
+        progress=config.progress,
+    )
+    summary = run_traffic([out / "import"], [out / "runs"], out / CLOSED_LOOP_DIR, traffic)
+    keys = (
+        "drives",
+        "completed_pct",
+        "at_fault_collision_drives_pct",
+        "ade_m",
+        "ade_ratio_to_theta0",
+    )
+    return {
+        "targets": summary.get("targets"),
+        "methods": {m: {k: e.get(k) for k in keys} for m, e in summary["methods"].items()},
+    }
+
+
 def run_real(config: RealConfig) -> dict[str, Any]:
     """Runs the whole pipeline (see the module docstring); returns ``OUT/real_summary.json``."""
 
@@ -285,6 +324,12 @@ def run_real(config: RealConfig) -> dict[str, Any]:
     methods = _train_and_evaluate(config)
     timings["train_evaluate_s"] = time.perf_counter() - t0
 
+    closed: dict[str, Any] | None = None
+    if config.closed_loop_drives >= 0:
+        t0 = time.perf_counter()
+        closed = _closed_loop(config)
+        timings["closed_loop_s"] = time.perf_counter() - t0
+
     summary: dict[str, Any] = {
         "import": {
             k: imported.get(k)
@@ -300,6 +345,7 @@ def run_real(config: RealConfig) -> dict[str, Any]:
         },
         "buffer": {k: v for k, v in build.items() if k != "skipped"},
         "methods": methods,
+        "closed_loop": closed,
         "timings": timings,
     }
     (out / "real_summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n")
@@ -328,6 +374,7 @@ def config_from_args(args: Any) -> RealConfig:
         "epochs": getattr(args, "epochs", None),
         "methods": tuple(args.methods) if getattr(args, "methods", None) is not None else None,
         "workers": getattr(args, "workers", None),
+        "closed_loop_drives": getattr(args, "closed_loop_drives", None),
         "progress": False if getattr(args, "no_progress", False) else None,
     }
     config = load_config(RealConfig, getattr(args, "config", None), **given)

@@ -12,12 +12,14 @@ ends where the vehicle centre passes the segment end (the drive then counts as *
 with the last cycle.
 
 **Metrics** per drive and segment, computed from the trajectories and the scenario geometry
-(vehicle centre = rear axle + wheelbase / 2, ego circle of radius width / 2, front bumper =
-centre + length / 2 along the route):
+(vehicle centre = rear axle + wheelbase / 2, the ego as its length x width rectangle there,
+front bumper = centre + length / 2 along the route):
 
 * ``completed``: reached the segment end; ``time_s``: time to do so;
-* ``curb_contacts``: times the ego circle starts touching a road boundary (``curb_contact_s``:
-  seconds in contact);
+* ``curb_contacts``: times the ego's rectangle starts touching a road boundary
+  (``curb_contact_s``: seconds in contact; ``_core.drive_contacts``);
+* ``collisions`` / ``at_fault_collisions``: contacts of the rectangle with a road user's box
+  (:mod:`dse.eval.collisions`: at fault as nuPlan classifies them);
 * ``red_violations``: the front bumper crossing a route stop line while its light is red;
 * ``lat_dev_mean_m`` / ``lat_dev_p95_m``: distance of the vehicle centre to the human's centre
   path (the reference drive, same segment);
@@ -80,6 +82,8 @@ METRICS = (
     "curb_contacts",
     "curb_contact_s",
     "red_violations",
+    "collisions",
+    "at_fault_collisions",
     "lat_dev_mean_m",
     "lat_dev_p95_m",
     "speed_rmse_mps",

@@ -6,13 +6,16 @@ definitions are in :mod:`dse.eval.closed_loop`'s docstring.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
 import numpy as np
 
+from dse import _core
 from dse.data.scenario import ScenarioDoc, light_state, route_centerline, route_stop_lines
 from dse.data.trajectory import Drive
+from dse.eval.collisions import collision_events
 from dse.util import polyline as pl
 
 __all__ = [
@@ -27,24 +30,17 @@ __all__ = [
 
 
 class Course:
-    """The scenario geometry the metrics need: the route centreline, road boundary segments,
-    the route's stop lines, the vehicle's dimensions."""
+    """The scenario geometry the metrics need: the route centreline, the route's stop lines,
+    the scenario in C++ (``core``, for the footprint contacts), the vehicle's dimensions."""
 
     def __init__(self, scenario: ScenarioDoc, vehicle: Any):
         self.scenario = scenario
         self.route = route_centerline(scenario)
         self.route_s = pl.arc_length(self.route)
-        a: list[np.ndarray] = []
-        b: list[np.ndarray] = []
-        for bound in scenario.get("boundaries", []):
-            p = np.asarray(bound["points"], dtype=np.float64)
-            a.append(p[:-1])
-            b.append(p[1:])
-        self.seg_a = np.concatenate(a) if a else np.zeros((0, 2))
-        self.seg_b = np.concatenate(b) if b else np.zeros((0, 2))
         self.stops = route_stop_lines(scenario)
+        self.vehicle = vehicle
+        self.core = _core.Scenario.from_json(json.dumps(scenario))
         self.wheelbase = float(vehicle.wheelbase_m)
-        self.radius = 0.5 * float(vehicle.width_m)
         self.half_length = 0.5 * float(vehicle.length_m)
         self.segments = {int(s["id"]): s for s in scenario.get("segments", [])}
 
@@ -60,27 +56,6 @@ class Course:
         window = self.route[lo:hi]
         s, _ = pl.project_many(window, pts)
         return s + self.route_s[lo]
-
-    def curb_distance(self, pts: np.ndarray) -> np.ndarray:
-        """Distance of each point to the nearest road boundary (M,); inf without boundaries."""
-        if len(self.seg_a) == 0 or len(pts) == 0:
-            return np.full(len(pts), np.inf)
-        lo, hi = pts.min(0) - 20.0, pts.max(0) + 20.0
-        near = (np.minimum(self.seg_a, self.seg_b) <= hi).all(1) & (
-            np.maximum(self.seg_a, self.seg_b) >= lo
-        ).all(1)
-        if not near.any():
-            return np.full(len(pts), np.inf)
-        a, ab = self.seg_a[near], self.seg_b[near] - self.seg_a[near]
-        len2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-        out = np.empty(len(pts))
-        for lo_i in range(0, len(pts), 256):
-            q = pts[lo_i : lo_i + 256]
-            ap = q[:, None, :] - a[None]
-            u = np.clip(np.einsum("mij,ij->mi", ap, ab) / len2, 0.0, 1.0)
-            diff = ap - u[..., None] * ab[None]
-            out[lo_i : lo_i + 256] = np.sqrt(np.einsum("mij,mij->mi", diff, diff).min(1))
-        return out
 
     def red_violations(self, front_s: np.ndarray, t: np.ndarray) -> int:
         """Crossings of a route stop line by the front bumper (route arc length ``front_s``,
@@ -129,7 +104,25 @@ def drive_samples(
     sl = slice(0, stop)
     t, pts, ss = d.t[sl], centre[sl], s[sl]
     inside = np.arange(stop) < n_in  # the evaluated samples
-    contact = course.curb_distance(pts[inside]) < course.radius
+    # The footprint: the ego's rectangle against the road boundaries and the road users.
+    states = np.column_stack([d.x, d.y, d.yaw, d.v, d.a, d.steer])[sl][inside]
+    found = _core.drive_contacts(course.core, t[inside], states, course.vehicle, 0.0)
+    contact = np.asarray(found["curb"], dtype=bool)
+    sub = Drive(
+        t=t[inside],
+        x=states[:, 0],
+        y=states[:, 1],
+        yaw=states[:, 2],
+        v=states[:, 3],
+        a=states[:, 4],
+        steer=states[:, 5],
+    )
+    collisions, _ = collision_events(
+        np.asarray(found["user_contacts"]),
+        sub,
+        course.scenario.get("road_users", []),
+        course.vehicle,
+    )
     human_c = course.centre(human)
     human_pts = _dedup(human_c)
     if len(human_pts) >= 2:
@@ -154,6 +147,8 @@ def drive_samples(
         "curb_contacts": int(np.sum(contact[1:] & ~contact[:-1]) + (contact[:1].sum())),
         "curb_contact_s": float(contact.sum() * 0.1),
         "red_violations": course.red_violations(ss + course.half_length, t),
+        "collisions": len(collisions),
+        "at_fault_collisions": sum(c.at_fault for c in collisions),
         "progress_m": float(min(ss.max(), s_end) - s_start),
         "lat_dev": lat_dev,
         "speed_err": speed_err,
@@ -186,6 +181,8 @@ def aggregate(samples: list[dict[str, Any]]) -> dict[str, Any]:
         "curb_contacts": int(sum(s["curb_contacts"] for s in samples)),
         "curb_contact_s": float(sum(s["curb_contact_s"] for s in samples)),
         "red_violations": int(sum(s["red_violations"] for s in samples)),
+        "collisions": int(sum(s.get("collisions", 0) for s in samples)),
+        "at_fault_collisions": int(sum(s.get("at_fault_collisions", 0) for s in samples)),
         "lat_dev_mean_m": float(lat.mean()) if len(lat) else math.nan,
         "lat_dev_p95_m": float(np.quantile(lat, 0.95)) if len(lat) else math.nan,
         "speed_rmse_mps": _rms(cat("speed_err")),

@@ -23,6 +23,7 @@ import torch
 
 from dse.data.buffer import Buffer
 from dse.eval.baselines import DirectSearchCache
+from dse.eval.closed_loop import CLOSED_LOOP_DIR
 from dse.eval.open_loop import (
     EVAL_DIR,
     EvaluateConfig,
@@ -35,6 +36,7 @@ from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
 from dse.report.baselines import baseline_lines, learned, motion_section
 from dse.report.tables import distance_cell
+from dse.report.traffic_loop import traffic_section
 from dse.util.fmt import fmt
 from dse.viz.buffer_cycle import plot_buffer_cycle
 from dse.viz.evaluation import plot_ed_curves, plot_histograms, plot_weights_per_cycle
@@ -424,6 +426,11 @@ def _run_time_lines(h: str, run_summary: dict[str, Any], buf: Buffer, methods: i
         f"Import {import_txt}, buffer build {buffer_txt}, training and evaluation of "
         f"{methods} methods {t.get('train_evaluate_s', math.nan):.0f} s"
         + (
+            f", closed loop among recorded traffic {t['closed_loop_s']:.0f} s"
+            if "closed_loop_s" in t
+            else ""
+        )
+        + (
             " (a finished training run is reused too)"
             if "reused" in import_txt + buffer_txt
             else ""
@@ -485,6 +492,7 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
     L += _weights_drive_lines(rel, evals, buf, base["arrays"]["drive_id"], features, fig_dir)
     L += _weight_table_lines(evals, situations, names, features)
     L += _cycle_lines(h, rel, real_dir, evals, situations, names, buf, fig_dir)
+    L += traffic_section(real_dir / CLOSED_LOOP_DIR, fig_dir.parent, level + 1)
     L += _run_time_lines(h, run_summary, buf, len(evals))
     return "\n".join(L) + "\n"
 

@@ -8,6 +8,7 @@ test_commonroad.py); the tests marked ``needs_data`` read ../shared/data and ski
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import sys
@@ -22,6 +23,7 @@ from dse.apps.cli import main
 from dse.data.buffer import SITUATIONS, Buffer, BufferError
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario
+from dse.eval.traffic_loop import TrafficLoopConfig, evaluate_traffic, select_drives
 from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.data import load_cycles
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
@@ -278,14 +280,68 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
         assert heading in report
     assert (out / "report_files" / "real_cycle_0.png").stat().st_size > 10_000
     assert "OpenStreetMap" in report
-    # A second run reuses every finished stage.
+    _check_closed_loop(out, summary, report)
+    results = sorted((out / "closed_loop" / "drives").glob("*/result.json"))
+    stamps = [p.stat().st_mtime_ns for p in results]
+    # A second run reuses every finished stage, the closed loop's drives too.
     assert main([*args, "--config", str(config)]) == 0
     again = json.loads((out / "real_summary.json").read_text())
     assert again["buffer"]["cycles"] == 0
+    assert [p.stat().st_mtime_ns for p in results] == stamps
+    # Bad input to the stage is refused by name.
+    with pytest.raises(ValueError, match=r"nothing is neither a run folder nor a folder of runs"):
+        evaluate_traffic([out / "import"], [tmp_path / "nothing"], tmp_path / "cl")
+    far = TrafficLoopConfig(min_duration_s=1000.0)
+    with pytest.raises(ValueError, match=r"hold no test drive of >= 1000.0 s"):
+        evaluate_traffic([out / "import"], [out / "runs"], tmp_path / "cl", far)
     # The section also goes into the synthetic report (`dse report DIR --real OUT`).
     shutil.copytree(out / "runs" / "piirl", tmp_path / "syn" / "piirl")
     assert main(["report", str(tmp_path / "syn"), "--real", str(out)]) == 0
     assert "Real human driving" in (tmp_path / "syn" / "report.md").read_text()
+
+
+def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
+    """The closed-loop stage of the end-to-end run: both held-out drives (window 3), every
+    method, the log replay scored by the same checks, the table, pictures and report."""
+    cl = out / "closed_loop"
+    s = json.loads((cl / "summary.json").read_text())
+    assert s["drives"] == ["src/ZAM_Test-1_3_T-1/100", "src/ZAM_Test-1_3_T-1/101"]
+    assert list(s["methods"])[:2] == ["human", "baseline"]
+    assert set(s["methods"]) == {"human", "baseline", *summary["methods"]}
+    with open(cl / "closed_loop.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * len(s["methods"])
+    for row in rows:
+        if row["method"] == "human":
+            assert float(row["ade_m"]) == 0.0 and row["completed"] == "True"
+        assert int(row["samples"]) > 10 and int(row["red_violations"]) == 0
+    for entry in s["methods"].values():
+        assert entry["drives"] == 2 and entry["per_situation"]
+        assert sum(v["samples"] for v in entry["per_situation"].values()) > 0
+    assert s["targets"]["best_learned"] in summary["methods"]
+    assert summary["closed_loop"]["targets"] == s["targets"]
+    # Each drive starts at the human's state, acceleration and steering included (version 2).
+    start = json.loads((cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "scenario.json").read_text())
+    odo = Odometry.from_csv(out / "import" / "src" / "ZAM_Test-1_3_T-1" / "100.csv")
+    assert start["version"] == 2 and start["ego"]["x"] == pytest.approx(odo.x[0])
+    assert start["ego"]["a"] == pytest.approx(odo.a[0]) and "steer" in start["ego"]
+    assert dse.Scenario.load(str(cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "scenario.json"))
+    assert s["plots"] and all((cl / name).stat().st_size > 1000 for name in s["plots"])
+    assert any(name.endswith(".gif") for name in s["plots"])
+    assert "Closed loop among recorded traffic" in report
+    assert "closed_loop_s" in summary["timings"]
+
+
+def test_closed_loop_drive_selection_round_robin(recordings: dict[str, Any]) -> None:
+    sources = find_drive_sources([recordings["import"]])
+    test = select_drives(sources, "test", 0, 3.0)
+    assert [s.name for s in test] == ["src/ZAM_Test-1_3_T-1/100", "src/ZAM_Test-1_3_T-1/101"]
+    # Train: windows 1 and 2; a cap of 2 takes one drive of each recording.
+    two = select_drives(sources, "train", 2, 3.0)
+    assert sorted(s.group for s in two) == ["src/ZAM_Test-1_1_T-1", "src/ZAM_Test-1_2_T-1"]
+    assert select_drives(sources, "test", 0, 1000.0) == []
+    with pytest.raises(ValueError, match=r"TrafficLoopConfig.split must be one of"):
+        TrafficLoopConfig(split="val")
 
 
 def test_real_config_validates(tmp_path: Path) -> None:

@@ -1,0 +1,607 @@
+"""Closed loop among recorded traffic (``dse closed-loop``, and ``dse real``'s closed-loop
+stage): every method drives the held-out imported drives on its own, with the other vehicles
+replayed from the recording, and is scored as a planning benchmark scores a planner
+(:mod:`dse.eval.traffic_metrics`).
+
+**A drive.** Each imported drive (``dse import commonroad``: a scenario JSON with the file's
+map, the human's route and the other recorded vehicles, and the human's odometry CSV) starts
+at the human's first sample: position, heading, speed, acceleration and steering (the steering
+from the recorded yaw rate; scenario format version 2 carries the last two). It runs at 10 Hz
+for the human's duration (or until the route's end), the other vehicles replayed as recorded
+(non-reactive) and predicted by the planner's predictor (constant velocity). The drive runs in
+C++: the bound closed loop (``_core.drive_closed_loop``) for theta0 and the JSON models,
+``dse-plan --reward`` for the exported encoders (the extension has no libtorch); both are the
+same ``drive_closed_loop``. Python only orchestrates and scores.
+
+**Methods.** The log replay (the human, scored by the same checks), theta0 (``baseline``), and
+every run given: the direct-search fixed theta and each learned method through its exported
+model. All runs must come from one buffer: its planner parameters (policies, horizon) drive.
+
+**Which drives.** The drives of ``split`` (the importer's split by file) at least
+``min_duration_s`` long, sorted by name; with ``max_drives`` set, taken round-robin over the
+recordings (files) so that every file contributes. The summary lists them.
+
+**Outputs** in ``OUT`` (``OUT/closed_loop`` under ``dse real``): ``closed_loop.csv`` (one row
+per method and drive), ``summary.json`` (per method, per situation x moving / standing, with
+counts, and the ratios to theta0), ``config.json``, ``drives/<drive>.json`` (each drive's
+result: a killed run resumes from them), ``paths_<situation>.png`` and ``drive_<situation>.gif``
+(the drive with the most cycles of each online situation, every method against the human among
+the other vehicles), the exported models and the drives' scenarios.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import re
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from dse import _core
+from dse.data.buffer import SITUATIONS, SPLITS, Buffer
+from dse.data.odometry import Odometry
+from dse.data.scenario import ScenarioDoc, read_scenario, write_scenario
+from dse.data.trajectory import Drive, planner_drive
+from dse.eval.closed_loop_metrics import Course
+from dse.eval.traffic_metrics import score_drive
+from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, export_run
+from dse.irl.registry import BASELINE, HUMAN, find_runs, sort_methods
+from dse.irl.train import load_model
+from dse.sim.multi_playback import DriveSource, find_drive_sources
+from dse.sim.playback import PlaybackConfig, online_situations, steering_from_odometry
+from dse.util.config import to_jsonable, write_config
+from dse.util.executables import dse_plan_executable
+from dse.util.io import atomic_write_json
+
+__all__ = [
+    "TRAFFIC_COLUMNS",
+    "TrafficLoopConfig",
+    "drive_start_scenario",
+    "evaluate_traffic",
+    "human_drive",
+    "select_drives",
+]
+
+#: Where a drive stops before the route's end (the C++ ClosedLoopParams default).
+STOP_BEFORE_END_M = _core.ClosedLoopParams().stop_before_end_m
+
+
+@dataclass(frozen=True)
+class TrafficLoopConfig:
+    """Options of ``dse closed-loop`` (and ``dse real``'s closed-loop stage)."""
+
+    split: str = "test"  #: drive the imported drives of this split
+    #: At most this many drives, round-robin over the recordings; 0: every drive of the split.
+    max_drives: int = 120
+    min_duration_s: float = 4.0  #: shorter recorded drives are skipped
+    workers: int = 0  #: processes (one planner thread each); 0: every core
+    seed: int = 0  #: the planner's sampling seed
+    baseline: bool = True  #: also drive theta0
+    animations: bool = True  #: one GIF per situation (the slow part of the pictures)
+    plots: bool = True
+    progress: bool = True
+    dse_plan: Path | None = None  #: default: the dse-plan installed beside this interpreter
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(
+                f"TrafficLoopConfig.split must be one of {sorted(SPLITS)}, got {self.split!r}"
+            )
+        if self.max_drives < 0 or self.workers < 0:
+            raise ValueError(
+                "TrafficLoopConfig.max_drives and workers must be >= 0, got "
+                f"{self.max_drives}, {self.workers}"
+            )
+        if not (math.isfinite(self.min_duration_s) and self.min_duration_s > 0):
+            raise ValueError(
+                f"TrafficLoopConfig.min_duration_s must be positive, got {self.min_duration_s}"
+            )
+        if self.dse_plan is not None and not isinstance(self.dse_plan, Path):
+            object.__setattr__(self, "dse_plan", Path(self.dse_plan))
+
+
+# ------------------------------------------------------------------------------------------
+# Drives
+# ------------------------------------------------------------------------------------------
+
+
+def human_drive(odo: Odometry, vehicle: Any) -> Drive:
+    """The human's recorded drive as a :class:`Drive` (steering from the yaw rate)."""
+    steer = steering_from_odometry(odo, vehicle.wheelbase_m, vehicle.max_steer_rad)
+    return Drive(t=odo.t, x=odo.x, y=odo.y, yaw=odo.yaw, v=odo.v, a=odo.a, steer=steer)
+
+
+def drive_start_scenario(scenario: ScenarioDoc, human: Drive) -> ScenarioDoc:
+    """The imported scenario started at the human's first state, acceleration and steering
+    included (format version 2); its scenario time is the recording's."""
+    out = copy.deepcopy(scenario)
+    out["version"] = 2
+    out["ego"] = {
+        "x": float(human.x[0]),
+        "y": float(human.y[0]),
+        "yaw": float(human.yaw[0]),
+        "v": max(0.0, float(human.v[0])),
+        "a": float(human.a[0]),
+        "steer": float(human.steer[0]),
+    }
+    return out
+
+
+def select_drives(
+    sources: Sequence[DriveSource], split: str, max_drives: int, min_duration_s: float
+) -> list[DriveSource]:
+    """The drives of ``split`` lasting at least ``min_duration_s``, sorted by name, at most
+    ``max_drives`` (0: all) taken round-robin over their recordings."""
+    groups: dict[str, list[DriveSource]] = {}
+    for src in sorted(sources, key=lambda s: s.name):
+        doc = json.loads(Path(src.scenario).read_text())
+        if doc.get("split", "train") != split:
+            continue
+        odo = Odometry.from_csv(src.odometry)
+        if odo.duration_s >= min_duration_s:
+            groups.setdefault(src.group, []).append(src)
+    chosen: list[DriveSource] = []
+    queues = [list(v) for _, v in sorted(groups.items())]
+    while any(queues) and (max_drives == 0 or len(chosen) < max_drives):
+        for q in queues:
+            if q and (max_drives == 0 or len(chosen) < max_drives):
+                chosen.append(q.pop(0))
+    return sorted(chosen, key=lambda s: s.name)
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_")
+
+
+def _record_drive(rec: dict[str, Any]) -> Drive:
+    st = np.asarray(rec["state"])
+    return Drive(
+        t=np.asarray(rec["time_s"]),
+        x=st[:, 0],
+        y=st[:, 1],
+        yaw=st[:, 2],
+        v=st[:, 3],
+        a=st[:, 4],
+        steer=st[:, 5],
+        theta=np.asarray(rec["theta"]),
+        total_ms=np.asarray(rec["total_ms"]),
+        inference_ms=np.asarray(rec["inference_ms"]),
+    )
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One drive, every method: what a worker process needs."""
+
+    name: str
+    scenario: str
+    odometry: str
+    out: str  # this drive's folder
+    models: tuple[tuple[str, str | None], ...]  # (method, model path; None: theta0)
+    playback: dict[str, Any]
+    seed: int
+    exe: str
+
+
+def _drive_method(
+    job: _Job, core: Any, scenario_path: Path, model: str | None, cycles: int
+) -> Drive:
+    """One method through one drive, in C++ (bound loop, or dse-plan for an encoder)."""
+    playback = PlaybackConfig(**{**job.playback, "seed": job.seed})
+    if model is not None and model.endswith(".pt"):
+        with tempfile.TemporaryDirectory(dir=job.out) as tmp:
+            cmd = [job.exe, str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
+            cmd += ["--policies", str(playback.policies), "--horizon", str(playback.horizon_s)]
+            cmd += ["--dt", str(playback.dt_s), "--seed", str(job.seed), "--threads", "1"]
+            cmd += ["--reward", model, "--inference-threads", "1"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-2000:]}")
+            return planner_drive(Path(tmp), 0.0)
+    planner = _core.Planner(core, playback.planner_params(threads=1))
+    loop = _core.ClosedLoopParams()
+    loop.cycles = cycles
+    reward = _core.OnlineReward(model) if model is not None else _core.default_theta()
+    return _record_drive(_core.drive_closed_loop(planner, core.ego, reward, loop))
+
+
+def _score_record(score: Any) -> dict[str, Any]:
+    return {
+        "metrics": score.metrics,
+        "collisions": [asdict(c) for c in score.collisions],
+        "displacement_m": score.displacement_m.round(4).tolist(),
+        "speed_error_mps": score.speed_error_mps.round(4).tolist(),
+        "situation": score.situation.tolist(),
+        "moving": score.moving.tolist(),
+    }
+
+
+def _drive_record(d: Drive) -> dict[str, list[float]]:
+    return {k: np.asarray(getattr(d, k)).round(5).tolist() for k in ("t", "x", "y", "yaw", "v")}
+
+
+def _run_job(job: _Job) -> dict[str, Any]:
+    """Every method through one drive, scored; written to ``job.out``/../<drive>.json."""
+    doc = read_scenario(job.scenario)
+    odo = Odometry.from_csv(job.odometry)
+    vehicle = _core.PlannerParams().vehicle
+    human = human_drive(odo, vehicle)
+    scenario_path = Path(job.out) / "scenario.json"
+    write_scenario(drive_start_scenario(doc, human), scenario_path)
+    core = _core.Scenario.load(str(scenario_path))
+    labels = online_situations(core, odo)
+    course = Course(doc, vehicle)
+    cycles = max(1, len(odo.t) - 1)
+    scores = {HUMAN: score_drive(course, core, human, human, labels, vehicle, STOP_BEFORE_END_M)}
+    drives = {HUMAN: human}
+    for method, model in job.models:
+        d = _drive_method(job, core, scenario_path, model, cycles)
+        drives[method] = d
+        scores[method] = score_drive(course, core, human, d, labels, vehicle, STOP_BEFORE_END_M)
+    return {
+        "name": job.name,
+        "scenario": job.scenario,
+        "labels": labels.tolist(),
+        "scores": {m: _score_record(s) for m, s in scores.items()},
+        "drives": {m: _drive_record(d) for m, d in drives.items()},
+    }
+
+
+# ------------------------------------------------------------------------------------------
+# The stage: runs, models, drives, resume
+# ------------------------------------------------------------------------------------------
+
+
+def named_runs(runs: Sequence[Path]) -> dict[str, Path]:
+    """Every run below ``runs`` by its method's name (sorted as the reports sort them)."""
+    found: dict[str, Path] = {}
+    for root in runs:
+        for run in find_runs(root):
+            method = str(json.loads((run / "config.json").read_text())["config"]["method"])
+            found[method if method not in found else f"{method} ({run.name})"] = run
+    return {name: found[name] for name in sort_methods(found)}
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def _export(by_name: dict[str, Path], out: Path, baseline: bool) -> dict[str, Path | None]:
+    """Every run's model in ``out/models`` (reused while the run's model file is unchanged)."""
+    models: dict[str, Path | None] = {BASELINE: None} if baseline else {}
+    for name, run in by_name.items():
+        method = str(load_model(run)[1]["method"])
+        target = out / "models" / (_slug(name) + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
+        stamp = target.with_suffix(target.suffix + ".source")
+        source = _digest(run / "model.pt")
+        if not (target.exists() and stamp.exists() and stamp.read_text() == source):
+            export_run(run, target, ExportConfig())
+            stamp.write_text(source)
+        models[name] = target
+    return models
+
+
+def _playback(by_name: dict[str, Path]) -> tuple[Path, PlaybackConfig]:
+    buffers = {str(load_model(r)[1]["buffer"]) for r in by_name.values()}
+    if len(buffers) != 1:
+        raise ValueError(
+            f"closed loop: the runs were trained on different buffers {sorted(buffers)}; "
+            "drive runs of one buffer together"
+        )
+    buffer = Buffer(buffers.pop())
+    fields = PlaybackConfig.__dataclass_fields__
+    playback = PlaybackConfig(
+        **{k: v for k, v in buffer.manifest["playback"].items() if k in fields}
+    )
+    if playback.predictor != "constant_velocity":
+        raise ValueError(
+            f"closed loop: buffer {buffer.root} was built with the {playback.predictor!r} "
+            "predictor; among recorded traffic the planner predicts with constant velocity "
+            "(it cannot read the replayed vehicles' future)"
+        )
+    return Path(buffer.root), playback
+
+
+def _jobs(
+    chosen: list[DriveSource],
+    out: Path,
+    models: dict[str, Path | None],
+    playback: PlaybackConfig,
+    config: TrafficLoopConfig,
+) -> list[_Job]:
+    exe = str(config.dse_plan or dse_plan_executable())
+    jobs = []
+    for src in chosen:
+        folder = out / "drives" / _slug(src.name)
+        folder.mkdir(parents=True, exist_ok=True)
+        jobs.append(
+            _Job(
+                name=src.name,
+                scenario=src.scenario,
+                odometry=src.odometry,
+                out=str(folder),
+                models=tuple((m, str(p) if p else None) for m, p in models.items()),
+                playback=asdict(playback),
+                seed=config.seed,
+                exe=exe,
+            )
+        )
+    return jobs
+
+
+def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, Any]]:
+    """Runs the jobs whose result is not on disk yet (resume), in worker processes."""
+    todo = [j for j in jobs if not (Path(j.out) / "result.json").exists()]
+    workers = min(config.workers or os.cpu_count() or 1, max(1, len(todo)))
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="closed loop", unit="drive")
+    bar.disable = not config.progress
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for job, result in zip(todo, pool.map(_run_job, todo), strict=True):
+            atomic_write_json(Path(job.out) / "result.json", to_jsonable(result))
+            bar.update()
+    bar.close()
+    return [json.loads((Path(j.out) / "result.json").read_text()) for j in jobs]
+
+
+def _fingerprint(
+    config: TrafficLoopConfig, models: dict[str, Path | None], playback: PlaybackConfig
+) -> str:
+    """What a drive's stored result depends on: a resume with another one starts over."""
+    key = {
+        "seed": config.seed,
+        "playback": asdict(playback),
+        "models": {m: (_digest(p) if p else None) for m, p in models.items()},
+        "code_version": _core.__version__ if hasattr(_core, "__version__") else "",
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _reset_if_changed(out: Path, fingerprint: str) -> None:
+    stamp = out / "drives" / "fingerprint.txt"
+    if stamp.exists() and stamp.read_text() == fingerprint:
+        return
+    for old in (out / "drives").glob("*/result.json"):
+        old.unlink()
+    stamp.parent.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(fingerprint)
+
+
+# ------------------------------------------------------------------------------------------
+# Aggregation and outputs
+# ------------------------------------------------------------------------------------------
+
+#: Per-drive columns of closed_loop.csv (after method and drive).
+TRAFFIC_COLUMNS = (
+    "samples",
+    "duration_s",
+    "completed",
+    "progress_ratio",
+    "collisions",
+    "at_fault_collisions",
+    "initial_overlaps",
+    "curb_contacts",
+    "curb_contact_s",
+    "object_contacts",
+    "red_violations",
+    "off_route_s",
+    "ade_m",
+    "fde_m",
+    "speed_rmse_mps",
+    "jerk_lon_rms",
+    "comfort_exceedance",
+    "min_ttc_s",
+)
+
+
+def _mean(values: list[float]) -> float:
+    arr = np.asarray(values, dtype=float)
+    return float(np.nanmean(arr)) if np.isfinite(arr).any() else math.nan
+
+
+def _median(values: list[float]) -> float:
+    arr = np.asarray(values, dtype=float)
+    return float(np.nanmedian(arr)) if np.isfinite(arr).any() else math.nan
+
+
+def _method_summary(scores: list[dict[str, Any]]) -> dict[str, Any]:
+    """One method's numbers over its drives, and per situation x moving / standing."""
+    ms = [s["metrics"] for s in scores]
+    share = lambda key: 100.0 * float(np.mean([bool(m[key]) for m in ms]))  # noqa: E731
+    kinds: dict[str, int] = {}
+    for s in scores:
+        for c in s["collisions"]:
+            k = c["kind"] + (" (at fault)" if c["at_fault"] else "")
+            kinds[k] = kinds.get(k, 0) + 1
+    out: dict[str, Any] = {
+        "drives": len(ms),
+        "completed_pct": share("completed"),
+        "at_fault_collision_drives_pct": share("at_fault_collisions"),
+        "collision_drives_pct": share("collisions"),
+        "at_fault_collisions": int(sum(m["at_fault_collisions"] for m in ms)),
+        "collisions": int(sum(m["collisions"] for m in ms)),
+        "collision_kinds": kinds,
+        "curb_contact_drives_pct": share("curb_contacts"),
+        "red_violations": int(sum(m["red_violations"] for m in ms)),
+        "off_route_drives_pct": share("off_route_s"),
+        "ade_m": _mean([m["ade_m"] for m in ms]),
+        "fde_m": _mean([m["fde_m"] for m in ms]),
+        "progress_ratio_median": _median([m["progress_ratio"] for m in ms]),
+        "speed_rmse_mps": _mean([m["speed_rmse_mps"] for m in ms]),
+        "jerk_lon_rms": _mean([m["jerk_lon_rms"] for m in ms]),
+        "comfort_exceedance_pct": 100.0 * _mean([m["comfort_exceedance"] for m in ms]),
+        "min_ttc_s_median": _median([m["min_ttc_s"] for m in ms]),
+        "ttc_below_1s_drives_pct": 100.0
+        * float(
+            np.mean([m["min_ttc_s"] < 1.0 for m in ms if not math.isnan(m["min_ttc_s"])] or [0])
+        ),
+    }
+    disp = np.concatenate([np.asarray(s["displacement_m"], float) for s in scores])
+    err = np.concatenate([np.asarray(s["speed_error_mps"], float) for s in scores])
+    sit = np.concatenate([np.asarray(s["situation"], int) for s in scores])
+    moving = np.concatenate([np.asarray(s["moving"], bool) for s in scores])
+    table: dict[str, Any] = {}
+    for label in sorted(set(sit.tolist())):
+        for motion, mask in (("moving", moving), ("standing", ~moving)):
+            sel = (sit == label) & mask
+            if sel.any():
+                table[f"{label}/{motion}"] = {
+                    "situation": SITUATIONS.get(label, str(label)),
+                    "samples": int(sel.sum()),
+                    "displacement_m": float(disp[sel].mean()),
+                    "speed_rmse_mps": float(np.sqrt(np.mean(err[sel] ** 2))),
+                }
+    out["per_situation"] = table
+    return out
+
+
+def _summary(
+    results: list[dict[str, Any]], methods: list[str], config: TrafficLoopConfig
+) -> dict[str, Any]:
+    per = {m: _method_summary([r["scores"][m] for r in results]) for m in [HUMAN, *methods]}
+    base = per.get(BASELINE, {}).get("ade_m", math.nan)
+    for entry in per.values():
+        entry["ade_ratio_to_theta0"] = entry["ade_m"] / base if base and base > 0 else math.nan
+    learned = [m for m in methods if m not in (BASELINE, "direct-search")]
+    best = min(learned, key=lambda m: per[m]["ade_m"]) if learned else None
+    targets: dict[str, Any] = {}
+    if best is not None and BASELINE in per:
+        b = per[best]
+        targets = {
+            "best_learned": best,
+            "ade_ratio_to_theta0": b["ade_ratio_to_theta0"],
+            "ade_ratio_target": 0.8,
+            "at_fault_collision_drives_pct": b["at_fault_collision_drives_pct"],
+            "theta0_at_fault_collision_drives_pct": per[BASELINE]["at_fault_collision_drives_pct"],
+            "red_violations": b["red_violations"],
+            "completed_pct": b["completed_pct"],
+        }
+        targets["met"] = bool(
+            b["ade_ratio_to_theta0"] <= 0.8
+            and b["at_fault_collision_drives_pct"] <= 2.0
+            and b["at_fault_collision_drives_pct"] <= per[BASELINE]["at_fault_collision_drives_pct"]
+            and b["red_violations"] == 0
+            and b["completed_pct"] >= 95.0
+        )
+    return {
+        "config": to_jsonable(config),
+        "drives": [r["name"] for r in results],
+        "situations": {str(k): v for k, v in SITUATIONS.items()},
+        "methods": per,
+        "targets": targets,
+    }
+
+
+def _write_table(results: list[dict[str, Any]], methods: list[str], path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", "drive", *TRAFFIC_COLUMNS])
+        for m in [HUMAN, *methods]:
+            for r in results:
+                metrics = r["scores"][m]["metrics"]
+                w.writerow([m, r["name"], *(metrics[k] for k in TRAFFIC_COLUMNS)])
+
+
+#: Draws one drive: (scenario doc, human, drives by method, collision start times by method,
+#: picture path, animation path or None, title) -> the file names written.
+TrafficPictures = Any
+
+
+def _stored_drive(d: dict[str, list[float]]) -> Drive:
+    arr = {k: np.asarray(v, float) for k, v in d.items()}
+    zeros = np.zeros_like(arr["t"])
+    return Drive(
+        t=arr["t"], x=arr["x"], y=arr["y"], yaw=arr["yaw"], v=arr["v"], a=zeros, steer=zeros
+    )
+
+
+def _draw(
+    results: list[dict[str, Any]], out: Path, config: TrafficLoopConfig, pictures: TrafficPictures
+) -> list[str]:
+    """Per online situation, the drive with the most human samples of it, every method drawn."""
+    files: list[str] = []
+    for label, name in SITUATIONS.items():
+        counts = [int(np.sum(np.asarray(r["labels"]) == label)) for r in results]
+        if not counts or max(counts) == 0:
+            continue
+        r = results[int(np.argmax(counts))]
+        drives = {m: _stored_drive(d) for m, d in r["drives"].items()}
+        human = drives.pop(HUMAN)
+        collisions = {
+            m: [c["time_s"] for c in s["collisions"]] for m, s in r["scores"].items() if m != HUMAN
+        }
+        slug = _slug(name.replace("/", "-"))
+        gif = out / f"drive_{slug}.gif" if config.animations else None
+        title = f"{name}: {r['name']} ({max(counts)} of {len(r['labels'])} samples)"
+        files += pictures(
+            read_scenario(r["scenario"]),
+            human,
+            drives,
+            collisions,
+            out / f"paths_{slug}.png",
+            gif,
+            title,
+        )
+    return files
+
+
+def evaluate_traffic(
+    imported: Sequence[str | Path],
+    runs: Sequence[str | Path],
+    out: str | Path,
+    config: TrafficLoopConfig | None = None,
+    pictures: TrafficPictures | None = None,
+) -> dict[str, Any]:
+    """Drives the ``config.split`` drives of the import folders ``imported`` with theta0 and
+    every run below ``runs`` (see the module docstring); writes ``out`` and returns the
+    summary. Raises ValueError for runs of different buffers, an oracle-predictor buffer, or
+    no drive to run."""
+    config = config or TrafficLoopConfig()
+    out = Path(out)
+    by_name = named_runs([Path(r) for r in runs])
+    if not by_name:
+        raise ValueError(f"closed loop: no training run below {[str(r) for r in runs]}")
+    buffer, playback = _playback(by_name)
+    chosen = select_drives(
+        find_drive_sources(imported), config.split, config.max_drives, config.min_duration_s
+    )
+    if not chosen:
+        raise ValueError(
+            f"closed loop: {[str(p) for p in imported]} hold no {config.split} drive of "
+            f">= {config.min_duration_s} s"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    models = _export(by_name, out, config.baseline)
+    _reset_if_changed(out, _fingerprint(config, models, playback))
+    write_config(
+        config,
+        out,
+        command="closed-loop",
+        imported=[str(Path(p).resolve()) for p in imported],
+        runs={k: str(v) for k, v in by_name.items()},
+        buffer=str(buffer),
+        playback=playback,
+        models={k: (str(v) if v else None) for k, v in models.items()},
+        drives=[s.name for s in chosen],
+    )
+    results = _drive_all(_jobs(chosen, out, models, playback, config), config)
+    methods = list(models)
+    summary = _summary(results, methods, config)
+    summary["buffer"] = str(buffer)
+    _write_table(results, methods, out / "closed_loop.csv")
+    if config.plots and pictures is not None:
+        summary["plots"] = _draw(results, out, config, pictures)
+    atomic_write_json(out / "summary.json", to_jsonable(summary))
+    return summary
