@@ -68,6 +68,12 @@ struct FeatureContext {
   /// route lane), ascending.
   std::vector<float> obstacles;
   const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null)
+  /// The footprint margin at or below which a step is in contact with a curb / an object:
+  /// 0 (touching), or for a root already overlapping one, its margin less one raster cell (a
+  /// policy may leave the contact or keep it, not deepen it; the same contact reads up to a
+  /// cell differently as the box moves along it).
+  float curb_allowance{0.0f};
+  float object_allowance{0.0f};
   /// Per predicted user: 1 when a policy overlapping its predicted box is invalid; 0 for a user
   /// behind the ego's rear bumper at planning time (the follower's to avoid) or already in
   /// contact then (unavoidable). Users past its size are not checked.
@@ -139,7 +145,6 @@ struct StepKinematics {
   // Proximity: static objects, predicted road users, stop lines that demand a stop.
   float prox = 0.0f;
   const float c_obj = ch[kChObject] - ctx.radius;
-  if (c_obj <= 0.0f) invalid |= kObjectContact;
   if (c_obj < ctx.object_cutoff_m) prox += std::exp(-std::max(0.0f, c_obj) * ctx.inv_sigma);
   if (ctx.predictor != nullptr) {
     const Predictor& pred = *ctx.predictor;
@@ -184,7 +189,6 @@ struct StepKinematics {
   f[kProximity] += w * prox;
   // Curbs.
   const float c_curb = ch[kChCurb] - ctx.radius;
-  if (c_curb <= 0.0f) invalid |= kCurbContact;
   const float curb = std::max(0.0f, ctx.curb_margin - c_curb);
   f[kCurbs] += w * curb * curb;
   // Overshooting past the centreline, away from the start side.
@@ -194,42 +198,66 @@ struct StepKinematics {
   f[kStateClass] += w * (1.0f - std::clamp(ch[kChDrivable], 0.0f, 1.0f));
 }
 
-/// The contact check of the ego's box (centre (px, py), heading (cos_yaw, sin_yaw)) at a step
-/// against the curb and object distance maps (end_circles): the centre's sample `ch` decides
-/// most steps; a box near a curb or object looks up the two end circles. Adds kCurbContact /
-/// kObjectContact to `invalid`, or kOffMap when an end circle is outside the window.
-[[gnu::always_inline]] inline void footprint_step(const FeatureContext& ctx,
-                                                  const FeatureMaps& maps, double px, double py,
-                                                  double cos_yaw, double sin_yaw, const float* ch,
-                                                  uint8_t& invalid) {
+/// How deep the ego's box (centre (px, py), heading (cos_yaw, sin_yaw)) overlaps curbs and
+/// static objects at a step, from the distance maps (end_circles): negative is an overlap of
+/// about that depth, positive a clearance (a lower bound). The centre's sample `ch` decides most
+/// steps; a box near a curb or object looks up the two end circles.
+struct FootprintMargins {
+  float curb{0.0f}, object{0.0f};
+  bool off_map{false};  ///< an end circle is outside the window
+};
+
+[[gnu::always_inline]] inline FootprintMargins footprint_margins(const FeatureContext& ctx,
+                                                                 const FeatureMaps& maps, double px,
+                                                                 double py, double cos_yaw,
+                                                                 double sin_yaw, const float* ch) {
   const double hl = ctx.half_length, hw = ctx.half_width;
+  const float hwf = static_cast<float>(hw);
+  FootprintMargins m;
+  m.curb = ch[kChCurb] - hwf;  // <= 0: the centre's inscribed circle touches
+  m.object = ch[kChObject] - hwf;
   const EndCircles curb = end_circles(ch[kChCurb], hl, hw);
   const EndCircles object = end_circles(ch[kChObject], hl, hw);
-  if (curb.contact) invalid |= kCurbContact;
-  if (object.contact) invalid |= kObjectContact;
   const bool check_curb = !curb.contact && !curb.clear;
   const bool check_object = !object.contact && !object.clear;
-  if (!check_curb && !check_object) return;
+  if (!check_curb && !check_object) return m;
   for (const double sign : {1.0, -1.0}) {
     float c_curb = 0.0f, c_object = 0.0f;
     const double oc = sign * curb.offset, oo = sign * object.offset;
     if (check_curb) {
       if (!maps.sample_clearance(px + oc * cos_yaw, py + oc * sin_yaw, &c_curb, &c_object)) {
-        invalid |= kOffMap;
-        return;
+        m.off_map = true;
+        return m;
       }
-      if (c_curb <= curb.radius) invalid |= kCurbContact;
+      m.curb = std::min(m.curb, c_curb - static_cast<float>(curb.radius));
     }
     if (check_object) {
       // The same point when both need it (the common offset case costs one lookup).
       if (!(check_curb && oo == oc) &&
           !maps.sample_clearance(px + oo * cos_yaw, py + oo * sin_yaw, &c_curb, &c_object)) {
-        invalid |= kOffMap;
-        return;
+        m.off_map = true;
+        return m;
       }
-      if (c_object <= object.radius) invalid |= kObjectContact;
+      m.object = std::min(m.object, c_object - static_cast<float>(object.radius));
     }
   }
+  return m;
+}
+
+/// The contact check of the ego's box at a step (footprint_margins): kCurbContact /
+/// kObjectContact when the box overlaps deeper than the cycle allows (touching, or, for a root
+/// already in contact, deeper than the root), kOffMap when an end circle is outside the window.
+[[gnu::always_inline]] inline void footprint_step(const FeatureContext& ctx,
+                                                  const FeatureMaps& maps, double px, double py,
+                                                  double cos_yaw, double sin_yaw, const float* ch,
+                                                  uint8_t& invalid) {
+  const FootprintMargins m = footprint_margins(ctx, maps, px, py, cos_yaw, sin_yaw, ch);
+  if (m.off_map) {
+    invalid |= kOffMap;
+    return;
+  }
+  if (m.curb <= ctx.curb_allowance) invalid |= kCurbContact;
+  if (m.object <= ctx.object_allowance) invalid |= kObjectContact;
 }
 
 /// Sets the end features 12-14 of `f` from the last state: `ch` its map sample, `v_end` its

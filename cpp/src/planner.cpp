@@ -215,6 +215,7 @@ const PolicySet& Planner::plan(const VehicleState& state,
   root.cmd_accel =
       std::clamp(state.a, params_.vehicle.min_accel_mps2, params_.vehicle.max_accel_mps2);
   ctx_->features.set_start(root.ch[kChRouteS], root.ch[kChLateral]);
+  set_contact_allowance(centre, state.yaw, root.ch);
   root.s_front = ctx_->features.s_front0;
   // min_progress' target reads the reference speed at the root, whose sample succeeded above
   // (there is no second lookup of the same point that could fail).
@@ -294,6 +295,18 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
   }
   std::sort(fc.obstacles.begin(), fc.obstacles.end());
   fc.set_min_progress(speed_limit0, params_.tree.horizon_s);
+}
+
+void Planner::set_contact_allowance(const Point2& centre, double yaw, const float* ch) {
+  // A root that already overlaps a curb or object (a recorded start, a map that is off by a
+  // little) would make every policy invalid and the car brake for good: its policies may keep
+  // or leave that contact, not deepen it.
+  internal::FeatureContext& fc = ctx_->features;
+  const internal::FootprintMargins m = internal::footprint_margins(
+      fc, maps_, centre.x(), centre.y(), std::cos(yaw), std::sin(yaw), ch);
+  const float tol = static_cast<float>(params_.maps.resolution_m);
+  fc.curb_allowance = !m.off_map && m.curb <= 0.0f ? m.curb - tol : 0.0f;
+  fc.object_allowance = !m.off_map && m.object <= 0.0f ? m.object - tol : 0.0f;
 }
 
 void Planner::mark_checked_users() {

@@ -198,7 +198,8 @@ TEST_F(FeatureUnit, ProximityIgnoresObjectsBeyondTheCutoffAndTouchingOneIsInvali
   EXPECT_GT(step()[kProximity], 0.0f);
   ch_[kChObject] = 0.5f;  // inside the circle: clearance clamped at 0, exp(0) = 1
   EXPECT_FLOAT_EQ(step()[kProximity], w());
-  EXPECT_EQ(invalid_, kObjectContact);
+  // Contact is the footprint's check (footprint_step), not the feature's.
+  EXPECT_EQ(invalid_, kValid);
 }
 
 TEST_F(FeatureUnit, ProximityToARoadUserAtTheSameStepIsExpOfMinusItsClearance) {
@@ -256,9 +257,47 @@ TEST_F(FeatureUnit, CurbsIsTheSquaredShortfallOfTheClearanceBelowTheMargin) {
   expect_only(f, {kCurbs});
   ch_[kChCurb] = 0.9f + 1.5f;  // past the margin
   EXPECT_EQ(step()[kCurbs], 0.0f);
-  ch_[kChCurb] = 0.8f;  // the circle touches the curb
+  ch_[kChCurb] = 0.8f;  // the circle touches the curb: contact is the footprint's check
   step();
-  EXPECT_EQ(invalid_, kCurbContact);
+  EXPECT_EQ(invalid_, kValid);
+}
+
+// --- footprint contact --------------------------------------------------------------------------
+
+TEST_F(FeatureUnit, TheFootprintTouchesWhereTheCentreClearanceIsHalfTheWidth) {
+  const FeatureMaps maps;  // not built: a case that needs no end-circle lookup
+  uint8_t invalid = 0;
+  ch_[kChCurb] = 0.9f;     // the box's side touches
+  ch_[kChObject] = 10.0f;  // clear: beyond half the box's diagonal (2.42 m)
+  footprint_step(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_, invalid);
+  EXPECT_EQ(invalid, kCurbContact);
+  const FootprintMargins m = footprint_margins(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_);
+  EXPECT_FLOAT_EQ(m.curb, 0.0f);
+  EXPECT_FALSE(m.off_map);
+  // Near a curb the end circles are looked up: outside the (unbuilt) window that is off the map.
+  invalid = 0;
+  ch_[kChCurb] = 1.5f;
+  footprint_step(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_, invalid);
+  EXPECT_EQ(invalid, kOffMap);
+  // An object 0.4 m into the box.
+  invalid = 0;
+  ch_[kChCurb] = 10.0f;
+  ch_[kChObject] = 0.5f;
+  footprint_step(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_, invalid);
+  EXPECT_EQ(invalid, kObjectContact);
+}
+
+TEST_F(FeatureUnit, ARootInContactAllowsPoliciesThatDoNotDeepenIt) {
+  const FeatureMaps maps;
+  ch_[kChObject] = 10.0f;
+  ctx_.curb_allowance = -0.3f - 0.2f;  // the root overlaps by 0.3 m; one 0.2 m raster cell
+  uint8_t invalid = 0;
+  ch_[kChCurb] = 0.45f;  // 0.15 m deeper than the root: within a cell
+  footprint_step(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_, invalid);
+  EXPECT_EQ(invalid, kValid);
+  ch_[kChCurb] = 0.35f;  // 0.25 m deeper
+  footprint_step(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_, invalid);
+  EXPECT_EQ(invalid, kCurbContact);
 }
 
 // --- 9 lat_overshooting -------------------------------------------------------------------------

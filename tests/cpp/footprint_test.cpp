@@ -237,5 +237,33 @@ TEST(Footprint, NoValidPolicyTouchesACurbWithItsRectangle) {
   EXPECT_GT(curb_invalid, 0);
 }
 
+TEST(Footprint, ARootOverACurbStillHasValidPoliciesThatLeaveIt) {
+  // The rectangle starts 0.1 m over the curb at y = -1.75 (a recorded start, a map a little
+  // off): every policy touches it at first, yet the car must not brake for good.
+  Scenario sc = Scenario::load(test::data_path("straight.json"));
+  sc.ego.y = -0.95;
+  Planner planner(sc, params_for(1024));
+  const PolicySet& set = planner.plan(sc.ego, test::theta_default(), 0.0);
+  ASSERT_EQ(set.status, PlanStatus::kOk) << set.message;
+  EXPECT_GT(set.num_valid, 0);
+  int deeper = 0;
+  for (int i = 0; i < planner.num_policies(); ++i) {
+    std::vector<float> st(static_cast<size_t>(planner.num_steps() + 1) * kStateDim);
+    planner.policy_states({i}, st.data());
+    double lowest = 0.0;
+    for (int k = 0; k <= planner.num_steps(); ++k) {
+      const float* x = st.data() + static_cast<size_t>(k) * kStateDim;
+      const OrientedBox b = vehicle_box({x[0], x[1], x[2], x[3], x[4], x[5]}, VehicleParams{});
+      for (const Point2& c : b.corners()) lowest = std::min(lowest, c.y());
+    }
+    // A policy 0.4 m deeper (one 0.2 m raster cell allowed) than the start is invalid.
+    if (lowest < -1.85 - 0.4) {
+      ++deeper;
+      EXPECT_TRUE(set.invalid_reason[i] & kCurbContact) << "policy " << i << ": " << lowest;
+    }
+  }
+  EXPECT_GT(deeper, 0);
+}
+
 }  // namespace
 }  // namespace dse

@@ -111,6 +111,8 @@ class Planner {
   void prepare_context(double time_s, float speed_limit0);
   /// Which predicted users the contact check covers (FeatureContext::user_checked).
   void mark_checked_users();
+  /// How deep a policy may overlap curbs and objects (FeatureContext::curb_allowance).
+  void set_contact_allowance(const Point2& centre, double yaw, const float* ch);
   void rollout(int level, int node, const Carry& from, Carry& to);
   void finish_leaf(int leaf, const Carry& carry);
   void descend(int level, int node, const Carry& parent, Carry* carries);

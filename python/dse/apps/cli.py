@@ -275,7 +275,7 @@ def _add_real(sub: SubParsers) -> None:
         "--closed-loop-drives",
         type=int,
         default=None,
-        help="held-out drives driven closed loop among recorded traffic (120; 0: all; -1: none)",
+        help="held-out drives driven closed loop among recorded traffic (100; 0: all; -1: none)",
     )
     real.add_argument("--no-progress", action="store_true", help="no progress bars")
     real.set_defaults(func="cmd_real")
@@ -291,7 +291,7 @@ def _add_closed_loop(sub: SubParsers) -> None:
     cl.add_argument("--out", type=Path, required=True, help="output directory")
     cl.add_argument("--config", type=Path, default=None, help="TOML with TrafficLoopConfig fields")
     cl.add_argument("--split", choices=["train", "test"], default=None, help="(test)")
-    cl.add_argument("--max-drives", type=int, default=None, help="cap, round-robin (120; 0: all)")
+    cl.add_argument("--max-drives", type=int, default=None, help="cap, round-robin (100; 0: all)")
     cl.add_argument("--workers", type=int, default=None, help="processes (0: all cores)")
     cl.add_argument("--no-animations", action="store_true", help="pictures without GIFs")
     cl.add_argument("--no-progress", action="store_true", help="no progress bars")

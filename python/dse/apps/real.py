@@ -99,7 +99,7 @@ class RealConfig:
     pictures: int = 4  #: Real test cycles drawn in the report.
     #: Closed loop among recorded traffic (dse.eval.traffic_loop) over at most this many
     #: held-out drives, round-robin over the recordings; 0: every held-out drive; -1: skip it.
-    closed_loop_drives: int = 120
+    closed_loop_drives: int = 100
     seed: int = 0
     progress: bool = True
 

@@ -85,7 +85,7 @@ class TrafficLoopConfig:
 
     split: str = "test"  #: drive the imported drives of this split
     #: At most this many drives, round-robin over the recordings; 0: every drive of the split.
-    max_drives: int = 120
+    max_drives: int = 100
     min_duration_s: float = 4.0  #: shorter recorded drives are skipped
     workers: int = 0  #: processes (one planner thread each); 0: every core
     seed: int = 0  #: the planner's sampling seed
@@ -364,7 +364,9 @@ def _fingerprint(
         "seed": config.seed,
         "playback": asdict(playback),
         "models": {m: (_digest(p) if p else None) for m, p in models.items()},
-        "code_version": _core.__version__ if hasattr(_core, "__version__") else "",
+        # The planner's code: the extension and dse-plan themselves.
+        "core": _digest(Path(_core.__file__)),
+        "dse_plan": _digest(Path(config.dse_plan or dse_plan_executable())),
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
