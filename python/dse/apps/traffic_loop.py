@@ -16,10 +16,14 @@ from dse.eval.traffic_loop import TrafficLoopConfig, evaluate_traffic
 from dse.viz.traffic_loop import animate_traffic_drive, plot_traffic_drive
 
 __all__ = [
+    "GIF_FRAMES",
     "format_table",
     "run_traffic",
     "traffic_pictures",
 ]
+
+#: Frames of each closed-loop GIF at most.
+GIF_FRAMES = 100
 
 
 def traffic_pictures(
@@ -36,7 +40,15 @@ def traffic_pictures(
         plot_traffic_drive(scenario, human, drives, png, title=title, collisions=collisions).name
     ]
     if gif is not None:
-        files.append(animate_traffic_drive(scenario, human, drives, gif, title=title).name)
+        # At most 100 frames (every 0.2 s of a 20 s drive) keep the four GIFs to ~20 s of the
+        # stage; the frame rate follows so that the GIF plays in real time.
+        frames = min(len(human.t), GIF_FRAMES)
+        duration = max(float(human.t[-1] - human.t[0]), 0.1)
+        fps = max(1, round(frames / duration))
+        gif_path = animate_traffic_drive(
+            scenario, human, drives, gif, title=title, max_frames=GIF_FRAMES, fps=fps
+        )
+        files.append(gif_path.name)
     return files
 
 

@@ -32,7 +32,6 @@ the other vehicles), the exported models and the drives' scenarios.
 from __future__ import annotations
 
 import copy
-import csv
 import hashlib
 import json
 import math
@@ -57,6 +56,7 @@ from dse.data.scenario import ScenarioDoc, read_scenario, write_scenario
 from dse.data.trajectory import Drive, planner_drive
 from dse.eval.closed_loop_metrics import Course
 from dse.eval.traffic_metrics import score_drive
+from dse.eval.traffic_summary import TRAFFIC_COLUMNS, summarise, write_table
 from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, export_run
 from dse.irl.registry import BASELINE, HUMAN, find_runs, sort_methods
 from dse.irl.train import load_model
@@ -279,19 +279,52 @@ def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def _export(by_name: dict[str, Path], out: Path, baseline: bool) -> dict[str, Path | None]:
-    """Every run's model in ``out/models`` (reused while the run's model file is unchanged)."""
-    models: dict[str, Path | None] = {BASELINE: None} if baseline else {}
+def _weights_digest(run: Path) -> str:
+    """A digest of a run's model: its method and weights (not the file's bytes, which change
+    when a finished run is resumed and saved again)."""
+    model, saved = load_model(run)
+    h = hashlib.sha256(str(saved["method"]).encode())
+    for key, value in sorted(model.state_dict().items()):
+        h.update(key.encode())
+        h.update(value.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def _export_one(job: tuple[str, str, str]) -> None:
+    """Exports run ``job[0]`` to ``job[1]`` and stamps it with its source digest ``job[2]``."""
+    run, target, source = job
+    export_run(Path(run), Path(target), ExportConfig())
+    Path(target + ".source").write_text(source)
+
+
+def _pool(workers: int, jobs: int) -> ProcessPoolExecutor:
+    """Worker processes (spawned: the parent may hold torch's threads)."""
+    n = min(workers or os.cpu_count() or 1, max(1, jobs))
+    return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _export(
+    by_name: dict[str, Path], out: Path, config: TrafficLoopConfig
+) -> tuple[dict[str, Path | None], dict[str, str | None]]:
+    """Every run's model in ``out/models`` (reused while the run's weights are unchanged), the
+    missing ones exported in worker processes. Returns the model paths (None: theta0) and the
+    weights' digests, by method."""
+    models: dict[str, Path | None] = {BASELINE: None} if config.baseline else {}
+    digests: dict[str, str | None] = {BASELINE: None} if config.baseline else {}
+    todo: list[tuple[str, str, str]] = []
     for name, run in by_name.items():
         method = str(load_model(run)[1]["method"])
         target = out / "models" / (_slug(name) + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
         stamp = target.with_suffix(target.suffix + ".source")
-        source = _digest(run / "model.pt")
+        source = _weights_digest(run)
         if not (target.exists() and stamp.exists() and stamp.read_text() == source):
-            export_run(run, target, ExportConfig())
-            stamp.write_text(source)
+            todo.append((str(run), str(target), source))
         models[name] = target
-    return models
+        digests[name] = source
+    if todo:
+        with _pool(config.workers, len(todo)) as pool:
+            list(pool.map(_export_one, todo))
+    return models, digests
 
 
 def _playback(by_name: dict[str, Path]) -> tuple[Path, PlaybackConfig]:
@@ -345,10 +378,14 @@ def _jobs(
 def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, Any]]:
     """Runs the jobs whose result is not on disk yet (resume), in worker processes."""
     todo = [j for j in jobs if not (Path(j.out) / "result.json").exists()]
-    workers = min(config.workers or os.cpu_count() or 1, max(1, len(todo)))
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="closed loop", unit="drive")
-    bar.disable = not config.progress
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    bar = tqdm(
+        total=len(jobs),
+        initial=len(jobs) - len(todo),
+        desc="closed loop",
+        unit="drive",
+        disable=not config.progress,
+    )
+    with _pool(config.workers, len(todo)) as pool:
         for job, result in zip(todo, pool.map(_run_job, todo), strict=True):
             atomic_write_json(Path(job.out) / "result.json", to_jsonable(result))
             bar.update()
@@ -357,13 +394,13 @@ def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, An
 
 
 def _fingerprint(
-    config: TrafficLoopConfig, models: dict[str, Path | None], playback: PlaybackConfig
+    config: TrafficLoopConfig, digests: dict[str, str | None], playback: PlaybackConfig
 ) -> str:
     """What a drive's stored result depends on: a resume with another one starts over."""
     key = {
         "seed": config.seed,
         "playback": asdict(playback),
-        "models": {m: (_digest(p) if p else None) for m, p in models.items()},
+        "models": digests,
         # The planner's code: the extension and dse-plan themselves.
         "core": _digest(Path(_core.__file__)),
         "dse_plan": _digest(Path(config.dse_plan or dse_plan_executable())),
@@ -385,137 +422,6 @@ def _reset_if_changed(out: Path, fingerprint: str) -> None:
 # Aggregation and outputs
 # ------------------------------------------------------------------------------------------
 
-#: Per-drive columns of closed_loop.csv (after method and drive).
-TRAFFIC_COLUMNS = (
-    "samples",
-    "duration_s",
-    "completed",
-    "progress_ratio",
-    "collisions",
-    "at_fault_collisions",
-    "initial_overlaps",
-    "curb_contacts",
-    "curb_contact_s",
-    "object_contacts",
-    "red_violations",
-    "off_route_s",
-    "ade_m",
-    "fde_m",
-    "speed_rmse_mps",
-    "jerk_lon_rms",
-    "comfort_exceedance",
-    "min_ttc_s",
-)
-
-
-def _mean(values: list[float]) -> float:
-    arr = np.asarray(values, dtype=float)
-    return float(np.nanmean(arr)) if np.isfinite(arr).any() else math.nan
-
-
-def _median(values: list[float]) -> float:
-    arr = np.asarray(values, dtype=float)
-    return float(np.nanmedian(arr)) if np.isfinite(arr).any() else math.nan
-
-
-def _method_summary(scores: list[dict[str, Any]]) -> dict[str, Any]:
-    """One method's numbers over its drives, and per situation x moving / standing."""
-    ms = [s["metrics"] for s in scores]
-    share = lambda key: 100.0 * float(np.mean([bool(m[key]) for m in ms]))  # noqa: E731
-    kinds: dict[str, int] = {}
-    for s in scores:
-        for c in s["collisions"]:
-            k = c["kind"] + (" (at fault)" if c["at_fault"] else "")
-            kinds[k] = kinds.get(k, 0) + 1
-    out: dict[str, Any] = {
-        "drives": len(ms),
-        "completed_pct": share("completed"),
-        "at_fault_collision_drives_pct": share("at_fault_collisions"),
-        "collision_drives_pct": share("collisions"),
-        "at_fault_collisions": int(sum(m["at_fault_collisions"] for m in ms)),
-        "collisions": int(sum(m["collisions"] for m in ms)),
-        "collision_kinds": kinds,
-        "curb_contact_drives_pct": share("curb_contacts"),
-        "red_violations": int(sum(m["red_violations"] for m in ms)),
-        "off_route_drives_pct": share("off_route_s"),
-        "ade_m": _mean([m["ade_m"] for m in ms]),
-        "fde_m": _mean([m["fde_m"] for m in ms]),
-        "progress_ratio_median": _median([m["progress_ratio"] for m in ms]),
-        "speed_rmse_mps": _mean([m["speed_rmse_mps"] for m in ms]),
-        "jerk_lon_rms": _mean([m["jerk_lon_rms"] for m in ms]),
-        "comfort_exceedance_pct": 100.0 * _mean([m["comfort_exceedance"] for m in ms]),
-        "min_ttc_s_median": _median([m["min_ttc_s"] for m in ms]),
-        "ttc_below_1s_drives_pct": 100.0
-        * float(
-            np.mean([m["min_ttc_s"] < 1.0 for m in ms if not math.isnan(m["min_ttc_s"])] or [0])
-        ),
-    }
-    disp = np.concatenate([np.asarray(s["displacement_m"], float) for s in scores])
-    err = np.concatenate([np.asarray(s["speed_error_mps"], float) for s in scores])
-    sit = np.concatenate([np.asarray(s["situation"], int) for s in scores])
-    moving = np.concatenate([np.asarray(s["moving"], bool) for s in scores])
-    table: dict[str, Any] = {}
-    for label in sorted(set(sit.tolist())):
-        for motion, mask in (("moving", moving), ("standing", ~moving)):
-            sel = (sit == label) & mask
-            if sel.any():
-                table[f"{label}/{motion}"] = {
-                    "situation": SITUATIONS.get(label, str(label)),
-                    "samples": int(sel.sum()),
-                    "displacement_m": float(disp[sel].mean()),
-                    "speed_rmse_mps": float(np.sqrt(np.mean(err[sel] ** 2))),
-                }
-    out["per_situation"] = table
-    return out
-
-
-def _summary(
-    results: list[dict[str, Any]], methods: list[str], config: TrafficLoopConfig
-) -> dict[str, Any]:
-    per = {m: _method_summary([r["scores"][m] for r in results]) for m in [HUMAN, *methods]}
-    base = per.get(BASELINE, {}).get("ade_m", math.nan)
-    for entry in per.values():
-        entry["ade_ratio_to_theta0"] = entry["ade_m"] / base if base and base > 0 else math.nan
-    learned = [m for m in methods if m not in (BASELINE, "direct-search")]
-    best = min(learned, key=lambda m: per[m]["ade_m"]) if learned else None
-    targets: dict[str, Any] = {}
-    if best is not None and BASELINE in per:
-        b = per[best]
-        targets = {
-            "best_learned": best,
-            "ade_ratio_to_theta0": b["ade_ratio_to_theta0"],
-            "ade_ratio_target": 0.8,
-            "at_fault_collision_drives_pct": b["at_fault_collision_drives_pct"],
-            "theta0_at_fault_collision_drives_pct": per[BASELINE]["at_fault_collision_drives_pct"],
-            "red_violations": b["red_violations"],
-            "completed_pct": b["completed_pct"],
-        }
-        targets["met"] = bool(
-            b["ade_ratio_to_theta0"] <= 0.8
-            and b["at_fault_collision_drives_pct"] <= 2.0
-            and b["at_fault_collision_drives_pct"] <= per[BASELINE]["at_fault_collision_drives_pct"]
-            and b["red_violations"] == 0
-            and b["completed_pct"] >= 95.0
-        )
-    return {
-        "config": to_jsonable(config),
-        "drives": [r["name"] for r in results],
-        "situations": {str(k): v for k, v in SITUATIONS.items()},
-        "methods": per,
-        "targets": targets,
-    }
-
-
-def _write_table(results: list[dict[str, Any]], methods: list[str], path: Path) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["method", "drive", *TRAFFIC_COLUMNS])
-        for m in [HUMAN, *methods]:
-            for r in results:
-                metrics = r["scores"][m]["metrics"]
-                w.writerow([m, r["name"], *(metrics[k] for k in TRAFFIC_COLUMNS)])
-
-
 #: Draws one drive: (scenario doc, human, drives by method, collision start times by method,
 #: picture path, animation path or None, title) -> the file names written.
 TrafficPictures = Any
@@ -529,11 +435,18 @@ def _stored_drive(d: dict[str, list[float]]) -> Drive:
     )
 
 
+def _draw_one(job: tuple[Any, ...]) -> list[str]:
+    """One drive's pictures in a worker: ``job`` = (pictures, its arguments...)."""
+    pictures, *args = job
+    return list(pictures(*args))
+
+
 def _draw(
     results: list[dict[str, Any]], out: Path, config: TrafficLoopConfig, pictures: TrafficPictures
 ) -> list[str]:
-    """Per online situation, the drive with the most human samples of it, every method drawn."""
-    files: list[str] = []
+    """Per online situation, the drive with the most human samples of it, every method drawn
+    (in worker processes; ``pictures`` must be a module-level function)."""
+    jobs: list[tuple[Any, ...]] = []
     for label, name in SITUATIONS.items():
         counts = [int(np.sum(np.asarray(r["labels"]) == label)) for r in results]
         if not counts or max(counts) == 0:
@@ -547,16 +460,14 @@ def _draw(
         slug = _slug(name.replace("/", "-"))
         gif = out / f"drive_{slug}.gif" if config.animations else None
         title = f"{name}: {r['name']} ({max(counts)} of {len(r['labels'])} samples)"
-        files += pictures(
-            read_scenario(r["scenario"]),
-            human,
-            drives,
-            collisions,
-            out / f"paths_{slug}.png",
-            gif,
-            title,
+        scenario = read_scenario(r["scenario"])
+        jobs.append(
+            (pictures, scenario, human, drives, collisions, out / f"paths_{slug}.png", gif, title)
         )
-    return files
+    if not jobs:
+        return []
+    with _pool(config.workers, len(jobs)) as pool:
+        return [name for files in pool.map(_draw_one, jobs) for name in files]
 
 
 def evaluate_traffic(
@@ -585,8 +496,8 @@ def evaluate_traffic(
             f">= {config.min_duration_s} s"
         )
     out.mkdir(parents=True, exist_ok=True)
-    models = _export(by_name, out, config.baseline)
-    _reset_if_changed(out, _fingerprint(config, models, playback))
+    models, digests = _export(by_name, out, config)
+    _reset_if_changed(out, _fingerprint(config, digests, playback))
     write_config(
         config,
         out,
@@ -600,9 +511,9 @@ def evaluate_traffic(
     )
     results = _drive_all(_jobs(chosen, out, models, playback, config), config)
     methods = list(models)
-    summary = _summary(results, methods, config)
+    summary = summarise(results, methods, config)
     summary["buffer"] = str(buffer)
-    _write_table(results, methods, out / "closed_loop.csv")
+    write_table(results, methods, out / "closed_loop.csv")
     if config.plots and pictures is not None:
         summary["plots"] = _draw(results, out, config, pictures)
     atomic_write_json(out / "summary.json", to_jsonable(summary))

@@ -46,17 +46,19 @@ def report_section(root: Path, md_dir: Path) -> list[str]:
         f"[closed_loop.csv]({rel}/closed_loop.csv).\n"
     )
     L.append(
-        "| method | situation | segments | completed | curb contacts | red | lat. dev. mean / "
-        "p95 (m) | speed RMSE (m/s) | jerk lon / lat RMS (m/s³) | θ fallbacks |"
+        "| method | situation | segments | completed | curb contacts | collisions (at fault) | "
+        "red | lat. dev. mean / p95 (m) | speed RMSE (m/s) | jerk lon / lat RMS (m/s³) | "
+        "θ fallbacks |"
     )
-    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
     names = summary["situations"]
     for row in table_rows(summary):
         sit = row["situation"]
         label = "all" if sit == "all" else f"{sit} {names.get(str(sit), '')}"
         L.append(
             f"| {row['method']} | {label} | {row['segments']} | {row['completed']} | "
-            f"{row['curb_contacts']} | {row['red_violations']} | "
+            f"{row['curb_contacts']} | {row['collisions']} ({row['at_fault_collisions']}) | "
+            f"{row['red_violations']} | "
             f"{_cell(row['lat_dev_mean_m'])} / {_cell(row['lat_dev_p95_m'])} | "
             f"{_cell(row['speed_rmse_mps'])} | {_cell(row['jerk_lon_rms'])} / "
             f"{_cell(row['jerk_lat_rms'])} | {_cell(row['reward_fallbacks'])} |"
