@@ -234,7 +234,8 @@ def _drive_record(d: Drive) -> dict[str, list[float]]:
 
 
 def _run_job(job: _Job) -> dict[str, Any]:
-    """Every method through one drive, scored; written to ``job.out``/../<drive>.json."""
+    """Every method through one drive, scored (the caller stores it as ``job.out/result.json``;
+    the drive's start scenario is written to ``job.out/scenario.json``)."""
     doc = read_scenario(job.scenario)
     odo = Odometry.from_csv(job.odometry)
     vehicle = _core.PlannerParams().vehicle
