@@ -35,7 +35,6 @@ void Predictor::predict(const std::vector<RoadUser>& users, double t0, double dt
   radii_.clear();
   half_extents_.clear();
   box_radii_.clear();
-  sources_.clear();
   // Only users present at planning time are predicted; count them first.
   RoadUserSample now;
   for (const RoadUser& user : users) {
@@ -44,15 +43,12 @@ void Predictor::predict(const std::vector<RoadUser>& users, double t0, double dt
   positions_.resize(static_cast<size_t>(steps + 1) * num_users_);
   headings_.resize(positions_.size());
   int u = 0;
-  int source = -1;
   const double nan = std::numeric_limits<double>::quiet_NaN();
   for (const RoadUser& user : users) {
-    ++source;
     if (!user.state_at(t0, &now)) continue;
     radii_.push_back(0.5 * user.width_m + 0.25 * user.length_m);
     half_extents_.emplace_back(0.5 * user.length_m, 0.5 * user.width_m);
     box_radii_.push_back(0.5 * std::hypot(user.length_m, user.width_m));
-    sources_.push_back(source);
     const Point2 heading_now(std::cos(now.yaw), std::sin(now.yaw));
     for (int k = 0; k <= steps; ++k) {
       const double t = t0 + k * dt;

@@ -67,38 +67,19 @@ class FeatureMaps {
 
   /// Bilinear sample of all channels at (x, y); false (out untouched) outside the window.
   inline bool sample(double x, double y, float* out) const {
-    const double gx = (x - x0_) * inv_res_ - 0.5;
-    const double gy = (y - y0_) * inv_res_ - 0.5;
-    if (!(gx >= 0.0 && gy >= 0.0 && gx < n_ - 1 && gy < n_ - 1)) return false;
-    const int ix = static_cast<int>(gx), iy = static_cast<int>(gy);
-    const float fx = static_cast<float>(gx - ix), fy = static_cast<float>(gy - iy);
-    const float* c00 = data_.data() + (static_cast<size_t>(iy) * n_ + ix) * kNumChannels;
-    const float* c01 = c00 + kNumChannels;
-    const float* c10 = c00 + static_cast<size_t>(n_) * kNumChannels;
-    const float* c11 = c10 + kNumChannels;
-    const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
-    for (int c = 0; c < kNumChannels; ++c) {
-      out[c] = w00 * c00[c] + w01 * c01[c] + w10 * c10[c] + w11 * c11[c];
-    }
+    Cell c;
+    if (!locate(x, y, &c)) return false;
+    for (int ch = 0; ch < kNumChannels; ++ch) out[ch] = c.at(ch);
     return true;
   }
 
   /// Bilinear sample of the curb and object clearances only (kChCurb, kChObject) at (x, y), as
   /// sample() would give them; false (outputs untouched) outside the window.
   inline bool sample_clearance(double x, double y, float* curb, float* object) const {
-    const double gx = (x - x0_) * inv_res_ - 0.5;
-    const double gy = (y - y0_) * inv_res_ - 0.5;
-    if (!(gx >= 0.0 && gy >= 0.0 && gx < n_ - 1 && gy < n_ - 1)) return false;
-    const int ix = static_cast<int>(gx), iy = static_cast<int>(gy);
-    const float fx = static_cast<float>(gx - ix), fy = static_cast<float>(gy - iy);
-    const float* c00 = data_.data() + (static_cast<size_t>(iy) * n_ + ix) * kNumChannels;
-    const float* c01 = c00 + kNumChannels;
-    const float* c10 = c00 + static_cast<size_t>(n_) * kNumChannels;
-    const float* c11 = c10 + kNumChannels;
-    const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
-    *curb = w00 * c00[kChCurb] + w01 * c01[kChCurb] + w10 * c10[kChCurb] + w11 * c11[kChCurb];
-    *object =
-        w00 * c00[kChObject] + w01 * c01[kChObject] + w10 * c10[kChObject] + w11 * c11[kChObject];
+    Cell c;
+    if (!locate(x, y, &c)) return false;
+    *curb = c.at(kChCurb);
+    *object = c.at(kChObject);
     return true;
   }
 
@@ -106,6 +87,30 @@ class FeatureMaps {
   cv::Mat channel(int channel) const;
 
  private:
+  /// The four raster cells around a point and their bilinear weights.
+  struct Cell {
+    const float *c00, *c01, *c10, *c11;
+    float w00, w01, w10, w11;
+    float at(int ch) const { return w00 * c00[ch] + w01 * c01[ch] + w10 * c10[ch] + w11 * c11[ch]; }
+  };
+  /// The cell of (x, y); false outside the window.
+  inline bool locate(double x, double y, Cell* c) const {
+    const double gx = (x - x0_) * inv_res_ - 0.5;
+    const double gy = (y - y0_) * inv_res_ - 0.5;
+    if (!(gx >= 0.0 && gy >= 0.0 && gx < n_ - 1 && gy < n_ - 1)) return false;
+    const int ix = static_cast<int>(gx), iy = static_cast<int>(gy);
+    const float fx = static_cast<float>(gx - ix), fy = static_cast<float>(gy - iy);
+    c->c00 = data_.data() + (static_cast<size_t>(iy) * n_ + ix) * kNumChannels;
+    c->c01 = c->c00 + kNumChannels;
+    c->c10 = c->c00 + static_cast<size_t>(n_) * kNumChannels;
+    c->c11 = c->c10 + kNumChannels;
+    c->w00 = (1 - fx) * (1 - fy);
+    c->w01 = fx * (1 - fy);
+    c->w10 = (1 - fx) * fy;
+    c->w11 = fx * fy;
+    return true;
+  }
+
   FeatureMapParams params_;
   int n_{0};
   double inv_res_{0.0};

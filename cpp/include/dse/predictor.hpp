@@ -52,8 +52,6 @@ class Predictor {
   double half_width(int u) const { return half_extents_[u].y(); }
   /// Half the diagonal of user u's box.
   double box_radius(int u) const { return box_radii_[u]; }
-  /// Index of user u in the `users` passed to predict().
-  int source(int u) const { return sources_[u]; }
 
  private:
   PredictionMode mode_;
@@ -64,7 +62,6 @@ class Predictor {
   std::vector<double> radii_;
   std::vector<Point2> half_extents_;
   std::vector<double> box_radii_;
-  std::vector<int> sources_;
 };
 
 }  // namespace dse

@@ -4,7 +4,6 @@ closed-loop stage."""
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Any
 from dse.data.scenario import ScenarioDoc
 from dse.data.trajectory import Drive
 from dse.eval.traffic_loop import TrafficLoopConfig, evaluate_traffic
+from dse.util.fmt import fmt
 from dse.viz.traffic_loop import animate_traffic_drive, plot_traffic_drive
 
 __all__ = [
@@ -52,14 +52,6 @@ def traffic_pictures(
     return files
 
 
-def _fmt(value: float, digits: int = 2) -> str:
-    return (
-        "n/a"
-        if value is None or (isinstance(value, float) and math.isnan(value))
-        else f"{value:.{digits}f}"
-    )
-
-
 def format_table(summary: dict[str, Any]) -> list[str]:
     """The per-method table of a summary, as aligned text lines."""
     head = (
@@ -70,12 +62,12 @@ def format_table(summary: dict[str, Any]) -> list[str]:
     lines = [head]
     for name, m in summary["methods"].items():
         lines.append(
-            f"{name:<18}{m['drives']:>7}{_fmt(m['completed_pct'], 0):>8}"
-            f"{_fmt(m['at_fault_collision_drives_pct'], 1):>11}{m['collisions']:>6}"
-            f"{_fmt(m['curb_contact_drives_pct'], 0):>7}{m['red_violations']:>5}"
-            f"{_fmt(m['ade_m']):>7}{_fmt(m['ade_ratio_to_theta0']):>6}{_fmt(m['fde_m']):>7}"
-            f"{_fmt(m['progress_ratio_median']):>6}{_fmt(m['speed_rmse_mps']):>7}"
-            f"{_fmt(m['jerk_lon_rms']):>6}{_fmt(m['min_ttc_s_median']):>7}"
+            f"{name:<18}{m['drives']:>7}{fmt(m['completed_pct'], 0):>8}"
+            f"{fmt(m['at_fault_collision_drives_pct'], 1):>11}{m['collisions']:>6}"
+            f"{fmt(m['curb_contact_drives_pct'], 0):>7}{m['red_violations']:>5}"
+            f"{fmt(m['ade_m'], 2):>7}{fmt(m['ade_ratio_to_theta0'], 2):>6}{fmt(m['fde_m'], 2):>7}"
+            f"{fmt(m['progress_ratio_median'], 2):>6}{fmt(m['speed_rmse_mps'], 2):>7}"
+            f"{fmt(m['jerk_lon_rms'], 2):>6}{fmt(m['min_ttc_s_median'], 2):>7}"
         )
     return lines
 

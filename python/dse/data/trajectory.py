@@ -9,6 +9,7 @@ import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +39,21 @@ class Drive:
     reward_status: np.ndarray | None = None
     inference_ms: np.ndarray | None = None
     total_ms: np.ndarray | None = None
+
+    @classmethod
+    def from_states(cls, t: np.ndarray, states: np.ndarray, **extra: Any) -> Drive:
+        """A drive from times (n,) and state rows (n, 6) x, y, yaw, v, a, steer (float64)."""
+        st = np.asarray(states, dtype=np.float64)
+        return cls(
+            t=np.asarray(t, dtype=np.float64),
+            x=st[:, 0],
+            y=st[:, 1],
+            yaw=st[:, 2],
+            v=st[:, 3],
+            a=st[:, 4],
+            steer=st[:, 5],
+            **extra,
+        )
 
 
 def read_trajectory(path: Path) -> dict[str, np.ndarray]:

@@ -38,9 +38,7 @@ from __future__ import annotations
 
 import copy
 import csv
-import json
 import math
-import re
 import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -56,10 +54,11 @@ from dse.data.scenario import ScenarioDoc, read_scenario, write_scenario
 from dse.data.trajectory import Drive, planner_drive
 from dse.eval.closed_loop_metrics import Course, aggregate, drive_samples
 from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, export_run
-from dse.irl.registry import BASELINE, HUMAN, find_runs, sort_methods
+from dse.irl.registry import BASELINE, HUMAN, named_runs
 from dse.irl.train import load_model
 from dse.util.config import write_config
 from dse.util.executables import dse_plan_executable
+from dse.util.fmt import slug
 from dse.util.io import atomic_write_json
 
 __all__ = [
@@ -166,18 +165,9 @@ def human_drives(
         pos = np.flatnonzero(mask & (idx["segment_id"] == seg))
         block = buffer.read(pos, ["ego_state", "time_s"])
         order = np.argsort(block["time_s"], kind="stable")
-        st = block["ego_state"][order].astype(np.float64)
         if len(order) < 2:
             continue
-        out[int(seg)] = Drive(
-            t=block["time_s"][order].astype(np.float64),
-            x=st[:, 0],
-            y=st[:, 1],
-            yaw=st[:, 2],
-            v=st[:, 3],
-            a=st[:, 4],
-            steer=st[:, 5],
-        )
+        out[int(seg)] = Drive.from_states(block["time_s"][order], block["ego_state"][order])
     return out
 
 
@@ -223,20 +213,6 @@ def run_dse_plan(
             f"{' '.join(cmd)} failed with status {proc.returncode}: {proc.stderr.strip()[-2000:]}"
         )
     return out
-
-
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_")
-
-
-def _runs(roots: list[Path]) -> dict[str, Path]:
-    runs: dict[str, Path] = {}
-    for root in roots:
-        for run in find_runs(root):
-            method = str(json.loads((run / "config.json").read_text())["config"]["method"])
-            name = method if method not in runs else f"{method} ({run.name})"
-            runs[name] = run
-    return {name: runs[name] for name in sort_methods(runs)}
 
 
 #: Draws the pictures of an evaluation: (scenario, drives, samples, humans, out folder) -> the
@@ -311,7 +287,7 @@ def _export_models(
         models[BASELINE] = None
     for name, run in by_name.items():
         method = str(load_model(run)[1]["method"])
-        target = out / "models" / (_slug(name) + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
+        target = out / "models" / (slug(name) + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
         export_run(run, target, ExportConfig())
         models[name] = target
     return models
@@ -339,7 +315,7 @@ def _drive_all(
         human = humans[seg]
         duration = float(human.t[-1] - human.t[0])
         cycles = math.ceil((config.time_factor * duration + config.extra_s) * 10)
-        run_out = out / "drives" / _slug(name) / f"segment_{seg:02d}"
+        run_out = out / "drives" / slug(name) / f"segment_{seg:02d}"
         run_dse_plan(
             setup.exe, seg_scenarios[seg], run_out, cycles, setup.policies, config, models[name]
         )
@@ -362,7 +338,7 @@ def evaluate_closed_loop(
     summary."""
     config = config or ClosedLoopConfig()
     root = Path(root)
-    by_name = _runs(runs if runs is not None else [root])
+    by_name = named_runs(runs if runs is not None else [root])
     setup = _setup(root, config, by_name)
     models = _export_models(by_name, setup.out, config)
     write_config(

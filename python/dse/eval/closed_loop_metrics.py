@@ -21,7 +21,10 @@ from dse.util import polyline as pl
 __all__ = [
     "Course",
     "aggregate",
+    "derivative",
     "drive_samples",
+    "rising_edges",
+    "rms",
 ]
 
 # ------------------------------------------------------------------------------------------
@@ -48,14 +51,19 @@ class Course:
         c = 0.5 * self.wheelbase
         return np.column_stack([d.x + c * np.cos(d.yaw), d.y + c * np.sin(d.yaw)])
 
-    def route_position(self, pts: np.ndarray, s_lo: float, s_hi: float) -> np.ndarray:
-        """Route arc length of each point (M, 2), projected onto the route between s_lo and
-        s_hi only (the course may pass near itself elsewhere)."""
+    def route_frenet(
+        self, pts: np.ndarray, s_lo: float, s_hi: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Route arc length and signed lateral offset of each point (M, 2), projected onto the
+        route between s_lo and s_hi only (the course may pass near itself elsewhere)."""
         lo = max(0, int(np.searchsorted(self.route_s, s_lo)) - 1)
         hi = min(len(self.route), int(np.searchsorted(self.route_s, s_hi)) + 1)
-        window = self.route[lo:hi]
-        s, _ = pl.project_many(window, pts)
-        return s + self.route_s[lo]
+        s, d = pl.project_many(self.route[lo:hi], pts)
+        return s + self.route_s[lo], d
+
+    def route_position(self, pts: np.ndarray, s_lo: float, s_hi: float) -> np.ndarray:
+        """Route arc length of each point (M, 2) (:meth:`route_frenet`)."""
+        return self.route_frenet(pts, s_lo, s_hi)[0]
 
     def red_violations(self, front_s: np.ndarray, t: np.ndarray) -> int:
         """Crossings of a route stop line by the front bumper (route arc length ``front_s``,
@@ -78,11 +86,17 @@ def _dedup(pts: np.ndarray, tol: float = 0.01) -> np.ndarray:
     return pts[keep]
 
 
-def _rms(x: np.ndarray) -> float:
+def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x**2))) if len(x) else math.nan
 
 
-def _derivative(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+def rising_edges(mask: np.ndarray) -> int:
+    """How many times ``mask`` turns true (a true first sample counts)."""
+    m = np.asarray(mask, dtype=bool)
+    return int(m[0]) + int((m[1:] & ~m[:-1]).sum()) if len(m) else 0
+
+
+def derivative(x: np.ndarray, t: np.ndarray) -> np.ndarray:
     dt = np.diff(t)
     ok = dt > 1e-9
     return np.diff(x)[ok] / dt[ok]
@@ -108,15 +122,7 @@ def drive_samples(
     states = np.column_stack([d.x, d.y, d.yaw, d.v, d.a, d.steer])[sl][inside]
     found = _core.drive_contacts(course.core, t[inside], states, course.vehicle, 0.0)
     contact = np.asarray(found["curb"], dtype=bool)
-    sub = Drive(
-        t=t[inside],
-        x=states[:, 0],
-        y=states[:, 1],
-        yaw=states[:, 2],
-        v=states[:, 3],
-        a=states[:, 4],
-        steer=states[:, 5],
-    )
+    sub = Drive.from_states(t[inside], states)
     collisions, _ = collision_events(
         np.asarray(found["user_contacts"]),
         sub,
@@ -144,7 +150,7 @@ def drive_samples(
         "completed": completed,
         "time_s": float(t[stop - 1] - t[0]) if completed and len(t) else math.nan,
         "cycles": int(inside.sum()),
-        "curb_contacts": int(np.sum(contact[1:] & ~contact[:-1]) + (contact[:1].sum())),
+        "curb_contacts": rising_edges(contact),
         "curb_contact_s": float(contact.sum() * 0.1),
         "red_violations": course.red_violations(ss + course.half_length, t),
         "collisions": len(collisions),
@@ -152,8 +158,8 @@ def drive_samples(
         "progress_m": float(min(ss.max(), s_end) - s_start),
         "lat_dev": lat_dev,
         "speed_err": speed_err,
-        "jerk_lon": _derivative(a, ti),
-        "jerk_lat": _derivative(a_lat, ti),
+        "jerk_lon": derivative(a, ti),
+        "jerk_lat": derivative(a_lat, ti),
         "t": ti,
     }
     if d.theta is not None:
@@ -185,9 +191,9 @@ def aggregate(samples: list[dict[str, Any]]) -> dict[str, Any]:
         "at_fault_collisions": int(sum(s.get("at_fault_collisions", 0) for s in samples)),
         "lat_dev_mean_m": float(lat.mean()) if len(lat) else math.nan,
         "lat_dev_p95_m": float(np.quantile(lat, 0.95)) if len(lat) else math.nan,
-        "speed_rmse_mps": _rms(cat("speed_err")),
-        "jerk_lon_rms": _rms(cat("jerk_lon")),
-        "jerk_lat_rms": _rms(cat("jerk_lat")),
+        "speed_rmse_mps": rms(cat("speed_err")),
+        "jerk_lon_rms": rms(cat("jerk_lon")),
+        "jerk_lat_rms": rms(cat("jerk_lat")),
         "cycles": int(sum(s["cycles"] for s in samples)),
     }
     if any("reward_fallbacks" in s for s in samples):

@@ -37,7 +37,6 @@ import json
 import math
 import multiprocessing
 import os
-import re
 import subprocess
 import tempfile
 from collections.abc import Sequence
@@ -58,12 +57,13 @@ from dse.eval.closed_loop_metrics import Course
 from dse.eval.traffic_metrics import score_drive
 from dse.eval.traffic_summary import TRAFFIC_COLUMNS, summarise, write_table
 from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, export_run
-from dse.irl.registry import BASELINE, HUMAN, find_runs, sort_methods
+from dse.irl.registry import BASELINE, HUMAN, named_runs
 from dse.irl.train import load_model
 from dse.sim.multi_playback import DriveSource, find_drive_sources
 from dse.sim.playback import PlaybackConfig, online_situations, steering_from_odometry
 from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
+from dse.util.fmt import slug
 from dse.util.io import atomic_write_json
 
 __all__ = [
@@ -162,20 +162,10 @@ def select_drives(
     return sorted(chosen, key=lambda s: s.name)
 
 
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_")
-
-
 def _record_drive(rec: dict[str, Any]) -> Drive:
-    st = np.asarray(rec["state"])
-    return Drive(
-        t=np.asarray(rec["time_s"]),
-        x=st[:, 0],
-        y=st[:, 1],
-        yaw=st[:, 2],
-        v=st[:, 3],
-        a=st[:, 4],
-        steer=st[:, 5],
+    return Drive.from_states(
+        rec["time_s"],
+        rec["state"],
         theta=np.asarray(rec["theta"]),
         total_ms=np.asarray(rec["total_ms"]),
         inference_ms=np.asarray(rec["inference_ms"]),
@@ -246,12 +236,12 @@ def _run_job(job: _Job) -> dict[str, Any]:
     labels = online_situations(core, odo)
     course = Course(doc, vehicle)
     cycles = max(1, len(odo.t) - 1)
-    scores = {HUMAN: score_drive(course, core, human, human, labels, vehicle, STOP_BEFORE_END_M)}
+    scores = {HUMAN: score_drive(course, human, human, labels, STOP_BEFORE_END_M)}
     drives = {HUMAN: human}
     for method, model in job.models:
         d = _drive_method(job, core, scenario_path, model, cycles)
         drives[method] = d
-        scores[method] = score_drive(course, core, human, d, labels, vehicle, STOP_BEFORE_END_M)
+        scores[method] = score_drive(course, human, d, labels, STOP_BEFORE_END_M)
     return {
         "name": job.name,
         "scenario": job.scenario,
@@ -264,16 +254,6 @@ def _run_job(job: _Job) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------
 # The stage: runs, models, drives, resume
 # ------------------------------------------------------------------------------------------
-
-
-def named_runs(runs: Sequence[Path]) -> dict[str, Path]:
-    """Every run below ``runs`` by its method's name (sorted as the reports sort them)."""
-    found: dict[str, Path] = {}
-    for root in runs:
-        for run in find_runs(root):
-            method = str(json.loads((run / "config.json").read_text())["config"]["method"])
-            found[method if method not in found else f"{method} ({run.name})"] = run
-    return {name: found[name] for name in sort_methods(found)}
 
 
 def _digest(path: Path) -> str:
@@ -315,7 +295,7 @@ def _export(
     todo: list[tuple[str, str, str]] = []
     for name, run in by_name.items():
         method = str(load_model(run)[1]["method"])
-        target = out / "models" / (_slug(name) + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
+        target = out / "models" / (slug(name) + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
         stamp = target.with_suffix(target.suffix + ".source")
         source = _weights_digest(run)
         if not (target.exists() and stamp.exists() and stamp.read_text() == source):
@@ -359,7 +339,7 @@ def _jobs(
     exe = str(config.dse_plan or dse_plan_executable())
     jobs = []
     for src in chosen:
-        folder = out / "drives" / _slug(src.name)
+        folder = out / "drives" / slug(src.name)
         folder.mkdir(parents=True, exist_ok=True)
         jobs.append(
             _Job(
@@ -458,12 +438,12 @@ def _draw(
         collisions = {
             m: [c["time_s"] for c in s["collisions"]] for m, s in r["scores"].items() if m != HUMAN
         }
-        slug = _slug(name.replace("/", "-"))
-        gif = out / f"drive_{slug}.gif" if config.animations else None
+        stem = slug(name.replace("/", "-"))
+        gif = out / f"drive_{stem}.gif" if config.animations else None
         title = f"{name}: {r['name']} ({max(counts)} of {len(r['labels'])} samples)"
         scenario = read_scenario(r["scenario"])
         jobs.append(
-            (pictures, scenario, human, drives, collisions, out / f"paths_{slug}.png", gif, title)
+            (pictures, scenario, human, drives, collisions, out / f"paths_{stem}.png", gif, title)
         )
     if not jobs:
         return []

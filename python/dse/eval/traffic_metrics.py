@@ -42,9 +42,8 @@ import numpy as np
 
 from dse import _core
 from dse.data.trajectory import Drive
-from dse.eval.closed_loop_metrics import Course
+from dse.eval.closed_loop_metrics import Course, derivative, rising_edges
 from dse.eval.collisions import STOPPED_MPS, Collision, collision_events
-from dse.util import polyline as pl
 
 __all__ = [
     "COMFORT_LIMITS",
@@ -83,21 +82,10 @@ class DriveScore:
     moving: np.ndarray  # (n,) bool: the human drives there
 
 
-def _rising_edges(mask: np.ndarray) -> int:
-    m = np.asarray(mask, dtype=bool)
-    return int(m[0]) + int((m[1:] & ~m[:-1]).sum()) if len(m) else 0
-
-
-def _derivative(x: np.ndarray, t: np.ndarray) -> np.ndarray:
-    dt = np.diff(t)
-    ok = dt > 1e-9
-    return np.diff(x)[ok] / dt[ok]
-
-
 def _comfort(drive: Drive, wheelbase: float) -> tuple[float, float]:
     """(RMS longitudinal jerk, share of samples beyond a comfort limit)."""
     lim = COMFORT_LIMITS
-    jerk = _derivative(drive.a, drive.t)
+    jerk = derivative(drive.a, drive.t)
     curvature = np.tan(drive.steer) / wheelbase
     lat = drive.v**2 * curvature
     yaw_rate = drive.v * curvature
@@ -108,28 +96,17 @@ def _comfort(drive: Drive, wheelbase: float) -> tuple[float, float]:
     return rms, float(bad.mean()) if len(bad) else math.nan
 
 
-def _route_s(course: Course, d: Drive, s_lo: float, s_hi: float) -> tuple[np.ndarray, np.ndarray]:
-    """Route arc length and |lateral offset| of the drive's centre, projected within
-    [s_lo, s_hi] of the route."""
-    pts = course.centre(d)
-    lo = max(0, int(np.searchsorted(course.route_s, s_lo)) - 1)
-    hi = min(len(course.route), int(np.searchsorted(course.route_s, s_hi)) + 1)
-    s, dist = pl.project_many(course.route[lo:hi], pts)
-    return s + course.route_s[lo], np.abs(dist)
-
-
 def score_drive(
     course: Course,
-    scenario: Any,
     human: Drive,
     drive: Drive,
     human_labels: np.ndarray,
-    vehicle: Any,
     stop_before_end_m: float,
 ) -> DriveScore:
-    """Scores ``drive`` (a method's, or the human's own) against ``human`` on ``scenario`` (a
-    ``_core.Scenario``, the road users replayed from the recording); ``human_labels`` (the
-    human's online situation per sample). See the module docstring."""
+    """Scores ``drive`` (a method's, or the human's own) against ``human`` on the course's
+    scenario (its road users replayed from the recording, the course's vehicle as the ego);
+    ``human_labels`` (the human's online situation per sample). See the module docstring."""
+    vehicle = course.vehicle
     if len(drive.t) < 2:
         raise ValueError(f"score_drive(): a drive needs >= 2 samples, got {len(drive.t)}")
     if len(human_labels) != len(human.t):
@@ -137,7 +114,9 @@ def score_drive(
             f"score_drive(): {len(human_labels)} labels for {len(human.t)} human samples"
         )
     states = np.column_stack([drive.x, drive.y, drive.yaw, drive.v, drive.a, drive.steer])
-    contacts = _core.drive_contacts(scenario, drive.t, states, vehicle, TTC_HORIZON_S, STOPPED_MPS)
+    contacts = _core.drive_contacts(
+        course.core, drive.t, states, vehicle, TTC_HORIZON_S, STOPPED_MPS
+    )
     collisions, initial = collision_events(
         np.asarray(contacts["user_contacts"]), drive, course.scenario.get("road_users", []), vehicle
     )
@@ -150,8 +129,11 @@ def score_drive(
     speed_err = drive.v[inside] - hv
     idx = np.clip(np.searchsorted(human.t, t - 1e-9), 0, len(human.t) - 1)
     # Progress along the route, of the drive and of the human (capped where the drive stops).
-    s_h, _ = _route_s(course, human, 0.0, float(course.route_s[-1]))
-    s_d, off = _route_s(course, drive, float(s_h[0]) - 20.0, float(s_h[-1]) + 100.0)
+    s_h, _ = course.route_frenet(course.centre(human), 0.0, float(course.route_s[-1]))
+    s_d, lat = course.route_frenet(
+        course.centre(drive), float(s_h[0]) - 20.0, float(s_h[-1]) + 100.0
+    )
+    off = np.abs(lat)
     human_progress = min(
         float(s_h[-1] - s_h[0]), float(course.route_s[-1]) - stop_before_end_m - float(s_h[0])
     )
@@ -169,9 +151,9 @@ def score_drive(
         "collisions": len(collisions),
         "at_fault_collisions": sum(c.at_fault for c in collisions),
         "initial_overlaps": initial,
-        "curb_contacts": _rising_edges(contacts["curb"]),
+        "curb_contacts": rising_edges(contacts["curb"]),
         "curb_contact_s": float(np.sum(contacts["curb"]) * dt),
-        "object_contacts": _rising_edges(contacts["object"]),
+        "object_contacts": rising_edges(contacts["object"]),
         "red_violations": course.red_violations(front_s, drive.t),
         "off_route_s": float(np.sum(off > OFF_ROUTE_M) * dt),
         "ade_m": float(disp.mean()) if len(disp) else math.nan,

@@ -4,6 +4,7 @@ closed-loop driving uses, and where trained runs are found."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -16,6 +17,7 @@ __all__ = [
     "TRAINABLE",
     "find_runs",
     "method_order",
+    "named_runs",
     "sort_methods",
 ]
 
@@ -43,6 +45,17 @@ def method_order(name: str) -> tuple[int, str]:
     direct-search baseline), then any other name alphabetically (e.g. ``"pidirl (run2)"`` for a
     second run of a method)."""
     return ((*TRAINABLE, name).index(name), name)
+
+
+def named_runs(roots: Iterable[Path]) -> dict[str, Path]:
+    """Every run below ``roots`` by its method's name (``method (run folder)`` for a second run
+    of one method), sorted as the reports sort them."""
+    found: dict[str, Path] = {}
+    for root in roots:
+        for run in find_runs(root):
+            method = str(json.loads((run / "config.json").read_text())["config"]["method"])
+            found[method if method not in found else f"{method} ({run.name})"] = run
+    return {name: found[name] for name in sort_methods(found)}
 
 
 def sort_methods(names: Iterable[str]) -> list[str]:

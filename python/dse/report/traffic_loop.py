@@ -4,10 +4,11 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 from typing import Any
+
+from dse.util.fmt import cell
 
 __all__ = [
     "traffic_section",
@@ -32,12 +33,6 @@ _COLUMNS = (
 )
 
 
-def _cell(x: Any, digits: int) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
-
-
 def _situation_lines(methods: dict[str, Any]) -> list[str]:
     keys = sorted({k for m in methods.values() for k in m["per_situation"]})
     L = [
@@ -49,8 +44,7 @@ def _situation_lines(methods: dict[str, Any]) -> list[str]:
     for key in keys:
         first = next(m["per_situation"][key] for m in methods.values() if key in m["per_situation"])
         cells = [
-            _cell(m["per_situation"].get(key, {}).get("displacement_m"), 2)
-            for m in methods.values()
+            cell(m["per_situation"].get(key, {}).get("displacement_m"), 2) for m in methods.values()
         ]
         label = f"{key.split('/')[0]} {first['situation']}, {key.split('/')[1]}"
         L.append(f"| {label} | {first['samples']} | " + " | ".join(cells) + " |")
@@ -82,7 +76,7 @@ def traffic_section(closed_dir: Path, md_dir: Path, level: int = 2) -> list[str]
     L.append("|" + "---|" * (1 + len(methods)))
     for key, name, digits in _COLUMNS:
         L.append(
-            f"| {name} | " + " | ".join(_cell(m.get(key), digits) for m in methods.values()) + " |"
+            f"| {name} | " + " | ".join(cell(m.get(key), digits) for m in methods.values()) + " |"
         )
     t = s.get("targets") or {}
     if t:

@@ -4,12 +4,14 @@ missing or non-finite value reads ("n/a")."""
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 __all__ = [
     "cell",
     "fmt",
     "pct",
+    "slug",
 ]
 
 
@@ -33,3 +35,9 @@ def cell(x: Any, digits: int = 2) -> str:
 def pct(x: float | None) -> str:
     """A signed percentage ("+12 %"); "n/a" for None or a non-finite value."""
     return "n/a" if _missing(x) else f"{x:+.0f} %"
+
+
+def slug(name: str) -> str:
+    """``name`` as a file name: each run of characters other than letters, digits and ``_.-``
+    becomes one ``_``, none at either end."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_")

@@ -49,7 +49,7 @@ def _drive(x0: float, v: float, n: int, y: float = 0.0, vy: float = 0.0) -> Driv
 
 def _score(doc: Any, core: Any, course: Course, human: Drive, drive: Drive) -> Any:
     labels = np.full(len(human.t), 4)
-    return score_drive(course, core, human, drive, labels, VEHICLE, 8.0)
+    return score_drive(course, human, drive, labels, 8.0)
 
 
 def test_boxes_overlap_and_segments_through_the_bindings() -> None:
@@ -133,7 +133,7 @@ def test_displacement_progress_curb_and_red_light() -> None:
     # The stop line at route s 200 m is red for t mod 40 in [23, 40): the front bumper crosses
     # it at t = 24.6 s at 8 m/s.
     late = _drive(200.0 - C - 2.25 - 8.0 * 24.6, 8.0, 260)
-    red = score_drive(course, core, late, late, np.full(len(late.t), 4), VEHICLE, 8.0)
+    red = score_drive(course, late, late, np.full(len(late.t), 4), 8.0)
     assert red.metrics["red_violations"] == 1
 
 
@@ -141,9 +141,9 @@ def test_bad_input_is_named() -> None:
     _, core, course = _straight([])
     human = _drive(5.0, 10.0, 20)
     with pytest.raises(ValueError, match=r"3 labels for 20 human samples"):
-        score_drive(course, core, human, human, np.full(3, 4), VEHICLE, 8.0)
+        score_drive(course, human, human, np.full(3, 4), 8.0)
     with pytest.raises(ValueError, match=r"needs >= 2 samples"):
-        score_drive(course, core, human, _drive(5.0, 1.0, 1), np.full(20, 4), VEHICLE, 8.0)
+        score_drive(course, human, _drive(5.0, 1.0, 1), np.full(20, 4), 8.0)
     with pytest.raises(ValueError, match=r"states must have shape \(3, 6\), got \(20, 6\)"):
         _core.drive_contacts(core, np.zeros(3), np.zeros((20, 6)), VEHICLE)
     bad = np.zeros((20, 6))
