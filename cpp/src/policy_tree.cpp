@@ -24,6 +24,19 @@ double uniform(uint64_t& state) {
   return static_cast<double>(state >> 11) * 0x1.0p-53;
 }
 
+// A stratified position `u` in [0, 1) of one of `cells` samples, placed in [lo, hi] around
+// `mid` with spacing |.|^c: the cells are shared between the two sides of `mid` in proportion
+// to the sides' widths, so the sampling density is continuous at `mid` and a centre at an end
+// of the interval (a parent command the limits clamp) puts every cell on the open side instead
+// of half of them onto the end. One cell keeps the symmetric split (its centre is `mid`).
+double spaced(double u, int cells, double mid, double lo, double hi, double c) {
+  const double below = mid - lo, above = hi - mid, width = below + above;
+  if (!(width > 0.0)) return mid;
+  const double split = cells >= 2 ? below / width : 0.5;
+  if (u < split) return mid - std::pow((split - u) / split, c) * below;
+  return mid + std::pow((u - split) / (1.0 - split), c) * above;
+}
+
 // The interval [lo, hi] intersected with [lim_lo, lim_hi]; when they do not meet, the point of
 // [lo, hi] nearest the limits (the rate limit wins: it is physical).
 void intersect(double& lo, double& hi, double lim_lo, double lim_hi) {
@@ -138,12 +151,8 @@ void PolicyTree::sample_children(int level, int parent, double steer0, double ac
     for (int j = 0; j < na; ++j) {
       const double us = (i + (params_.jitter ? uniform(rng) : 0.5)) / ns;  // in [0, 1)
       const double ua = (j + (params_.jitter ? uniform(rng) : 0.5)) / na;
-      const double u = 2.0 * us - 1.0, v = 2.0 * ua - 1.0;
-      const double w = std::pow(std::abs(u), c), wa = std::pow(std::abs(v), ca);
-      *out++ =
-          static_cast<float>(u < 0.0 ? s_mid - w * (s_mid - s_lo) : s_mid + w * (s_hi - s_mid));
-      *out++ =
-          static_cast<float>(v < 0.0 ? a_mid - wa * (a_mid - a_lo) : a_mid + wa * (a_hi - a_mid));
+      *out++ = static_cast<float>(spaced(us, ns, s_mid, s_lo, s_hi, c));
+      *out++ = static_cast<float>(spaced(ua, na, a_mid, a_lo, a_hi, ca));
     }
   }
   // One child always brakes as hard as the physical jerk allows, keeping the steering: a stop

@@ -182,6 +182,31 @@ TEST(PolicyTree, SteeringSpansTheFeasibleIntervalAndConcentratesNearTheParent) {
   }
 }
 
+TEST(PolicyTree, AParentAtALimitSpreadsEveryChildOverTheOpenSide) {
+  // A measured steering beyond the sampler's lateral limit (noisy yaw rate: -0.1 rad at
+  // 9 m/s, where the limit is 0.095) clamps the grid's centre onto the limit: the children
+  // must still span the interval instead of stacking half of them on its end.
+  const VehicleParams vp;
+  PolicyTree tree(params_with({8, 1, 1, 1}, false), vp);
+  const double v = 9.2;
+  const double lat = std::atan(vp.wheelbase_m * vp.sample_lat_accel_mps2 / (v * v));
+  tree.sample_children(0, 0, -0.1, 0.0, v, 0);
+  std::vector<double> steer;
+  for (const auto& c : children(tree, 0, 0)) steer.push_back(c.first);
+  // Only the emergency brake holds the (clamped) steering; before, 4 of the 8 children did.
+  EXPECT_EQ(
+      std::count_if(steer.begin(), steer.end(), [&](double s) { return std::abs(s + lat) < 1e-6; }),
+      1);
+  const auto [lo, hi] = std::minmax_element(steer.begin(), steer.end());
+  EXPECT_GE(*lo, -lat - 1e-6);
+  EXPECT_GT(*hi, 0.3 * lat) << "some children steer back past straight ahead";
+  // The same for the acceleration: a parent at the 3 m/s^2 limit spreads below it.
+  tree.sample_children(0, 0, 0.0, vp.max_accel_mps2, v, 0);
+  int at_limit = 0;
+  for (const auto& c : children(tree, 0, 0)) at_limit += std::abs(c.second - 3.0) < 1e-5;
+  EXPECT_EQ(at_limit, 0);
+}
+
 TEST(PolicyTree, WithoutJitterASingleChildKeepsTheParentsCommand) {
   VehicleParams vp;
   PolicyTree tree(params_with({1, 1, 1, 1}, false), vp);

@@ -23,9 +23,12 @@ struct PolicyTreeParams {
   double dt_s{0.1};       ///< Integration step; must be positive, horizon / dt >= 4 steps.
   uint64_t seed{0};       ///< Sampling seed: equal seeds, states and times give equal sets.
   bool jitter{true};      ///< Stratified jitter inside each sampling cell (false: cell centres).
-  /// Steering samples are spaced as sign(u) |u|^c around the parent's command, u in [-1, 1]:
-  /// c = 1 is uniform over the feasible interval, c > 1 puts more policies near "keep steering"
-  /// (lane following) while still reaching the interval's ends. Must be >= 1.
+  /// Steering samples are spaced as |u|^c on either side of the parent's command (clamped into
+  /// the feasible interval), u in [0, 1], the cells shared between the two sides in proportion
+  /// to their widths: c = 1 is uniform over the feasible interval, c > 1 puts more policies near
+  /// "keep steering" (lane following) while still reaching the interval's ends; a command the
+  /// limits clamp (a noisy measured steering beyond the lateral limit) spreads every sample
+  /// over the open side instead of stacking half of them on the limit. Must be >= 1.
   double steer_concentration{3.0};
   /// The same spacing for the acceleration samples around the parent's command. Must be >= 1.
   double accel_concentration{2.0};
