@@ -5,13 +5,13 @@ replayed from the recording, and is scored as a planning benchmark scores a plan
 
 **A drive.** Each imported drive (``dse import commonroad``: a scenario JSON with the file's
 map, the human's route and the other recorded vehicles, and the human's odometry CSV) starts
-at the human's first sample: position, heading, speed, acceleration and steering (the steering
-from the recorded yaw rate; scenario format version 2 carries the last two). It runs at 10 Hz
-for the human's duration (or until the route's end), the other vehicles replayed as recorded
-(non-reactive) and predicted by the planner's predictor (constant velocity). The drive runs in
-C++: the bound closed loop (``_core.drive_closed_loop``) for theta0 and the JSON models,
-``dse-plan --reward`` for the exported encoders (the extension has no libtorch); both are the
-same ``drive_closed_loop``. Python only orchestrates and scores.
+at the human's first sample: position, heading, speed, acceleration and steering (the last two
+fitted over the first second, :func:`start_controls`; scenario format version 2 carries them).
+It runs at 10 Hz for the human's duration (or until the route's end), the other vehicles
+replayed as recorded (non-reactive) and predicted by the planner's predictor (constant
+velocity). The drive runs in C++: the bound closed loop (``_core.drive_closed_loop``) for
+theta0 and the JSON models, ``dse-plan --reward`` for the exported encoders (the extension has
+no libtorch); both are the same ``drive_closed_loop``. Python only orchestrates and scores.
 
 **Methods.** The log replay (the human, scored by the same checks), theta0 (``baseline``), and
 every run given: the direct-search fixed theta and each learned method through its exported
@@ -65,6 +65,7 @@ from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
 from dse.util.io import atomic_write_json
+from dse.util.series import window_slope
 
 __all__ = [
     "TRAFFIC_COLUMNS",
@@ -73,10 +74,13 @@ __all__ = [
     "evaluate_traffic",
     "human_drive",
     "select_drives",
+    "start_controls",
 ]
 
 #: Where a drive stops before the route's end (the C++ ClosedLoopParams default).
 STOP_BEFORE_END_M = _core.ClosedLoopParams().stop_before_end_m
+#: The human's first seconds the start's acceleration and steering are fitted over.
+START_WINDOW_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -124,18 +128,37 @@ def human_drive(odo: Odometry, vehicle: Any) -> Drive:
     return Drive(t=odo.t, x=odo.x, y=odo.y, yaw=odo.yaw, v=odo.v, a=odo.a, steer=steer)
 
 
-def drive_start_scenario(scenario: ScenarioDoc, human: Drive) -> ScenarioDoc:
+def start_controls(human: Drive, wheelbase_m: float, max_steer_rad: float) -> tuple[float, float]:
+    """The human's acceleration and steering at the drive's first sample: least-squares slopes
+    of the speed and the heading over the first ``START_WINDOW_S`` (the recorded first sample
+    has no past: its trailing acceleration reads 0, and a one-step yaw difference turns NGSIM's
+    heading noise into up to a full steering lock, which the planner would then hold). The
+    steering is atan(L * yaw_rate / v) at the window's mean speed, 0 below 0.5 m/s."""
+    t = np.asarray(human.t)
+    k = int(np.searchsorted(t, t[0] + START_WINDOW_S + 1e-9, side="right"))
+    if k < 2:
+        return 0.0, 0.0
+    accel = float(window_slope(t[:k], np.asarray(human.v[:k]), 0.0, START_WINDOW_S)[0])
+    rate = float(window_slope(t[:k], np.unwrap(human.yaw[:k]), 0.0, START_WINDOW_S)[0])
+    v = float(np.mean(human.v[:k]))
+    steer = math.atan(wheelbase_m * rate / v) if v >= 0.5 else 0.0
+    return accel, float(np.clip(steer, -max_steer_rad, max_steer_rad))
+
+
+def drive_start_scenario(scenario: ScenarioDoc, human: Drive, vehicle: Any) -> ScenarioDoc:
     """The imported scenario started at the human's first state, acceleration and steering
-    included (format version 2); its scenario time is the recording's."""
+    included (format version 2; :func:`start_controls`); its scenario time is the
+    recording's."""
     out = copy.deepcopy(scenario)
     out["version"] = 2
+    accel, steer = start_controls(human, vehicle.wheelbase_m, vehicle.max_steer_rad)
     out["ego"] = {
         "x": float(human.x[0]),
         "y": float(human.y[0]),
         "yaw": float(human.yaw[0]),
         "v": max(0.0, float(human.v[0])),
-        "a": float(human.a[0]),
-        "steer": float(human.steer[0]),
+        "a": accel,
+        "steer": steer,
     }
     return out
 
@@ -231,7 +254,7 @@ def _run_job(job: _Job) -> dict[str, Any]:
     vehicle = _core.PlannerParams().vehicle
     human = human_drive(odo, vehicle)
     scenario_path = Path(job.out) / "scenario.json"
-    write_scenario(drive_start_scenario(doc, human), scenario_path)
+    write_scenario(drive_start_scenario(doc, human, vehicle), scenario_path)
     core = _core.Scenario.load(str(scenario_path))
     labels = online_situations(core, odo)
     course = Course(doc, vehicle)

@@ -35,6 +35,7 @@ from dse.sim.playback_checks import (
     filter_check,
     no_units_message,
 )
+from dse.util.series import window_slope
 
 __all__ = [
     "DEMONSTRATIONS",
@@ -185,10 +186,18 @@ def segment_splits(scenario: ScenarioDoc) -> dict[int, str]:
     return out
 
 
+#: Window (s) of the yaw-rate fit behind a recorded sample's steering angle, centred.
+STEER_WINDOW_S = 0.5
+
+
 def steering_from_odometry(odo: Odometry, wheelbase_m: float, max_steer: float) -> np.ndarray:
-    """Steering angle implied by the recorded yaw rate, atan(L * yaw_rate / v); 0 when slow."""
+    """Steering angle implied by the recorded yaw rate, atan(L * yaw_rate / v); 0 when slow.
+    The yaw rate is the least-squares slope of the heading over ``STEER_WINDOW_S`` centred on
+    the sample (a one-step difference of NGSIM's headings reads 0.1 rad/s of noise, a full
+    steering lock at walking pace)."""
     yaw = np.unwrap(odo.yaw)
-    rate = np.gradient(yaw, odo.t)
+    half = 0.5 * STEER_WINDOW_S
+    rate = window_slope(odo.t, yaw, half, half) if len(yaw) >= 2 else np.zeros(len(yaw))
     v = np.maximum(odo.v, 1e-3)
     steer = np.arctan(wheelbase_m * rate / v)
     steer[odo.v < 0.5] = 0.0

@@ -23,7 +23,13 @@ from dse.apps.cli import main
 from dse.data.buffer import SITUATIONS, Buffer, BufferError
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario
-from dse.eval.traffic_loop import TrafficLoopConfig, evaluate_traffic, select_drives
+from dse.eval.traffic_loop import (
+    TrafficLoopConfig,
+    evaluate_traffic,
+    human_drive,
+    select_drives,
+    start_controls,
+)
 from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.data import load_cycles
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
@@ -48,7 +54,9 @@ def _recording(path: Path, lane_speed: float, nan_track: bool = False) -> Path:
     x, y, yaw = crt._centre_path(np.minimum(d, 170.0))
     sc.add_objects(crt._obstacle(100, x, y, yaw, np.full(n, lane_speed)))
     m = 100
-    x2 = 2.0 + 1.0 * np.arange(m)
+    # Another vehicle in each file (its start follows the lane speed): a vehicle recorded
+    # identically in two files is imported once.
+    x2 = 2.0 + (lane_speed - 7.0) + 1.0 * np.arange(m)
     sc.add_objects(
         crt._obstacle(101, x2, np.full(m, 1.5 * crt.WIDTH), np.zeros(m), np.full(m, 10.0))
     )
@@ -324,7 +332,11 @@ def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
     start = json.loads((cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "scenario.json").read_text())
     odo = Odometry.from_csv(out / "import" / "src" / "ZAM_Test-1_3_T-1" / "100.csv")
     assert start["version"] == 2 and start["ego"]["x"] == pytest.approx(odo.x[0])
-    assert start["ego"]["a"] == pytest.approx(odo.a[0]) and "steer" in start["ego"]
+    vehicle = dse.PlannerParams().vehicle
+    accel, steer = start_controls(
+        human_drive(odo, vehicle), vehicle.wheelbase_m, vehicle.max_steer_rad
+    )
+    assert start["ego"]["a"] == pytest.approx(accel) and start["ego"]["steer"] == steer
     assert dse.Scenario.load(str(cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "scenario.json"))
     assert s["plots"] and all((cl / name).stat().st_size > 1000 for name in s["plots"])
     assert any(name.endswith(".gif") for name in s["plots"])
