@@ -283,6 +283,8 @@ def test_config_validates() -> None:
         ImportConfig(min_track_s=0)
     with pytest.raises(ValueError, match=r"ImportConfig.test_every must be an integer >= 1"):
         ImportConfig(test_every=0)
+    with pytest.raises(ValueError, match=r"ImportConfig.drop_duplicates must be true or false"):
+        ImportConfig(drop_duplicates="yes")  # type: ignore[arg-type]
 
 
 def test_geometry_of_imported_lanes(synthetic: dict[str, Any]) -> None:
@@ -468,7 +470,8 @@ def test_same_name_from_two_folders_gets_two_outputs(
         (tmp_path / col / "x").mkdir(parents=True)
         shutil.copy(synthetic["good"], tmp_path / col / "x" / "f.xml")
     out = tmp_path / "out"
-    summary = import_commonroad([tmp_path / "colA", tmp_path / "colB"], out, ImportConfig())
+    config = ImportConfig(drop_duplicates=False)  # the copies stay: this checks the names
+    summary = import_commonroad([tmp_path / "colA", tmp_path / "colB"], out, config)
     written = [Path(t["scenario"]) for r in summary.results for t in r.tracks]
     assert summary.tracks == 4 and len(set(written)) == 4
     assert all(p.is_file() for p in written)
@@ -478,6 +481,43 @@ def test_same_name_from_two_folders_gets_two_outputs(
         "colB_x/f",
         "colB_x/f",
     ]
+
+
+def test_a_vehicle_recorded_in_a_training_and_a_test_file_is_held_out_only(
+    synthetic: dict[str, Any], tmp_path: Path
+) -> None:
+    # Overlapping windows of one recording: the same vehicles, sample for sample, in a training
+    # file (window 1), a test file (window 3) and a second training file (window 2).
+    src = tmp_path / "scene"
+    src.mkdir()
+    for window in (1, 2, 3):
+        shutil.copy(synthetic["good"], src / f"ZAM_Test-1_{window}_T-1.xml")
+    out = tmp_path / "out"
+    summary = import_commonroad([src], out, ImportConfig())
+    by_file = {Path(r.file).stem: r for r in summary.results}
+    test, train = by_file["ZAM_Test-1_3_T-1"], by_file["ZAM_Test-1_1_T-1"]
+    assert test.split == "test" and len(test.tracks) == 2
+    assert summary.tracks == 2  # each vehicle once, in the test file
+    for stem in ("ZAM_Test-1_1_T-1", "ZAM_Test-1_2_T-1"):
+        r = by_file[stem]
+        assert r.split == "train" and not r.tracks and not r.situations and r.standing == 0
+        dups = [s for s in r.skipped if s.reason == "duplicate"]
+        assert sorted(s.object_id for s in dups) == [100, 101]
+        assert all("ZAM_Test-1_3_T-1.xml" in s.message and "test split" in s.message for s in dups)
+        assert not (out / "scene" / stem).exists()  # the copies' files are gone
+        assert any(s.kind == "file" and s.reason == "no_drivable_vehicle" for s in r.skipped)
+    d = json.loads((out / "summary.json").read_text())
+    assert d["skipped_counts"]["track"]["duplicate"] == 4 and d["tracks"] == 2
+    assert all(Path(t["scenario"]).is_file() for t in test.tracks)
+    assert sum(train.situations.values()) == 0 < sum(test.situations.values())
+    # Copies within one split: the first file keeps them.
+    only_train = tmp_path / "train_only"
+    only_train.mkdir()
+    for window in (1, 2):
+        shutil.copy(synthetic["good"], only_train / f"ZAM_Test-1_{window}_T-1.xml")
+    summary = import_commonroad([only_train], tmp_path / "out2", ImportConfig())
+    kept = {Path(r.file).stem: len(r.tracks) for r in summary.results}
+    assert kept == {"ZAM_Test-1_1_T-1": 2, "ZAM_Test-1_2_T-1": 0}
 
 
 def test_input_path_with_dotdot_writes_below_out(synthetic: dict[str, Any], tmp_path: Path) -> None:

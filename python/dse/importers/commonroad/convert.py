@@ -35,8 +35,11 @@ over ``[t, t + label_horizon_s]``, *stop / start* when the speed drops below
 route's ``segments``.
 
 Splits are by file: files named ``<map>_<window>_T-<n>`` (the NGSIM windows of one map) are test
-files when ``window % test_every == 0`` (Lankershim-2: windows 3, 12 and 15), so cycles of one
-recording never end up in both splits. Every segment and the scenario carry ``"split"``.
+files when ``window % test_every == 0`` (Lankershim-2: windows 3, 12 and 15). Windows of one
+recording overlap, so one vehicle can be recorded, sample for sample, in several files (and
+``with-traffic-lights/`` repeats files of the other folders): each such track is kept once, in
+a test file where it has one (:mod:`.duplicates`), so no held-out drive is also trained on.
+Every segment and the scenario carry ``"split"``.
 
 Bad input never stops the batch: a file that is not CommonRoad, a lanelet with degenerate bounds,
 a track with gaps or NaN, a file with no drivable vehicle are reported (file and object id) and
@@ -78,6 +81,7 @@ from dse.data.scenario import (
     validate_scenario,
 )
 from dse.importers.commonroad.drives import road_users_near, track_odometry, user_rows
+from dse.importers.commonroad.duplicates import drop_duplicate_tracks, recording_digest
 from dse.importers.commonroad.map import MapData, convert_map
 from dse.importers.commonroad.outputs import output_names, safe_target
 from dse.importers.commonroad.reader import (
@@ -320,11 +324,12 @@ def _record_track(
     standing: int,
     dropped: int,
     config: ImportConfig,
+    recording: str,
 ) -> None:
     """Counts a written vehicle (scenario and odometry in ``target``) into ``result``: its
     situation labels (all samples, and those with a full label horizon ahead), standing
     samples, and its entry in ``result.tracks`` (``offsets``: median and maximum distance of the
-    track from its route, m)."""
+    track from its route, m; ``recording``: :func:`.duplicates.recording_digest`)."""
     oid = sc["source"]["obstacle_id"]
     labels = Counter(SITUATIONS[int(k)] for k in odo.situation)
     t_end = float(odo.t[-1])
@@ -336,6 +341,7 @@ def _record_track(
     result.tracks.append(
         {
             "obstacle_id": oid,
+            "recording": recording,
             "scenario": str(target / f"{oid}.json"),
             "odometry": str(target / f"{oid}.csv"),
             "samples": len(odo),
@@ -344,6 +350,8 @@ def _record_track(
             "median_route_offset_m": round(offsets[0], 3),
             "max_route_offset_m": round(offsets[1], 3),
             "situations": dict(labels),
+            "cycles_at_horizon": dict(horizon_labels),
+            "standing": standing,
             "road_users": len(sc["road_users"]),
             "lights_dropped": dropped,
         }
@@ -388,7 +396,15 @@ def _import_track(
         return
     odo.to_csv(target / f"{oid}.csv")
     _record_track(
-        result, target, odo, sc, (median_off, max_off), int(extra["standing"]), dropped, config
+        result,
+        target,
+        odo,
+        sc,
+        (median_off, max_off),
+        int(extra["standing"]),
+        dropped,
+        config,
+        recording_digest(track),
     )
 
 
@@ -569,6 +585,13 @@ def import_commonroad(
         results.append(r)
         bar.set_postfix(tracks=sum(len(x.tracks) for x in results))
     bar.close()
+    if config.drop_duplicates:
+        copies = drop_duplicate_tracks(results)
+        if copies:
+            logger.info("%d recorded tracks were copies of others: kept once", copies)
+        for r in results:
+            if not r.tracks and not any(s.kind == "file" for s in r.skipped):
+                r.skipped.append(_no_vehicle_skip(r, Path(r.file).name))
     summary = ImportSummary(results=results, seconds=time.perf_counter() - start)
     text = json.dumps(summary.to_dict(), indent=1, default=str)
     (out / "summary.json").write_text(text + "\n", encoding="utf-8")

@@ -82,6 +82,9 @@ class ImportConfig:
     max_offset_m: float = 8.0  #: ... or whose largest distance exceeds this are skipped (off map).
     road_user_range_m: float = 100.0  #: Road users never closer to the ego than this are left out.
     test_every: int = 3  #: Files with window index % test_every == 0 are test files.
+    #: Keep each recorded track once over the batch (a test file's copy first): windows of
+    #: one recording share vehicles, sample for sample (dse.importers.commonroad.duplicates).
+    drop_duplicates: bool = True
 
     def __post_init__(self) -> None:
         for name in (
@@ -118,6 +121,10 @@ class ImportConfig:
             raise ValueError(
                 f"ImportConfig.smoothing must be one of {list(SMOOTHING_MODES)}, "
                 f"got {self.smoothing!r}"
+            )
+        if not isinstance(self.drop_duplicates, bool):
+            raise ValueError(
+                f"ImportConfig.drop_duplicates must be true or false, got {self.drop_duplicates!r}"
             )
         for name in ("max_route_hops", "test_every"):
             value = getattr(self, name)
