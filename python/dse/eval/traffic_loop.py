@@ -6,7 +6,8 @@ replayed from the recording, and is scored as a planning benchmark scores a plan
 **A drive.** Each imported drive (``dse import commonroad``: a scenario JSON with the file's
 map, the human's route and the other recorded vehicles, and the human's odometry CSV) starts
 at the human's first sample: position, heading, speed, acceleration and steering (the last two
-fitted over the first second, :func:`start_controls`; scenario format version 2 carries them).
+fitted over the first two seconds, :func:`start_controls`; scenario format version 2 carries
+them).
 It runs at 10 Hz for the human's duration (or until the route's end), the other vehicles
 replayed as recorded (non-reactive) and predicted by the planner's predictor (constant
 velocity). The drive runs in C++: the bound closed loop (``_core.drive_closed_loop``) for
@@ -38,6 +39,7 @@ import math
 import multiprocessing
 import os
 import subprocess
+import sys
 import tempfile
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -53,6 +55,7 @@ from dse.data.buffer import SITUATIONS, SPLITS, Buffer
 from dse.data.odometry import Odometry
 from dse.data.scenario import ScenarioDoc, read_scenario, write_scenario
 from dse.data.trajectory import Drive, planner_drive
+from dse.eval import closed_loop_metrics, collisions, traffic_metrics
 from dse.eval.closed_loop_metrics import Course
 from dse.eval.traffic_metrics import score_drive
 from dse.eval.traffic_summary import TRAFFIC_COLUMNS, summarise, write_table
@@ -65,7 +68,7 @@ from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
 from dse.util.io import atomic_write_json
-from dse.util.series import window_slope
+from dse.util.series import robust_slope
 
 __all__ = [
     "TRAFFIC_COLUMNS",
@@ -79,8 +82,12 @@ __all__ = [
 
 #: Where a drive stops before the route's end (the C++ ClosedLoopParams default).
 STOP_BEFORE_END_M = _core.ClosedLoopParams().stop_before_end_m
-#: The human's first seconds the start's acceleration and steering are fitted over.
-START_WINDOW_S = 1.0
+#: The modules a stored drive result comes from (their digests key the resume).
+_RESULT_MODULES = (sys.modules[__name__], traffic_metrics, collisions, closed_loop_metrics)
+#: The human's first seconds the start's acceleration and steering are fitted over. Chosen on
+#: the training split's drives (theta0, 100 drives: completion 83 % at a 1 s least-squares
+#: fit, 87-88 % at a 1.5-2 s Theil-Sen fit, ADE 4.0 -> 3.6 m), not on the held-out ones.
+START_WINDOW_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -129,17 +136,19 @@ def human_drive(odo: Odometry, vehicle: Any) -> Drive:
 
 
 def start_controls(human: Drive, wheelbase_m: float, max_steer_rad: float) -> tuple[float, float]:
-    """The human's acceleration and steering at the drive's first sample: least-squares slopes
-    of the speed and the heading over the first ``START_WINDOW_S`` (the recorded first sample
-    has no past: its trailing acceleration reads 0, and a one-step yaw difference turns NGSIM's
-    heading noise into up to a full steering lock, which the planner would then hold). The
-    steering is atan(L * yaw_rate / v) at the window's mean speed, 0 below 0.5 m/s."""
+    """The human's acceleration and steering at the drive's first sample: Theil-Sen slopes
+    (:func:`dse.util.series.robust_slope`) of the speed and the heading over the first
+    ``START_WINDOW_S``. The recorded first sample has no past: its trailing acceleration reads
+    0, a one-step yaw difference turns NGSIM's heading noise into up to a full steering lock
+    (which the planner would then hold), and a 1 s least-squares fit reads a 0.4 s speed dip
+    as -3.8 m/s^2 of braking, which the jerk costs then carry through the drive. The steering
+    is atan(L * yaw_rate / v) at the window's mean speed, 0 below 0.5 m/s."""
     t = np.asarray(human.t)
     k = int(np.searchsorted(t, t[0] + START_WINDOW_S + 1e-9, side="right"))
     if k < 2:
         return 0.0, 0.0
-    accel = float(window_slope(t[:k], np.asarray(human.v[:k]), 0.0, START_WINDOW_S)[0])
-    rate = float(window_slope(t[:k], np.unwrap(human.yaw[:k]), 0.0, START_WINDOW_S)[0])
+    accel = robust_slope(t[:k], np.asarray(human.v[:k]))
+    rate = robust_slope(t[:k], np.unwrap(human.yaw[:k]))
     v = float(np.mean(human.v[:k]))
     steer = math.atan(wheelbase_m * rate / v) if v >= 0.5 else 0.0
     return accel, float(np.clip(steer, -max_steer_rad, max_steer_rad))
@@ -408,6 +417,8 @@ def _fingerprint(
         # The planner's code: the extension and dse-plan themselves.
         "core": _digest(Path(_core.__file__)),
         "dse_plan": _digest(Path(config.dse_plan or dse_plan_executable())),
+        # The Python that starts and scores a drive.
+        "python": {m.__name__: _digest(Path(str(m.__file__))) for m in _RESULT_MODULES},
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["window_slope"]
+__all__ = ["robust_slope", "window_slope"]
 
 
 def window_slope(t: np.ndarray, y: np.ndarray, before_s: float, after_s: float) -> np.ndarray:
@@ -37,3 +37,20 @@ def window_slope(t: np.ndarray, y: np.ndarray, before_s: float, after_s: float) 
     denom = count * stt - st * st
     ok = (count >= 2) & (denom > 1e-12 * np.maximum(count * stt, 1e-300))
     return np.where(ok, (count * sty - st * sy) / np.where(ok, denom, 1.0), 0.0)
+
+
+def robust_slope(t: np.ndarray, y: np.ndarray) -> float:
+    """The Theil-Sen slope of ``y`` over ``t``: the median of the slopes between every pair of
+    samples, which a short dip of NGSIM's speeds (3 m/s for 0.4 s, then back) barely moves
+    while it tilts a least-squares line. 0 for fewer than two samples; ``t`` strictly
+    increasing."""
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t.shape != y.shape or t.ndim != 1:
+        raise ValueError(f"robust_slope(): t {t.shape} and y {y.shape} must be equal 1-D shapes")
+    if len(t) < 2:
+        return 0.0
+    if np.any(np.diff(t) <= 0.0):
+        raise ValueError("robust_slope(): t must be strictly increasing")
+    i, j = np.triu_indices(len(t), 1)
+    return float(np.median((y[j] - y[i]) / (t[j] - t[i])))

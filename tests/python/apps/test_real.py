@@ -302,6 +302,20 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     far = TrafficLoopConfig(min_duration_s=1000.0)
     with pytest.raises(ValueError, match=r"hold no test drive of >= 1000.0 s"):
         evaluate_traffic([out / "import"], [out / "runs"], tmp_path / "cl", far)
+    # A run of an oracle-predictor buffer (the planner read the replayed vehicles' future) is
+    # refused, and so are runs of two buffers together.
+    oracle = tmp_path / "oracle"
+    build = ["buffer", "build", "--imported", str(out / "import"), "--out", str(oracle)]
+    build += ["--policies", "64", "--horizon-s", "2", "--stride", "10", "--workers", "1"]
+    assert main([*build, "--min-track-s", "3", "--predictor", "oracle"]) == 0
+    train = ["train", str(oracle), "--method", "piirl", "--out", str(tmp_path / "oracle_run")]
+    assert main([*train, "--epochs", "1", "--validation", "0"]) == 0
+    with pytest.raises(ValueError, match=r"built with the 'oracle' predictor"):
+        evaluate_traffic([out / "import"], [tmp_path / "oracle_run"], tmp_path / "cl")
+    with pytest.raises(ValueError, match=r"trained on different buffers"):
+        runs = [out / "runs" / "piirl", tmp_path / "oracle_run"]
+        evaluate_traffic([out / "import"], runs, tmp_path / "cl")
+    assert not (tmp_path / "cl" / "closed_loop.csv").exists()  # nothing was driven
     # The section also goes into the synthetic report (`dse report DIR --real OUT`).
     shutil.copytree(out / "runs" / "piirl", tmp_path / "syn" / "piirl")
     assert main(["report", str(tmp_path / "syn"), "--real", str(out)]) == 0

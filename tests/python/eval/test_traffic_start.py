@@ -38,6 +38,14 @@ def test_the_start_reads_the_first_second_not_one_noisy_step() -> None:
     assert worst > 0.04  # what the start used to read from one step
 
 
+def test_a_short_speed_dip_at_the_start_is_not_read_as_braking() -> None:
+    vehicle = _core.PlannerParams().vehicle
+    human = _human(13.0, 0.0, 0.0, 0.0)
+    human.v[6:10] = [11.5, 10.0, 11.0, 12.3]  # NGSIM's 0.4 s dip (peachtree 4_3, vehicle 17)
+    accel, _ = start_controls(human, vehicle.wheelbase_m, vehicle.max_steer_rad)
+    assert abs(accel) < 0.3
+
+
 def test_a_standing_start_steers_straight_and_short_drives_start_at_rest() -> None:
     vehicle = _core.PlannerParams().vehicle
     human = _human(0.1, 0.0, 0.4, 0.05)  # a yaw "rate" from noise while standing

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dse.util.series import window_slope
+from dse.util.series import robust_slope, window_slope
 
 
 def test_a_line_has_its_slope_in_every_window_the_ends_included() -> None:
@@ -38,3 +38,15 @@ def test_a_window_of_one_sample_has_no_slope_and_bad_input_is_named() -> None:
         window_slope(np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0, 1.0)
     with pytest.raises(ValueError, match=">= 0"):
         window_slope(t, np.zeros(3), -1.0, 1.0)
+
+
+def test_the_robust_slope_ignores_a_short_dip_a_least_squares_line_follows() -> None:
+    t = 0.1 * np.arange(21)
+    v = np.full(21, 13.0)
+    v[6:10] = [11.5, 10.0, 11.0, 12.3]  # NGSIM: 3 m/s lost and found within 0.4 s
+    assert abs(robust_slope(t, v)) < 0.3
+    assert np.polyfit(t[:11], v[:11], 1)[0] < -1.0  # what a 1 s least-squares fit reads
+    assert robust_slope(t, 2.0 * t + 1.0) == pytest.approx(2.0)
+    assert robust_slope(t[:1], v[:1]) == 0.0
+    with pytest.raises(ValueError, match="strictly increasing"):
+        robust_slope(np.zeros(3), np.zeros(3))
