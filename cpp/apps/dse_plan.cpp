@@ -76,7 +76,7 @@ int main(int argc, char** argv) {
   std::string scenario_path, theta_path, reward_path, out_dir = "dse-plan-out";
   int cycles = 100, policies = 16384, threads = 2, inference_threads = 1;
   uint64_t seed = 0;
-  double deadline_ms = 0.0, horizon_s = 5.0, dt_s = 0.1;
+  double deadline_ms = 0.0, horizon_s = 5.0, dt_s = 0.1, start_time_s = 0.0;
   app.add_option("scenario", scenario_path, "scenario JSON (docs/scenario-format.md)")->required();
   app.add_option("--theta", theta_path,
                  "JSON with 15 weights ([..] or {\"name\": w}); default: the built-in tuning");
@@ -91,6 +91,10 @@ int main(int argc, char** argv) {
   app.add_option("--policies", policies, "policies per cycle (a power of two)");
   app.add_option("--threads", threads, "planner threads")->check(CLI::Range(1, 64));
   app.add_option("--seed", seed, "sampling seed");
+  app.add_option("--start-time", start_time_s,
+                 "scenario time (s) of the first cycle: the road users and lights are those of "
+                 "that time; the ego starts from the scenario's ego state")
+      ->check(CLI::Range(0.0, 1e9));
   app.add_option("--deadline-ms", deadline_ms, "anytime budget per cycle (0 = none)");
   app.add_option("--horizon", horizon_s, "planning horizon, s");
   app.add_option("--dt", dt_s, "integration step, s");
@@ -112,6 +116,7 @@ int main(int argc, char** argv) {
     dse::Planner planner(scenario, params);
     dse::ClosedLoopParams loop;
     loop.cycles = cycles;
+    loop.start_time_s = start_time_s;
 
     // The reward: a fixed theta, or a learned model with theta as its fallback.
     std::unique_ptr<dse::RewardModel> model;
@@ -150,6 +155,7 @@ int main(int argc, char** argv) {
         {"feature_names", dse::feature_names()},
         {"cycles", cycles},
         {"cycle_s", loop.cycle_s},
+        {"start_time_s", loop.start_time_s},
         {"policies", planner.num_policies()},
         {"branching", params.tree.branching},
         {"horizon_s", horizon_s},

@@ -5,10 +5,10 @@ replayed from the recording, and is scored as a planning benchmark scores a plan
 
 **A drive.** Each imported drive (``dse import commonroad``: a scenario JSON with the file's
 map, the human's route and the other recorded vehicles, and the human's odometry CSV) starts
-at the human's first sample: position, heading, speed, acceleration and steering (the last two
-fitted over the first two seconds, :func:`start_controls`; scenario format version 2 carries
-them).
-It runs at 10 Hz for the human's duration (or until the route's end), the other vehicles
+``START_PAST_S`` (1 s) into the recording, at the human's state there: position, heading,
+speed, and the acceleration and steering estimated from that past second only (Theil-Sen
+slopes, :func:`start_controls`; scenario format version 2 carries them).
+It runs at 10 Hz for the rest of the human's drive (or until the route's end), the other vehicles
 replayed as recorded (non-reactive) and predicted by the planner's predictor (constant
 velocity). The drive runs in C++: the bound closed loop (``_core.drive_closed_loop``) for
 theta0 and the JSON models, ``dse-plan --reward`` for the exported encoders (the extension has
@@ -78,16 +78,18 @@ __all__ = [
     "human_drive",
     "select_drives",
     "start_controls",
+    "start_index",
 ]
 
 #: Where a drive stops before the route's end (the C++ ClosedLoopParams default).
 STOP_BEFORE_END_M = _core.ClosedLoopParams().stop_before_end_m
 #: The modules a stored drive result comes from (their digests key the resume).
 _RESULT_MODULES = (sys.modules[__name__], traffic_metrics, collisions, closed_loop_metrics)
-#: The human's first seconds the start's acceleration and steering are fitted over. Chosen on
-#: the training split's drives (theta0, 100 drives: completion 83 % at a 1 s least-squares
-#: fit, 87-88 % at a 1.5-2 s Theil-Sen fit, ADE 4.0 -> 3.6 m), not on the held-out ones.
-START_WINDOW_S = 2.0
+_STATE_FIELDS = ("t", "x", "y", "yaw", "v", "a", "steer")
+#: A drive starts this far into the recording: the start's acceleration and steering are
+#: estimated from the recorded past only (Theil-Sen slopes over it), as a vehicle's own
+#: estimator would know them; the recording's first sample has no past.
+START_PAST_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -135,41 +137,59 @@ def human_drive(odo: Odometry, vehicle: Any) -> Drive:
     return Drive(t=odo.t, x=odo.x, y=odo.y, yaw=odo.yaw, v=odo.v, a=odo.a, steer=steer)
 
 
-def start_controls(human: Drive, wheelbase_m: float, max_steer_rad: float) -> tuple[float, float]:
-    """The human's acceleration and steering at the drive's first sample: Theil-Sen slopes
-    (:func:`dse.util.series.robust_slope`) of the speed and the heading over the first
-    ``START_WINDOW_S``. The recorded first sample has no past: its trailing acceleration reads
-    0, a one-step yaw difference turns NGSIM's heading noise into up to a full steering lock
-    (which the planner would then hold), and a 1 s least-squares fit reads a 0.4 s speed dip
-    as -3.8 m/s^2 of braking, which the jerk costs then carry through the drive. The steering
-    is atan(L * yaw_rate / v) at the window's mean speed, 0 below 0.5 m/s."""
+def start_index(human: Drive) -> int:
+    """The sample a drive starts at: the first with ``START_PAST_S`` of recorded past (the
+    last sample when the drive is shorter)."""
     t = np.asarray(human.t)
-    k = int(np.searchsorted(t, t[0] + START_WINDOW_S + 1e-9, side="right"))
-    if k < 2:
+    return min(int(np.searchsorted(t, t[0] + START_PAST_S - 1e-9)), len(t) - 1)
+
+
+def start_controls(
+    human: Drive, start: int, wheelbase_m: float, max_steer_rad: float
+) -> tuple[float, float]:
+    """The human's acceleration and steering at sample ``start`` from the samples of the
+    ``START_PAST_S`` before it, the start included (nothing after it): Theil-Sen slopes
+    (:func:`dse.util.series.robust_slope`) of the speed and of the heading. A one-step yaw
+    difference turns NGSIM's heading noise into up to a full steering lock (which the planner
+    would then hold) and a short speed dip (3 m/s lost and found in 0.4 s) tilts a least-squares
+    line into hard braking; the median of the pairwise slopes reads neither. The steering is
+    atan(L * yaw_rate / v) at the window's mean speed, 0 below 0.5 m/s; both are 0 without a
+    past."""
+    t = np.asarray(human.t)
+    lo = int(np.searchsorted(t, t[start] - START_PAST_S - 1e-9))
+    if start - lo < 1:
         return 0.0, 0.0
-    accel = robust_slope(t[:k], np.asarray(human.v[:k]))
-    rate = robust_slope(t[:k], np.unwrap(human.yaw[:k]))
-    v = float(np.mean(human.v[:k]))
+    window = slice(lo, start + 1)
+    accel = robust_slope(t[window], np.asarray(human.v[window]))
+    rate = robust_slope(t[window], np.unwrap(human.yaw[window]))
+    v = float(np.mean(human.v[window]))
     steer = math.atan(wheelbase_m * rate / v) if v >= 0.5 else 0.0
     return accel, float(np.clip(steer, -max_steer_rad, max_steer_rad))
 
 
-def drive_start_scenario(scenario: ScenarioDoc, human: Drive, vehicle: Any) -> ScenarioDoc:
-    """The imported scenario started at the human's first state, acceleration and steering
-    included (format version 2; :func:`start_controls`); its scenario time is the
-    recording's."""
+def drive_start_scenario(
+    scenario: ScenarioDoc, human: Drive, start: int, vehicle: Any
+) -> ScenarioDoc:
+    """The imported scenario with the ego at the human's sample ``start``, acceleration and
+    steering included (format version 2; :func:`start_controls`). The scenario keeps the
+    recording's clock: the drive's first cycle is at ``human.t[start]``."""
     out = copy.deepcopy(scenario)
     out["version"] = 2
-    accel, steer = start_controls(human, vehicle.wheelbase_m, vehicle.max_steer_rad)
+    accel, steer = start_controls(human, start, vehicle.wheelbase_m, vehicle.max_steer_rad)
     out["ego"] = {
-        "x": float(human.x[0]),
-        "y": float(human.y[0]),
-        "yaw": float(human.yaw[0]),
-        "v": max(0.0, float(human.v[0])),
+        "x": float(human.x[start]),
+        "y": float(human.y[start]),
+        "yaw": float(human.yaw[start]),
+        "v": max(0.0, float(human.v[start])),
         "a": accel,
         "steer": steer,
     }
     return out
+
+
+def _from(d: Drive, start: int) -> Drive:
+    """The drive from sample ``start`` on."""
+    return Drive(*(np.asarray(getattr(d, k))[start:] for k in _STATE_FIELDS))
 
 
 def select_drives(
@@ -219,7 +239,7 @@ class _Job:
 
 
 def _drive_method(
-    job: _Job, core: Any, scenario_path: Path, model: str | None, cycles: int
+    job: _Job, core: Any, scenario_path: Path, model: str | None, cycles: int, t0: float
 ) -> Drive:
     """One method through one drive, in C++ (bound loop, or dse-plan for an encoder)."""
     playback = PlaybackConfig(**{**job.playback, "seed": job.seed})
@@ -228,7 +248,7 @@ def _drive_method(
             cmd = [job.exe, str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
             cmd += ["--policies", str(playback.policies), "--horizon", str(playback.horizon_s)]
             cmd += ["--dt", str(playback.dt_s), "--seed", str(job.seed), "--threads", "1"]
-            cmd += ["--reward", model, "--inference-threads", "1"]
+            cmd += ["--reward", model, "--inference-threads", "1", "--start-time", repr(t0)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-2000:]}")
@@ -236,6 +256,7 @@ def _drive_method(
     planner = _core.Planner(core, playback.planner_params(threads=1))
     loop = _core.ClosedLoopParams()
     loop.cycles = cycles
+    loop.start_time_s = t0
     reward = _core.OnlineReward(model) if model is not None else _core.default_theta()
     return _record_drive(_core.drive_closed_loop(planner, core.ego, reward, loop))
 
@@ -261,17 +282,21 @@ def _run_job(job: _Job) -> dict[str, Any]:
     doc = read_scenario(job.scenario)
     odo = Odometry.from_csv(job.odometry)
     vehicle = _core.PlannerParams().vehicle
-    human = human_drive(odo, vehicle)
+    recorded = human_drive(odo, vehicle)
+    start = start_index(recorded)
     scenario_path = Path(job.out) / "scenario.json"
-    write_scenario(drive_start_scenario(doc, human, vehicle), scenario_path)
+    write_scenario(drive_start_scenario(doc, recorded, start, vehicle), scenario_path)
     core = _core.Scenario.load(str(scenario_path))
-    labels = online_situations(core, odo)
+    # The online labels read the past: computed over the whole recording, kept from the start.
+    labels = online_situations(core, odo)[start:]
+    human = _from(recorded, start)
     course = Course(doc, vehicle)
-    cycles = max(1, len(odo.t) - 1)
+    cycles = max(1, len(human.t) - 1)
+    t0 = float(human.t[0])
     scores = {HUMAN: score_drive(course, human, human, labels, STOP_BEFORE_END_M)}
     drives = {HUMAN: human}
     for method, model in job.models:
-        d = _drive_method(job, core, scenario_path, model, cycles)
+        d = _drive_method(job, core, scenario_path, model, cycles, t0)
         drives[method] = d
         scores[method] = score_drive(course, human, d, labels, STOP_BEFORE_END_M)
     return {

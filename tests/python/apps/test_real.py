@@ -29,6 +29,7 @@ from dse.eval.traffic_loop import (
     human_drive,
     select_drives,
     start_controls,
+    start_index,
 )
 from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.irl.data import load_cycles
@@ -342,15 +343,21 @@ def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
         assert sum(v["samples"] for v in entry["per_situation"].values()) > 0
     assert s["targets"]["best_learned"] in summary["methods"]
     assert summary["closed_loop"]["targets"] == s["targets"]
-    # Each drive starts at the human's state, acceleration and steering included (version 2).
+    # Each drive starts 1 s in at the human's state, acceleration and steering included
+    # (version 2), and is scored from there.
     start = json.loads((cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "scenario.json").read_text())
     odo = Odometry.from_csv(out / "import" / "src" / "ZAM_Test-1_3_T-1" / "100.csv")
-    assert start["version"] == 2 and start["ego"]["x"] == pytest.approx(odo.x[0])
     vehicle = dse.PlannerParams().vehicle
-    accel, steer = start_controls(
-        human_drive(odo, vehicle), vehicle.wheelbase_m, vehicle.max_steer_rad
-    )
+    human = human_drive(odo, vehicle)
+    k = start_index(human)
+    assert odo.t[k] == pytest.approx(1.0)
+    assert start["version"] == 2 and start["ego"]["x"] == pytest.approx(odo.x[k])
+    accel, steer = start_controls(human, k, vehicle.wheelbase_m, vehicle.max_steer_rad)
     assert start["ego"]["a"] == pytest.approx(accel) and start["ego"]["steer"] == steer
+    result = json.loads((cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "result.json").read_text())
+    for name, drive in result["drives"].items():  # every method, encoders (dse-plan) too
+        cycles = len(odo.t) - k - (name != "human")  # a cycle per human step
+        assert drive["t"][0] == pytest.approx(1.0) and len(drive["t"]) == cycles
     assert dse.Scenario.load(str(cl / "drives" / "src_ZAM_Test-1_3_T-1_100" / "scenario.json"))
     assert s["plots"] and all((cl / name).stat().st_size > 1000 for name in s["plots"])
     assert any(name.endswith(".gif") for name in s["plots"])
