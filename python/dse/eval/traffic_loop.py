@@ -137,11 +137,16 @@ def human_drive(odo: Odometry, vehicle: Any) -> Drive:
     return Drive(t=odo.t, x=odo.x, y=odo.y, yaw=odo.yaw, v=odo.v, a=odo.a, steer=steer)
 
 
-def start_index(human: Drive) -> int:
-    """The sample a drive starts at: the first with ``START_PAST_S`` of recorded past (the
-    last sample when the drive is shorter)."""
-    t = np.asarray(human.t)
+def start_index(t: np.ndarray) -> int:
+    """The sample (of recorded times ``t``) a drive starts at: the first with ``START_PAST_S``
+    of recorded past (the last sample when the drive is shorter)."""
+    t = np.asarray(t)
     return min(int(np.searchsorted(t, t[0] + START_PAST_S - 1e-9)), len(t) - 1)
+
+
+def _route_length_m(doc: ScenarioDoc) -> float:
+    lanes = {lane["id"]: np.asarray(lane["centerline"], dtype=np.float64) for lane in doc["lanes"]}
+    return float(sum(np.hypot(*np.diff(lanes[i], axis=0).T).sum() for i in doc["route"]))
 
 
 def start_controls(
@@ -195,15 +200,20 @@ def _from(d: Drive, start: int) -> Drive:
 def select_drives(
     sources: Sequence[DriveSource], split: str, max_drives: int, min_duration_s: float
 ) -> list[DriveSource]:
-    """The drives of ``split`` lasting at least ``min_duration_s``, sorted by name, at most
-    ``max_drives`` (0: all) taken round-robin over their recordings."""
+    """The drives of ``split`` lasting at least ``min_duration_s`` whose route leaves at least
+    1 m to drive beyond their start (the loop stops ``STOP_BEFORE_END_M`` before the route's
+    end), sorted by name, at most ``max_drives`` (0: all) taken round-robin over their
+    recordings."""
     groups: dict[str, list[DriveSource]] = {}
     for src in sorted(sources, key=lambda s: s.name):
         doc = json.loads(Path(src.scenario).read_text())
         if doc.get("split", "train") != split:
             continue
         odo = Odometry.from_csv(src.odometry)
-        if odo.duration_s >= min_duration_s:
+        if odo.duration_s < min_duration_s:
+            continue
+        left = _route_length_m(doc) - STOP_BEFORE_END_M - float(odo.s[start_index(odo.t)])
+        if left >= 1.0:
             groups.setdefault(src.group, []).append(src)
     chosen: list[DriveSource] = []
     queues = [list(v) for _, v in sorted(groups.items())]
@@ -283,7 +293,7 @@ def _run_job(job: _Job) -> dict[str, Any]:
     odo = Odometry.from_csv(job.odometry)
     vehicle = _core.PlannerParams().vehicle
     recorded = human_drive(odo, vehicle)
-    start = start_index(recorded)
+    start = start_index(recorded.t)
     scenario_path = Path(job.out) / "scenario.json"
     write_scenario(drive_start_scenario(doc, recorded, start, vehicle), scenario_path)
     core = _core.Scenario.load(str(scenario_path))

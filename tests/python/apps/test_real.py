@@ -9,6 +9,7 @@ test_commonroad.py); the tests marked ``needs_data`` read ../shared/data and ski
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
 import sys
@@ -349,7 +350,7 @@ def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
     odo = Odometry.from_csv(out / "import" / "src" / "ZAM_Test-1_3_T-1" / "100.csv")
     vehicle = dse.PlannerParams().vehicle
     human = human_drive(odo, vehicle)
-    k = start_index(human)
+    k = start_index(human.t)
     assert odo.t[k] == pytest.approx(1.0)
     assert start["version"] == 2 and start["ego"]["x"] == pytest.approx(odo.x[k])
     accel, steer = start_controls(human, k, vehicle.wheelbase_m, vehicle.max_steer_rad)
@@ -365,7 +366,9 @@ def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
     assert "closed_loop_s" in summary["timings"]
 
 
-def test_closed_loop_drive_selection_round_robin(recordings: dict[str, Any]) -> None:
+def test_closed_loop_drive_selection_round_robin(
+    recordings: dict[str, Any], tmp_path: Path
+) -> None:
     sources = find_drive_sources([recordings["import"]])
     test = select_drives(sources, "test", 0, 3.0)
     assert [s.name for s in test] == ["src/ZAM_Test-1_3_T-1/100", "src/ZAM_Test-1_3_T-1/101"]
@@ -373,6 +376,16 @@ def test_closed_loop_drive_selection_round_robin(recordings: dict[str, Any]) -> 
     two = select_drives(sources, "train", 2, 3.0)
     assert sorted(s.group for s in two) == ["src/ZAM_Test-1_1_T-1", "src/ZAM_Test-1_2_T-1"]
     assert select_drives(sources, "test", 0, 1000.0) == []
+    # A drive whose route ends (less the loop's stop distance) within 1 m of its start has
+    # nothing to drive: left out.
+    src = next(s for s in test if s.name.endswith("/101"))
+    folder = tmp_path / "import" / "src" / "ZAM_Test-1_3_T-1"
+    folder.mkdir(parents=True)
+    shutil.copy(src.scenario, folder / "101.json")
+    odo = Odometry.from_csv(src.odometry)
+    far = dataclasses.replace(odo, s=np.full(len(odo.t), 1e4))  # beyond the route's end
+    far.to_csv(folder / "101.csv")
+    assert select_drives(find_drive_sources([tmp_path / "import"]), "test", 0, 3.0) == []
     with pytest.raises(ValueError, match=r"TrafficLoopConfig.split must be one of"):
         TrafficLoopConfig(split="val")
 

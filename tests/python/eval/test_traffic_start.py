@@ -35,7 +35,7 @@ def _controls(human: Drive, start: int) -> tuple[float, float]:
 def test_the_start_is_one_second_in_and_reads_that_second_not_one_noisy_step() -> None:
     L = _core.PlannerParams().vehicle.wheelbase_m
     human = _human(9.0, 2.0, 0.05, 0.01)
-    start = start_index(human)
+    start = start_index(human.t)
     assert human.t[start] == pytest.approx(START_PAST_S)
     # 9 m/s, accelerating at 2 m/s^2, turning gently: a one-step difference of the heading
     # (0.01 rad of noise) reads several times the true yaw rate.
@@ -53,7 +53,7 @@ def test_the_start_is_one_second_in_and_reads_that_second_not_one_noisy_step() -
 
 def test_the_start_reads_nothing_after_it() -> None:
     human = _human(9.0, 0.0, 0.0, 0.0)
-    start = start_index(human)
+    start = start_index(human.t)
     before = _controls(human, start)
     human.v[start + 1 :] += 5.0 * (human.t[start + 1 :] - human.t[start])  # a future surge
     human.yaw[start + 1 :] += 0.5
@@ -63,28 +63,28 @@ def test_the_start_reads_nothing_after_it() -> None:
 def test_a_short_speed_dip_before_the_start_is_not_read_as_braking() -> None:
     human = _human(13.0, 0.0, 0.0, 0.0)
     human.v[6:10] = [11.5, 10.0, 11.0, 12.3]  # NGSIM's 0.4 s dip (peachtree 4_3, vehicle 17)
-    accel, _ = _controls(human, start_index(human))
+    accel, _ = _controls(human, start_index(human.t))
     assert abs(accel) < 0.3
-    window = slice(0, start_index(human) + 1)
+    window = slice(0, start_index(human.t) + 1)
     assert np.polyfit(human.t[window], human.v[window], 1)[0] < -1.0  # a least-squares line
 
 
 def test_a_standing_start_steers_straight_and_no_past_means_no_controls() -> None:
     vehicle = _core.PlannerParams().vehicle
     human = _human(0.1, 0.0, 0.4, 0.05)  # a yaw "rate" from noise while standing
-    assert _controls(human, start_index(human))[1] == 0.0
+    assert _controls(human, start_index(human.t))[1] == 0.0
     assert _controls(_human(9.0, 2.0, 0.1, 0.0), 0) == (0.0, 0.0)
     one = Drive(*(np.zeros(1) for _ in range(7)))
-    assert start_index(one) == 0 and _controls(one, 0) == (0.0, 0.0)
+    assert start_index(one.t) == 0 and _controls(one, 0) == (0.0, 0.0)
     # The steering never exceeds the vehicle's lock.
     sharp = _human(0.6, 0.0, 3.0, 0.0)
-    assert _controls(sharp, start_index(sharp))[1] == pytest.approx(vehicle.max_steer_rad)
+    assert _controls(sharp, start_index(sharp.t))[1] == pytest.approx(vehicle.max_steer_rad)
 
 
 def test_the_start_scenario_carries_the_state_and_controls_as_version_2() -> None:
     vehicle = _core.PlannerParams().vehicle
     human = _human(9.0, 2.0, 0.05, 0.01)
-    start = start_index(human)
+    start = start_index(human.t)
     doc = drive_start_scenario({"version": 1, "ego": {}}, human, start, vehicle)
     accel, steer = _controls(human, start)
     assert doc["version"] == 2
