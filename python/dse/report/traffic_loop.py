@@ -64,8 +64,9 @@ def traffic_section(closed_dir: Path, md_dir: Path, level: int = 2) -> list[str]
     L = [f"\n{h} Closed loop among recorded traffic\n"]
     L.append(
         f"Every method drove {len(s['drives'])} held-out imported drives on its own from the "
-        "human's start state (position, heading, speed, acceleration, steering) for the human's "
-        "duration, among the other vehicles replayed from the recording (non-reactive, "
+        "human's state 1 s into the recording (position, heading, speed; acceleration and "
+        "steering estimated from that past second only) for the rest of the human's drive, "
+        "among the other vehicles replayed from the recording (non-reactive, "
         "predicted by the planner at constant velocity); the human row is the log replay scored "
         "by the same checks. Collisions: the ego's rectangle against every road user's box at "
         "each 0.1 s; at fault as nuPlan classifies them (front, the other standing, or a lateral "
