@@ -212,7 +212,14 @@ def select_drives(
         odo = Odometry.from_csv(src.odometry)
         if odo.duration_s < min_duration_s:
             continue
-        left = _route_length_m(doc) - STOP_BEFORE_END_M - float(odo.s[start_index(odo.t)])
+        try:
+            route_m = _route_length_m(doc)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(
+                f"{src.scenario}: route or lanes unreadable ({type(e).__name__}: {e}); "
+                "re-import the recording"
+            ) from None
+        left = route_m - STOP_BEFORE_END_M - float(odo.s[start_index(odo.t)])
         if left >= 1.0:
             groups.setdefault(src.group, []).append(src)
     chosen: list[DriveSource] = []

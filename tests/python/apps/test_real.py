@@ -386,6 +386,11 @@ def test_closed_loop_drive_selection_round_robin(
     far = dataclasses.replace(odo, s=np.full(len(odo.t), 1e4))  # beyond the route's end
     far.to_csv(folder / "101.csv")
     assert select_drives(find_drive_sources([tmp_path / "import"]), "test", 0, 3.0) == []
+    doc = json.loads((folder / "101.json").read_text())
+    doc["route"] = [9999]  # a lane the scenario lacks: named, not a KeyError
+    (folder / "101.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"101.json: route or lanes unreadable \(KeyError"):
+        select_drives(find_drive_sources([tmp_path / "import"]), "test", 0, 3.0)
     with pytest.raises(ValueError, match=r"TrafficLoopConfig.split must be one of"):
         TrafficLoopConfig(split="val")
 
