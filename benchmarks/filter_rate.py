@@ -32,11 +32,11 @@ import numpy as np
 from tqdm import tqdm
 
 from dse import _core
-from dse.data.odometry import Odometry
+from dse.data.odometry import Odometry, steering_from_odometry
 from dse.importers.commonroad import ImportConfig, import_commonroad
 from dse.importers.commonroad.convert import file_split
 from dse.sim.multi_playback import find_drive_sources
-from dse.sim.playback import PlaybackConfig, steering_from_odometry
+from dse.sim.playback import PlaybackConfig
 from dse.util.config import write_config
 
 HERE = Path(__file__).resolve().parent

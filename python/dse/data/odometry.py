@@ -12,12 +12,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from dse.util.series import window_slope
+
 __all__ = [
     "FLOAT_COLUMNS",
     "INT_COLUMNS",
     "MAX_STEP_M",
     "ODOMETRY_COLUMNS",
     "Odometry",
+    "steering_from_odometry",
     "validate_odometry",
 ]
 
@@ -208,3 +211,23 @@ def validate_odometry(
 
 # --------------------------------------------------------------------------------------------
 # The route as the driver sees it
+
+
+#: Trailing window (s) of the yaw-rate fit behind a recorded sample's steering angle (the
+#: acceleration's is ImportConfig.accel_smoothing_s, also 0.5 s and trailing).
+STEER_WINDOW_S = 0.5
+
+
+def steering_from_odometry(odo: Odometry, wheelbase_m: float, max_steer: float) -> np.ndarray:
+    """Steering angle implied by the recorded yaw rate, atan(L * yaw_rate / v); 0 when slow.
+    The yaw rate is the least-squares slope of the heading over the trailing ``STEER_WINDOW_S``
+    (causal: the state a model reads knows nothing after its cycle; a one-step difference of
+    NGSIM's headings reads 0.1 rad/s of noise, a full steering lock at walking pace, and the
+    centred difference it replaces read 0.1 s ahead). The first sample, without a past, steers
+    straight."""
+    yaw = np.unwrap(odo.yaw)
+    rate = window_slope(odo.t, yaw, STEER_WINDOW_S, 0.0) if len(yaw) >= 2 else np.zeros(len(yaw))
+    v = np.maximum(odo.v, 1e-3)
+    steer = np.arctan(wheelbase_m * rate / v)
+    steer[odo.v < 0.5] = 0.0
+    return np.clip(steer, -max_steer, max_steer)

@@ -52,7 +52,7 @@ from tqdm import tqdm
 
 from dse import _core
 from dse.data.buffer import SITUATIONS, SPLITS, Buffer
-from dse.data.odometry import Odometry
+from dse.data.odometry import Odometry, steering_from_odometry
 from dse.data.scenario import ScenarioDoc, read_scenario, write_scenario
 from dse.data.trajectory import Drive, planner_drive
 from dse.eval import closed_loop_metrics, collisions, traffic_metrics
@@ -63,7 +63,7 @@ from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, expor
 from dse.irl.registry import BASELINE, HUMAN, named_runs
 from dse.irl.train import load_model
 from dse.sim.multi_playback import DriveSource, find_drive_sources
-from dse.sim.playback import PlaybackConfig, online_situations, steering_from_odometry
+from dse.sim.playback import PlaybackConfig, online_situations
 from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug

@@ -58,7 +58,6 @@ from dse.sim.playback import (
     run_unit,
     scenario_digest,
     segment_splits,
-    steering_from_odometry,
 )
 
 __all__ = [
@@ -101,7 +100,6 @@ __all__ = [
     "run_unit",
     "scenario_digest",
     "segment_splits",
-    "steering_from_odometry",
     "theta_for",
     "theta_star_from_manifest",
     "theta_star_to_json",

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from dse import _core
 from dse.data.buffer import ShardWriter, create_or_check_manifest
-from dse.data.odometry import Odometry
+from dse.data.odometry import Odometry, steering_from_odometry
 from dse.data.scenario import ScenarioDoc
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest, theta_star_to_json
 from dse.sim.playback_checks import (
@@ -35,7 +35,6 @@ from dse.sim.playback_checks import (
     filter_check,
     no_units_message,
 )
-from dse.util.series import window_slope
 
 __all__ = [
     "DEMONSTRATIONS",
@@ -56,7 +55,6 @@ __all__ = [
     "run_unit",
     "scenario_digest",
     "segment_splits",
-    "steering_from_odometry",
 ]
 
 
@@ -184,26 +182,6 @@ def segment_splits(scenario: ScenarioDoc) -> dict[int, str]:
         count[seg["situation"]] = k + 1
         out[int(seg["id"])] = "test" if k % SPLIT_TEST_EVERY == SPLIT_TEST_EVERY - 1 else "train"
     return out
-
-
-#: Trailing window (s) of the yaw-rate fit behind a recorded sample's steering angle (the
-#: acceleration's is ImportConfig.accel_smoothing_s, also 0.5 s and trailing).
-STEER_WINDOW_S = 0.5
-
-
-def steering_from_odometry(odo: Odometry, wheelbase_m: float, max_steer: float) -> np.ndarray:
-    """Steering angle implied by the recorded yaw rate, atan(L * yaw_rate / v); 0 when slow.
-    The yaw rate is the least-squares slope of the heading over the trailing ``STEER_WINDOW_S``
-    (causal: the state a model reads knows nothing after its cycle; a one-step difference of
-    NGSIM's headings reads 0.1 rad/s of noise, a full steering lock at walking pace, and the
-    centred difference it replaces read 0.1 s ahead). The first sample, without a past, steers
-    straight."""
-    yaw = np.unwrap(odo.yaw)
-    rate = window_slope(odo.t, yaw, STEER_WINDOW_S, 0.0) if len(yaw) >= 2 else np.zeros(len(yaw))
-    v = np.maximum(odo.v, 1e-3)
-    steer = np.arctan(wheelbase_m * rate / v)
-    steer[odo.v < 0.5] = 0.0
-    return np.clip(steer, -max_steer, max_steer)
 
 
 @dataclass(frozen=True)
