@@ -563,8 +563,10 @@ def import_commonroad(
     """Import CommonRoad files (folders: every ``*.xml`` / ``*.pb`` below) into ``out_dir`` (see
     :func:`import_file`; one output folder per file, unique and below ``out_dir``, see
     :mod:`.outputs`) and write ``out_dir/summary.json``. Each skip is passed to `report`
-    (default: a ``logging`` warning) as it happens; bad input never stops the batch. ValueError
-    before anything is written for the same file given twice."""
+    (default: a ``logging`` warning) as it happens, except the routine ones (``too_short``,
+    ``not_a_vehicle``, and the ``duplicate`` copies dropped after the batch, logged as one
+    count): all are in the summary. Bad input never stops the batch. ValueError before
+    anything is written for the same file given twice."""
 
     config = config or ImportConfig()
     out = Path(out_dir)
