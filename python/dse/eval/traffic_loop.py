@@ -53,7 +53,7 @@ from tqdm import tqdm
 from dse import _core
 from dse.data.buffer import SITUATIONS, SPLITS, Buffer
 from dse.data.odometry import Odometry, steering_from_odometry
-from dse.data.scenario import ScenarioDoc, read_scenario, write_scenario
+from dse.data.scenario import ScenarioDoc, read_scenario, route_centerline, write_scenario
 from dse.data.trajectory import Drive, planner_drive
 from dse.eval import closed_loop_metrics, collisions, traffic_metrics
 from dse.eval.closed_loop_metrics import Course
@@ -64,6 +64,7 @@ from dse.irl.registry import BASELINE, HUMAN, named_runs
 from dse.irl.train import load_model
 from dse.sim.multi_playback import DriveSource, find_drive_sources
 from dse.sim.playback import PlaybackConfig, online_situations
+from dse.util import polyline as pl
 from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
@@ -144,11 +145,6 @@ def start_index(t: np.ndarray) -> int:
     return min(int(np.searchsorted(t, t[0] + START_PAST_S - 1e-9)), len(t) - 1)
 
 
-def _route_length_m(doc: ScenarioDoc) -> float:
-    lanes = {lane["id"]: np.asarray(lane["centerline"], dtype=np.float64) for lane in doc["lanes"]}
-    return float(sum(np.hypot(*np.diff(lanes[i], axis=0).T).sum() for i in doc["route"]))
-
-
 def start_controls(
     human: Drive, start: int, wheelbase_m: float, max_steer_rad: float
 ) -> tuple[float, float]:
@@ -213,7 +209,7 @@ def select_drives(
         if odo.duration_s < min_duration_s:
             continue
         try:
-            route_m = _route_length_m(doc)
+            route_m = float(pl.arc_length(route_centerline(doc))[-1])
         except (KeyError, TypeError, ValueError) as e:
             raise ValueError(
                 f"{src.scenario}: route or lanes unreadable ({type(e).__name__}: {e}); "
