@@ -96,6 +96,11 @@ def _add_buffer(sub: SubParsers) -> None:
     info = buf.add_parser("info", help="counts per split / situation, filtered, size")
     info.add_argument("buffer", type=Path)
     info.set_defaults(func="cmd_buffer_info")
+    verify = buf.add_parser(
+        "verify", help="decode every chunk and compare every shard's digest (exit 1: damaged)"
+    )
+    verify.add_argument("buffer", type=Path)
+    verify.set_defaults(func="cmd_buffer_verify")
     show = buf.add_parser("show", help="picture of one cycle's policy set (paper Fig. 1)")
     show.add_argument("buffer", type=Path)
     show.add_argument("--cycle", type=int, required=True, help="cycle position in the buffer")

@@ -16,6 +16,7 @@ from dse.apps.demo import DemoConfig, run_demo
 from dse.apps.real import config_from_args, run_real
 from dse.apps.traffic_loop import run_traffic
 from dse.data.buffer import Buffer
+from dse.data.buffer_verify import verify_buffer
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario, write_scenario
 from dse.eval.baselines import DirectSearchCache
@@ -181,6 +182,18 @@ def _buffer_build_imported(args: argparse.Namespace, config: PlaybackConfig) -> 
 
 def cmd_buffer_info(args: argparse.Namespace) -> int:
     print(json.dumps(Buffer(args.buffer).info(), indent=2))
+    return 0
+
+
+def cmd_buffer_verify(args: argparse.Namespace) -> int:
+    result = verify_buffer(args.buffer, report=lambda line: print(line, file=sys.stderr))
+    print(json.dumps(result, indent=2))
+    if result["damaged"]:
+        print(
+            f"{args.buffer}: {len(result['damaged'])} of {result['shards']} shards damaged",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -15,6 +15,15 @@ users now and the ego's past; what every model and per-situation switch reads);
 ``situation_hindsight`` the label of the drive segment, which for imported drives is read off the
 recorded future (analysis only, never a model input).
 
+Integrity: every chunk is zstd-compressed with a content checksum (a changed byte fails its
+decode, reported as :class:`BufferError` naming the shard and field) and written even when it
+holds only fill values, so a missing or empty chunk file is an error at open naming the shard,
+field and chunk (:mod:`dse.data.chunks`). A finished shard records the SHA-256 of its files
+(``sha256``) and a finished build lists every shard with its cycles and digest in the manifest
+(``"shards"``, :func:`seal`): a missing or extra shard, or one with other cycles, is refused at
+open; :func:`dse.data.buffer_verify.verify_buffer` (``dse buffer verify``) decodes every chunk and
+compares every digest.
+
 Why Zarr and not HDF5: every chunk is its own file and the shard's progress (`committed`) is a
 tiny JSON attribute written after the chunks it covers, so a run killed at any instant leaves a
 store whose first `committed` cycles are intact; HDF5 keeps one file with internal metadata that a
@@ -32,7 +41,9 @@ from typing import Any
 
 import numpy as np
 import zarr
+from zarr.codecs import ZstdCodec
 
+from dse.data.chunks import ChunkError, check_chunks, shard_digest
 from dse.util.io import atomic_write_json
 
 __all__ = [
@@ -49,13 +60,17 @@ __all__ = [
     "BufferError",
     "ShardWriter",
     "create_or_check_manifest",
+    "field_dims",
     "read_manifest",
+    "seal",
     "shard_name",
 ]
 
-#: 2: per-cycle online situation labels (``situation``) and ``situation_hindsight``; in schema 1
-#: ``situation`` was the segment's label (for imported drives read from the recorded future).
-BUFFER_SCHEMA_VERSION = 2
+#: 3: checksummed chunks, every chunk written, shard digests (``sha256``) and the manifest's
+#: ``"shards"`` list. 2: per-cycle online situation labels (``situation``) and
+#: ``situation_hindsight``; in schema 1 ``situation`` was the segment's label (for imported drives
+#: read from the recorded future).
+BUFFER_SCHEMA_VERSION = 3
 BUFFER_FORMAT = "dse-buffer"
 CHUNK_CYCLES = 8  # cycles per chunk: the unit of durable progress and of lazy reads
 SPLITS = {"train": 0, "test": 1}
@@ -94,6 +109,14 @@ PER_CYCLE = {
 FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {**PER_POLICY, **PER_CYCLE}
 #: The per-cycle fields every Buffer keeps in memory (its ``index``).
 INDEXED = ("split", "situation", "situation_hindsight", "segment_id", "drive_id", "filtered")
+#: Chunks are written even when they hold only fill values (zarr skips those by default), so
+#: that a missing chunk file is damage, never a block of zeros.
+_WRITE_EVERY_CHUNK = {"array.write_empty_chunks": True}
+
+
+def field_dims() -> list[tuple[str, int]]:
+    """(name, number of axes) of every field, in :data:`FIELDS` order."""
+    return [(n, (2 if n in PER_POLICY else 1) + len(spec)) for n, (_, spec) in FIELDS.items()]
 
 
 class BufferError(ValueError):
@@ -107,9 +130,13 @@ def _arr(group: zarr.Group, name: str) -> zarr.Array:
     return arr
 
 
-def _int_attr(group: zarr.Group, key: str) -> int:
-    value = group.attrs.get(key, 0)
+def _int_attr_of(attrs: Any, key: str) -> int:
+    value = attrs.get(key, 0)
     return int(value) if isinstance(value, (int, float)) else 0
+
+
+def _int_attr(group: zarr.Group, key: str) -> int:
+    return _int_attr_of(group.attrs, key)
 
 
 def shard_name(drive_id: int, segment_id: int) -> str:
@@ -163,6 +190,14 @@ def create_or_check_manifest(
     return full
 
 
+#: Why a buffer of an old schema version cannot be read.
+_OLD_SCHEMAS = {
+    1: " (schema 1 labelled every cycle with its segment's situation, which for imported "
+    "drives was read off the recorded future; schema 2 labels it online)",
+    2: " (schema 2 chunks carry no checksums, so damage to them could not be detected)",
+}
+
+
 def read_manifest(root: Path) -> dict[str, Any]:
     path = Path(root) / "manifest.json"
     if not path.exists():
@@ -177,12 +212,7 @@ def read_manifest(root: Path) -> dict[str, Any]:
         )
     version = manifest.get("schema_version")
     if version != BUFFER_SCHEMA_VERSION:
-        why = (
-            " (schema 1 labelled every cycle with its segment's situation, which for imported "
-            "drives was read off the recorded future; schema 2 labels it online)"
-            if version == 1
-            else ""
-        )
+        why = _OLD_SCHEMAS.get(version, "") if isinstance(version, int) else ""
         raise BufferError(
             f"{path}: buffer schema version {version} is not supported by this dse "
             f"(expects {BUFFER_SCHEMA_VERSION}){why}; rebuild the buffer"
@@ -222,7 +252,13 @@ class ShardWriter:
                 tail = tuple(steps + 1 if d == "steps+1" else int(d) for d in spec)
                 shape: tuple[int, ...] = (0, policies, *tail) if name in PER_POLICY else (0, *tail)
                 chunks = (CHUNK_CYCLES, *shape[1:])
-                self.group.create_array(name, shape=shape, chunks=chunks, dtype=dtype)
+                self.group.create_array(
+                    name,
+                    shape=shape,
+                    chunks=chunks,
+                    dtype=dtype,
+                    compressors=ZstdCodec(level=0, checksum=True),
+                )
             self.committed = 0
             self.group.attrs.update({**attrs, "committed": 0, "complete": False})
 
@@ -241,9 +277,10 @@ class ShardWriter:
             return
         n = len(self._pending)
         try:
-            for name, (dtype, _) in FIELDS.items():
-                batch = np.stack([np.asarray(c[name], dtype=dtype) for c in self._pending])
-                _arr(self.group, name).append(batch)
+            with zarr.config.set(_WRITE_EVERY_CHUNK):
+                for name, (dtype, _) in FIELDS.items():
+                    batch = np.stack([np.asarray(c[name], dtype=dtype) for c in self._pending])
+                    _arr(self.group, name).append(batch)
             self.group.attrs["committed"] = self.committed + n
         except OSError as err:
             disk = " (disk full)" if err.errno == errno.ENOSPC else ""
@@ -255,8 +292,27 @@ class ShardWriter:
         self._pending.clear()
 
     def finish(self) -> None:
+        """Writes the last cycles, the shard's digest (``sha256``) and marks it complete."""
         self.flush()
-        self.group.attrs["complete"] = True
+        digest = shard_digest(self.path, field_dims(), self.committed, CHUNK_CYCLES)
+        self.group.attrs.update({"sha256": digest, "complete": True})
+
+
+def seal(root: str | Path) -> dict[str, Any]:
+    """Records every shard of the finished build at ``root`` with its cycles and digest in the
+    manifest (``"shards"``), which :class:`Buffer` checks at open. Raises BufferError when a
+    shard is incomplete. Returns the manifest."""
+    root = Path(root)
+    manifest = read_manifest(root)
+    listed: dict[str, dict[str, Any]] = {}
+    for path in sorted((root / "shards").glob("*.zarr")):
+        attrs = zarr.open_group(str(path), mode="r").attrs
+        if not attrs.get("complete") or not isinstance(attrs.get("sha256"), str):
+            raise BufferError(f"buffer {root}: shard {path.name} is not complete; rerun the build")
+        listed[path.name] = {"cycles": _int_attr_of(attrs, "committed"), "sha256": attrs["sha256"]}
+    manifest["shards"] = listed
+    atomic_write_json(root / "manifest.json", manifest)
+    return manifest
 
 
 class Buffer:
@@ -269,17 +325,61 @@ class Buffer:
         self.manifest = read_manifest(self.root)
         shard_dir = self.root / "shards"
         self.shard_paths = sorted(p for p in shard_dir.glob("*.zarr")) if shard_dir.exists() else []
+        self._check_listed()
         self.shards = [zarr.open_group(str(p), mode="r") for p in self.shard_paths]
         index: dict[str, list[np.ndarray]] = {k: [] for k in ("shard", "row", *INDEXED)}
         for i, g in enumerate(self.shards):
             n = _int_attr(g, "committed")
+            self._check_shard(i, n)
             index["shard"].append(np.full(n, i, dtype=np.int32))
             index["row"].append(np.arange(n, dtype=np.int32))
             for k in INDEXED:
-                index[k].append(np.asarray(_arr(g, k)[:n]))
+                index[k].append(self._decode(i, k, slice(0, n)))
         self.index = {
             k: (np.concatenate(v) if v else np.zeros(0, dtype=np.int32)) for k, v in index.items()
         }
+
+    def _check_listed(self) -> None:
+        """A sealed build's shards (manifest ``"shards"``) are exactly the ones on disk."""
+        listed = self.manifest.get("shards")
+        if listed is None:
+            return  # a build that has not finished yet (or was killed): nothing to compare
+        have = {p.name for p in self.shard_paths}
+        missing = sorted(set(listed) - have)
+        extra = sorted(have - set(listed))
+        if missing or extra:
+            raise BufferError(
+                f"buffer {self.root} is damaged: the manifest lists {len(listed)} shards, "
+                + (f"missing on disk: {', '.join(missing[:5])}; " if missing else "")
+                + (f"not in the manifest: {', '.join(extra[:5])}; " if extra else "")
+                + "rerun the build into it (it rewrites missing shards) or rebuild"
+            )
+
+    def _check_shard(self, i: int, n: int) -> None:
+        """Cycles as the manifest lists them, and every chunk file present and non-empty."""
+        path = self.shard_paths[i]
+        listed = self.manifest.get("shards")
+        if listed is not None and int(listed[path.name].get("cycles", -1)) != n:
+            raise BufferError(
+                f"buffer shard {path} is damaged: it commits {n} cycles, the manifest lists "
+                f"{listed[path.name].get('cycles')}"
+            )
+        try:
+            check_chunks(path, field_dims(), n, CHUNK_CYCLES)
+        except ChunkError as err:
+            raise BufferError(str(err)) from None
+
+    def _decode(self, shard: int, field: str, rows: slice) -> np.ndarray:
+        """``field[rows]`` of shard ``shard``; a chunk that fails its checksum or decode is a
+        BufferError naming the shard, the field and the rows."""
+        try:
+            return np.asarray(_arr(self.shards[shard], field)[rows])
+        except (RuntimeError, ValueError, OSError) as err:
+            raise BufferError(
+                f"buffer shard {self.shard_paths[shard]}: field {field!r}, cycles "
+                f"{rows.start}..{rows.stop - 1}: a chunk cannot be read ({err}); the buffer is "
+                "damaged (`dse buffer verify` checks every chunk)"
+            ) from None
 
     @property
     def policies(self) -> int:
@@ -349,7 +449,7 @@ class Buffer:
             rows = row_of[sel]
             lo, hi = int(rows.min()), int(rows.max()) + 1
             for f in fields:
-                block = np.asarray(_arr(self.shards[s], f)[lo:hi])
+                block = self._decode(int(s), f, slice(lo, hi))
                 out[f][sel] = block[rows - lo]
         return out
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from dse.data.buffer import create_or_check_manifest
+from dse.data.buffer import create_or_check_manifest, seal
 from dse.data.odometry import Odometry
 from dse.data.scenario import ScenarioDoc, read_scenario
 from dse.sim.playback import (
@@ -288,6 +288,7 @@ def build_multi_buffer(
         defaults={"playback": PLAYBACK_ADDED_FIELDS},
     )
     result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
+    manifest = seal(out)
     return {
         **result,
         "drives": len(loaded),

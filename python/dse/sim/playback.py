@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dse import _core
-from dse.data.buffer import ShardWriter, create_or_check_manifest
+from dse.data.buffer import ShardWriter, create_or_check_manifest, seal
 from dse.data.odometry import Odometry, steering_from_odometry
 from dse.data.scenario import ScenarioDoc
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest, theta_star_to_json
@@ -577,6 +577,7 @@ def build_buffer(
         for k, u in enumerate(units)
     ]
     result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
+    manifest = seal(out)
     return {
         **result,
         **filter_check(out, config.filter_distance_m),
