@@ -3,6 +3,7 @@
 #include <pybind11/stl.h>
 
 #include "common.hpp"
+#include "dse/check.hpp"
 
 namespace py = pybind11;
 using namespace dse;
@@ -10,6 +11,7 @@ using namespace dse;
 void init_features(py::module_& m) {
   m.attr("NUM_FEATURES") = kNumFeatures;
   m.attr("FEATURE_NAMES") = feature_names();
+  m.attr("THETA_MAX") = kThetaMax;
   m.def("default_theta", &default_theta, "The hand-tuned baseline weights (15,) for raw features.");
   py::class_<FeatureParams>(m, "FeatureParams", "Constants of the 15 PI features (README).")
       .def(py::init<>())

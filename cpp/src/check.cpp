@@ -41,6 +41,13 @@ std::string theta_error(const Eigen::Ref<const Eigen::VectorXd>& theta, std::str
       why.append(format_value(theta[i]));
       return why;
     }
+    if (theta[i] > kThetaMax) {
+      why.append(name).append("[").append(std::to_string(i)).append("] (");
+      why.append(feature_names()[i]).append(") must be <= ").append(format_value(kThetaMax));
+      why.append(" (rewards are summed in float arithmetic), got ");
+      why.append(format_value(theta[i]));
+      return why;
+    }
   }
   return why;
 }

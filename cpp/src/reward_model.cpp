@@ -97,6 +97,7 @@ RowMatrixXd read_psi_by_situation(const json& doc, int clusters, const std::stri
     }
     const double sum = out.row(s - 1).sum();
     if (!(sum > 0.0)) fail(path, field + " must not be all zero");
+    if (!std::isfinite(sum)) fail(path, field + " must sum to a finite number, got inf");
     out.row(s - 1) /= sum;
   }
   return out;
@@ -212,6 +213,7 @@ std::unique_ptr<RewardModel> load_json_reward_model(const std::string& path) {
       prior[c] = psi[c].get<double>();
     }
     if (!(prior.sum() > 0.0)) fail(path, "psi must not be all zero");
+    if (!std::isfinite(prior.sum())) fail(path, "psi must sum to a finite number, got inf");
     prior /= prior.sum();
     // "online_rule" (absent in files written before it existed: the paper's rule).
     const std::string rule =
@@ -424,10 +426,10 @@ void EncoderReward::infer(const PolicySet& set, const RewardContext&,
                              " values, expected " + std::to_string(kNumFeatures));
   }
   for (int j = 0; j < kNumFeatures; ++j) {
-    if (!std::isfinite(out_[j]) || out_[j] < 0.0f) {
+    if (!std::isfinite(out_[j]) || out_[j] < 0.0f || out_[j] > kThetaMax) {
       throw std::runtime_error("encoder output theta[" + std::to_string(j) + "] (" +
                                feature_names()[j] + ") = " + format_value(out_[j]) +
-                               " is not finite and >= 0");
+                               " is not finite and in [0, " + format_value(kThetaMax) + "]");
     }
     history_(next_, j) = out_[j];
   }

@@ -18,6 +18,7 @@ __all__: list[str] = [
     "REWARD_SCHEMA_VERSION",
     "SCENARIO_FORMAT_VERSION",
     "STATE_DIM",
+    "THETA_MAX",
     "Boundary",
     "ClosedLoopParams",
     "Demonstration",
@@ -1227,4 +1228,5 @@ NUM_FEATURES: int = 15
 REWARD_SCHEMA_VERSION: int = 1
 SCENARIO_FORMAT_VERSION: int = 2
 STATE_DIM: int = 6
+THETA_MAX: float = 1e20
 __version__: str = "0.1.0"

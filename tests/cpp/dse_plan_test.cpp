@@ -156,6 +156,7 @@ TEST_F(DsePlan, BadThetaFilesFailWithAClearMessage) {
       {R"({"lon_velocity": NaN})", "malformed JSON"},
       {fourteen, "theta must have 15 entries, got 14"},
       {R"({"lon_velocity": -1})", "theta[2] (lon_velocity) must be finite and >= 0, got -1"},
+      {R"({"lon_velocity": 1e308})", "theta[2] (lon_velocity) must be <= 1e+20"},
       {R"({"speed": 1})", "unknown feature \"speed\""},
       {R"({"centerline": "high"})", "centerline must be a number"},
       {"42", "expected a list of 15 weights"},

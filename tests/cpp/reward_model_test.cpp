@@ -125,6 +125,9 @@ TEST(RewardJson, BadFilesNameTheFileAndTheProblem) {
       {"negative", [](json& d) { d["theta"][3] = -1.0; },
        "theta[3] (lat_acceleration) must be finite and >= 0, got -1"},
       {"short", [](json& d) { d["theta"].erase(0); }, "theta must be a list of 15 weights, got 14"},
+      // Finite as a double, not as a float: refused (no NaN / -inf rewards with status ok).
+      {"above_float", [](json& d) { d["theta"][4] = 1e39; },
+       "theta[4] (lat_jerk) must be <= 1e+20 (rewards are summed in float arithmetic), got 1e+39"},
       {"no_theta", [](json& d) { d.erase("theta"); }, "missing field \"theta\""},
       {"encoder_json", [](json& d) { d["model"] = "encoder"; }, "missing field \"encoder\""},
   };
@@ -312,7 +315,8 @@ TEST(OnlineReward, TheEncoderMeanOfTheLastHGoodPredictionsSurvivesFailures) {
     if (call == 6) out[2] = -1.0f;
     if (call == 7) out.resize(14);
     if (call == 8) out[0] = std::numeric_limits<float>::infinity();
-    if (call == 9) out.assign(kNumFeatures, 10.0f);
+    if (call == 9) out[0] = 1e30f;  // finite as a float, above kThetaMax
+    if (call == 10) out.assign(kNumFeatures, 10.0f);
   };
   OnlineReward reward(
       std::make_unique<EncoderReward>(std::move(runtime), fallback_theta(), encoder_info(2, 2)),
@@ -320,9 +324,17 @@ TEST(OnlineReward, TheEncoderMeanOfTheLastHGoodPredictionsSurvivesFailures) {
   EXPECT_TRUE(reward.start({}).isApprox(fallback_theta()));
   EXPECT_TRUE(reward.model().bootstraps());
   const PolicySet set = make_set(4);
-  const std::vector<double> expected = {1.0, 1.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 6.5};
-  const std::vector<std::string> errors = {
-      "", "", "", "boom", "theta[2] (lon_velocity) = nan", "= -1", "has 14 values", "= inf", ""};
+  const std::vector<double> expected = {1.0, 1.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 6.5};
+  const std::vector<std::string> errors = {"",
+                                           "",
+                                           "",
+                                           "boom",
+                                           "theta[2] (lon_velocity) = nan",
+                                           "= -1",
+                                           "has 14 values",
+                                           "= inf",
+                                           "= 1e+30 is not finite and in [0, 1e+20]",
+                                           ""};
   for (size_t k = 0; k < expected.size(); ++k) {
     const Eigen::VectorXd& theta = reward.next(set, {});
     EXPECT_DOUBLE_EQ(theta[0], expected[k]) << "call " << k + 1;
@@ -331,8 +343,8 @@ TEST(OnlineReward, TheEncoderMeanOfTheLastHGoodPredictionsSurvivesFailures) {
     if (failed) EXPECT_THAT(reward.last_error(), HasSubstr(errors[k])) << k + 1;
     EXPECT_GE(reward.inference_ms(), 0.0);
   }
-  EXPECT_EQ(reward.failures(), 5);
-  EXPECT_EQ(reward.inferences(), 9);
+  EXPECT_EQ(reward.failures(), 6);
+  EXPECT_EQ(reward.inferences(), 10);
 }
 
 TEST(OnlineReward, AFailureBeforeAnyGoodThetaUsesTheConfiguredFallback) {

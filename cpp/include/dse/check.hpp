@@ -18,7 +18,15 @@ void require(bool ok, std::string_view where, std::string_view field, std::strin
 void require_int(bool ok, std::string_view where, std::string_view field, std::string_view rule,
                  long long value);
 
-/// Why `theta` is no usable weight vector, or "" when it is: 15 entries, each finite and >= 0.
+/// The largest reward weight the planner accepts. Rewards are sums of theta_i * f_i in float
+/// arithmetic (max 3.4e38): a weight above it (1e39, 1e308) is inf as a float and turns rewards
+/// into NaN. 1e20 lies above every weight training can produce (exp(LOG_THETA_CLAMP = 25) over
+/// the smallest feature scale 1e-9: 7.2e19), and with it a sum over 15 features stays finite
+/// for features up to 1e17 (the recorded NGSIM buffer's largest is below 2e3).
+inline constexpr double kThetaMax = 1e20;
+
+/// Why `theta` is no usable weight vector, or "" when it is: 15 entries, each finite, >= 0 and
+/// <= kThetaMax.
 /// The reason reads "<name> must have 15 entries, got 14" or
 /// "<name>[3] (lat_acceleration) must be finite and >= 0, got -1". Allocates only on failure.
 std::string theta_error(const Eigen::Ref<const Eigen::VectorXd>& theta,

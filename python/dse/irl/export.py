@@ -254,10 +254,17 @@ def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> d
         out["theta"] = _raw(model, model.log_theta[0])
     else:
         raise ValueError(f"export: no export for {type(model).__name__}")
-    for key in ("theta", "theta_c", "psi"):
-        values = np.asarray(out.get(key, []), dtype=float)
+    by_situation = out.get("theta_by_situation", {})
+    for key in ("theta", "theta_c", "psi", "theta_by_situation"):
+        got = list(by_situation.values()) if key == "theta_by_situation" else out.get(key, [])
+        values = np.asarray(got, dtype=float)
         if not (np.isfinite(values).all() and (values >= 0).all()):
             raise ValueError(f"export: {key} holds non-finite or negative weights")
+        if key != "psi" and values.size and values.max() > _core.THETA_MAX:
+            raise ValueError(
+                f"export: {key} holds a weight of {values.max():.6g}, above the planner's limit "
+                f"THETA_MAX = {_core.THETA_MAX:g} (rewards are summed in float arithmetic)"
+            )
     return out
 
 

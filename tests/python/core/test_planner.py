@@ -110,6 +110,7 @@ def test_bad_state_raises_value_error(straight, small_params, theta, state, matc
         (np.ones(15, dtype=complex), "theta must be a real numeric array, got dtype complex128"),
         (np.full(15, np.nan), r"theta\[0\] \(lon_acceleration\) must be finite and >= 0, got nan"),
         (-np.ones(15), r"must be finite and >= 0, got -1"),
+        (np.full(15, 1e308), r"theta\[0\] \(lon_acceleration\) must be <= 1e\+20 .*got 1e\+308"),
         ("abc", "theta must be"),
     ],
 )

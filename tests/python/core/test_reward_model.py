@@ -243,25 +243,23 @@ def test_online_reward_next_is_one_step_of_the_replay(models, straight, small_pa
     np.testing.assert_array_equal(again.model.beta, model.beta)
 
 
-def test_a_failed_inference_keeps_the_last_good_theta(tmp_path, cycles) -> None:
-    # theta_c[0] . f overflows to inf: that cluster's evidence is NaN, so is the mixture.
-    theta_c = np.ones((2, dse.NUM_FEATURES))
-    theta_c[0] = 1e308
-    path = write_model(tmp_path / "huge.json", model_doc("mixture", theta_c=theta_c, psi=[1, 1]))
-    reward = dse.OnlineReward(str(path), fallback=np.ones(dse.NUM_FEATURES))
-    out = dse.replay_online(reward, cycles["features"], None, cycles["valid"], None)
-    first = 0.5 * theta_c.sum(0)
-    np.testing.assert_array_equal(out["theta"][0], first)
-    # Every cycle after a valid set falls back to the first (last good) theta; the one after
-    # the empty cycle 5 has the priors again (a good inference).
-    status = out["status"]
-    assert status[0] == int(dse.RewardStatus.OK) and status[6] == int(dse.RewardStatus.OK)
-    fell_back = np.flatnonzero(status == int(dse.RewardStatus.FALLBACK))
-    assert list(fell_back) == [1, 2, 3, 4, 5, 7, 8, 9, 10, 11]
-    np.testing.assert_array_equal(out["theta"], np.tile(first, (N_CYCLES, 1)))
-    assert reward.failures == len(fell_back) and reward.inferences == N_CYCLES - 1
-    assert reward.status == dse.RewardStatus.FALLBACK
-    assert "must be finite and >= 0, got nan" in reward.last_error
+def test_weights_finite_as_doubles_but_not_as_floats_are_refused_at_load(tmp_path) -> None:
+    # theta_c[0] = 1e308 used to load and give NaN evidence (a fallback every cycle, after a
+    # first theta of 5e307); 1e39 overflows float32. Both are refused naming file and entry.
+    # (The fallback itself is tested over a failing encoder in tests/cpp/reward_model_test.cpp.)
+    for value in (1e308, 1e39, 2e20):
+        theta_c = np.ones((2, dse.NUM_FEATURES))
+        theta_c[0, 5] = value
+        path = write_model(
+            tmp_path / "huge.json", model_doc("mixture", theta_c=theta_c, psi=[1, 1])
+        )
+        with pytest.raises(
+            ValueError, match=r"huge\.json.*theta_c\[0\]\[5\] \(centerline\) must be <= 1e\+20"
+        ):
+            dse.OnlineReward(str(path))
+    at_limit = np.full((2, dse.NUM_FEATURES), dse.THETA_MAX)
+    path = write_model(tmp_path / "limit.json", model_doc("mixture", theta_c=at_limit, psi=[1, 1]))
+    assert dse.OnlineReward(str(path)).status == dse.RewardStatus.OK
 
 
 # ------------------------------------------------------------------------------------------

@@ -29,10 +29,13 @@ from dse.irl.export import (
     contiguous_cycles,
     export_run,
     load_exported,
+    model_metadata,
     online_theta,
     save_scripted,
 )
+from dse.irl.maths import FeatureScale
 from dse.irl.train import TrainConfig, train
+from dse.irl.train_config import build_model
 from dse.sim.course import default_course
 from dse.sim.driver import DriverStyle, drive
 from dse.sim.playback import PlaybackConfig, build_buffer
@@ -479,3 +482,19 @@ def test_closed_loop_evaluation_end_to_end(course, tmp_path, capsys) -> None:
     report = (root / "report.md").read_text()
     assert "## Closed loop" in report and "| pidirl | 4 lane following | 1 |" in report
     assert "(closed_loop/paths_segment_01.png)" in report
+
+
+@pytest.mark.parametrize(
+    ("method", "match"),
+    [
+        ("piirl", r"theta holds a weight of 7\.20049e\+22, above the planner's limit THETA_MAX"),
+        ("piirl-situation", r"theta_by_situation holds a weight of 7\.20049e\+22, above"),
+    ],
+)
+def test_export_refuses_weights_the_planner_would_refuse(method, match, tmp_path):
+    # Training cannot reach the limit (feature scales are >= 1e-9); a hand-made scale can.
+    model = build_model(TrainConfig(method=method), FeatureScale(tuple([1e-12] * 15)))
+    with torch.no_grad():
+        model.log_theta.fill_(25.0)
+    with pytest.raises(ValueError, match=match):
+        model_metadata(model, {"method": method}, tmp_path)
