@@ -4,6 +4,7 @@
 #include <pybind11/stl.h>
 
 #include "common.hpp"
+#include "dse/check.hpp"
 
 namespace py = pybind11;
 using namespace dse;
@@ -12,6 +13,7 @@ using dse::bindings::require_finite;
 
 void init_scenario(py::module_& m) {
   m.attr("SCENARIO_FORMAT_VERSION") = kScenarioFormatVersion;
+  m.attr("MAX_COORDINATE_M") = kMaxCoordinateM;
 
   py::enum_<PredictionMode>(m, "PredictionMode")
       .value("CONSTANT_VELOCITY", PredictionMode::kConstantVelocity)

@@ -58,4 +58,14 @@ void check_theta(const Eigen::Ref<const Eigen::VectorXd>& theta, std::string_vie
   if (!why.empty()) throw std::invalid_argument(std::string(where) + ": " + why);
 }
 
+void check_coordinate(double x, double y, std::string_view where) {
+  if (std::abs(x) <= kMaxCoordinateM && std::abs(y) <= kMaxCoordinateM) return;
+  std::string message(where);
+  message.append(" = (").append(format_value(x)).append(", ").append(format_value(y));
+  message.append(") is farther than ").append(format_value(kMaxCoordinateM));
+  message.append(" m from the origin in x or y: the planner's float32 states would round it by ");
+  message.append("more than 4 mm; recentre the map (subtract an origin from every coordinate)");
+  throw std::invalid_argument(message);
+}
+
 }  // namespace dse

@@ -88,4 +88,22 @@ double wrap_angle(double angle) {
   return angle - M_PI;
 }
 
+std::optional<SelfOverlap> self_overlap(const Polyline& line, double reach_m, double separation_m) {
+  const std::vector<Point2>& pts = line.points();
+  const std::vector<double>& s = line.arc_length();
+  if (pts.size() < 2 || line.length() <= separation_m) return std::nullopt;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    for (size_t j = 0; j + 1 < pts.size(); ++j) {
+      const Point2 ab = pts[j + 1] - pts[j];
+      const double len = s[j + 1] - s[j];
+      const double u = std::clamp((pts[i] - pts[j]).dot(ab) / (len * len), 0.0, 1.0);
+      const double s_near = s[j] + u * len;
+      if (std::abs(s_near - s[i]) <= separation_m) continue;
+      const double d = (pts[i] - pts[j] - u * ab).norm();
+      if (d < reach_m) return SelfOverlap{static_cast<int>(i), s[i], s_near, d};
+    }
+  }
+  return std::nullopt;
+}
+
 }  // namespace dse

@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <unordered_set>
 
+#include "dse/check.hpp"
 #include "dse/types.hpp"
 
 namespace dse {
@@ -13,6 +14,14 @@ namespace dse {
 namespace {
 std::invalid_argument error(const std::string& what) {
   return std::invalid_argument("RoadModel(): " + what);
+}
+
+void check_coordinates(const Polyline& line, const std::string& where) {
+  const auto& pts = line.points();
+  for (size_t i = 0; i < pts.size(); ++i) {
+    check_coordinate(pts[i].x(), pts[i].y(),
+                     "RoadModel(): " + where + "[" + std::to_string(i) + "]");
+  }
 }
 }  // namespace
 
@@ -56,6 +65,12 @@ RoadModel::RoadModel(std::vector<Lane> lanes, std::vector<Boundary> boundaries,
       stop_lines_(std::move(stop_lines)),
       objects_(std::move(objects)) {
   if (lanes_.empty()) throw error("a road model needs at least one lane, got 0");
+  for (const Lane& lane : lanes_) {
+    check_coordinates(lane.centerline, "lane " + std::to_string(lane.id) + ": centerline");
+  }
+  for (const Boundary& b : boundaries_) {
+    check_coordinates(b.points, "boundary " + std::to_string(b.id) + ": points");
+  }
   for (size_t i = 0; i < lanes_.size(); ++i) {
     const Lane& lane = lanes_[i];
     const std::string where = "lane " + std::to_string(lane.id);
@@ -67,6 +82,14 @@ RoadModel::RoadModel(std::vector<Lane> lanes, std::vector<Boundary> boundaries,
     if (!(lane.speed_limit_mps > 0.0) || !std::isfinite(lane.speed_limit_mps)) {
       throw error(where + ": speed_limit_mps must be positive, got " +
                   format_value(lane.speed_limit_mps));
+    }
+    if (const auto o = self_overlap(lane.centerline, lane.width_m, 2.0 * lane.width_m)) {
+      throw error(where + ": centerline comes back onto itself: point " +
+                  std::to_string(o->vertex) + " (s = " + format_value(o->s_m) + " m) lies " +
+                  format_value(o->distance_m) + " m from s = " + format_value(o->s_near_m) +
+                  " m, within the lane width " + format_value(lane.width_m) +
+                  " m of a place more than twice the width away along it (a lane that doubles "
+                  "back or loops makes the route position ambiguous; split it into lanes)");
     }
   }
   for (const Lane& lane : lanes_) {
@@ -100,6 +123,7 @@ RoadModel::RoadModel(std::vector<Lane> lanes, std::vector<Boundary> boundaries,
         throw error(where + ": pose must be finite, got " + format_value(value));
       }
     }
+    check_coordinate(obj.x, obj.y, "RoadModel(): " + where + ": pose");
     if (!(obj.length_m > 0.0 && obj.width_m > 0.0)) {
       throw error(where + ": length_m and width_m must be positive, got " +
                   format_value(obj.length_m) + " x " + format_value(obj.width_m));

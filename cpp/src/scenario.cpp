@@ -6,6 +6,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "dse/check.hpp"
+
 namespace dse {
 
 namespace {
@@ -198,6 +200,7 @@ Scenario Scenario::from_json(const std::string& text) {
       RoadUserSample s{number(jt[k][0], rp + "[0]"), number(jt[k][1], rp + "[1]"),
                        number(jt[k][2], rp + "[2]"), number(jt[k][3], rp + "[3]"),
                        number(jt[k][4], rp + "[4]")};
+      check_coordinate(s.x, s.y, "Scenario::from_json(): " + rp + " (x, y)");
       if (!user.trajectory.empty() && !(s.t > user.trajectory.back().t)) {
         fail(rp + "[0]", "time must increase strictly, got " + format_value(s.t) + " after " +
                              format_value(user.trajectory.back().t));
@@ -220,6 +223,7 @@ Scenario Scenario::from_json(const std::string& text) {
   sc.ego.x = number(je, "ego", "x");
   sc.ego.y = number(je, "ego", "y");
   sc.ego.yaw = number(je, "ego", "yaw");
+  check_coordinate(sc.ego.x, sc.ego.y, "Scenario::from_json(): ego (x, y)");
   sc.ego.v = number(je, "ego", "v");
   if (sc.ego.v < 0.0) fail("ego.v", "must be >= 0, got " + format_value(sc.ego.v));
   // Version 2: the start's acceleration and steering (version 1 starts with both at zero).

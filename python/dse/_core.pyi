@@ -12,6 +12,7 @@ import pybind11_stubgen.typing_ext
 __all__: list[str] = [
     "FEATURE_NAMES",
     "MAP_CHANNELS",
+    "MAX_COORDINATE_M",
     "NUM_ACTIONS",
     "NUM_CONTROL_POINTS",
     "NUM_FEATURES",
@@ -1222,6 +1223,7 @@ MAP_CHANNELS: list = [
     "speed_limit",
     "half_width",
 ]
+MAX_COORDINATE_M: float = 100000.0
 NUM_ACTIONS: int = 8
 NUM_CONTROL_POINTS: int = 4
 NUM_FEATURES: int = 15

@@ -179,6 +179,55 @@ TEST(RoadModel, RejectsInconsistentInputNamingTheElement) {
         RoadModel({make_lane(1, {{0, 0}, {1, 0}})}, {}, {}, {{3, NAN, 0, 0, 1.0, 1.0}});
       },
       "object 3: pose must be finite, got nan");
+  throws(
+      [] {
+        RoadModel({make_lane(1, {{0, 0}, {1, 0}})}, {}, {}, {{3, 2e5, 0, 0, 1.0, 1.0}});
+      },
+      "object 3: pose = (200000, 0) is farther than 100000 m from the origin");
+  throws(
+      [] {
+        RoadModel({make_lane(1, {{1e7, 0}, {1e7 + 10, 0}})}, {}, {}, {});
+      },
+      "lane 1: centerline[0] = (1e+07, 0) is farther than 100000 m from the origin in x or y");
+  throws(
+      [] {
+        RoadModel({make_lane(1, {{0, 0}, {1, 0}})}, {{4, Polyline({{0, -2e5}, {1, -2e5}})}}, {},
+                  {});
+      },
+      "boundary 4: points[0] = (0, -200000) is farther than");
+}
+
+TEST(RoadModel, RejectsALaneThatDoublesBackOrLoops) {
+  auto message = [](std::vector<Point2> points) {
+    try {
+      RoadModel({make_lane(7, std::move(points))}, {}, {}, {});
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  // Out 100 m and back 80 m along itself: route s would jump 160 m in one cycle.
+  EXPECT_THAT(message({{0, 0}, {100, 0}, {20, 0}}),
+              HasSubstr("lane 7: centerline comes back onto itself: point 2 (s = 180 m) lies 0 m "
+                        "from s = 20 m, within the lane width 3.5 m"));
+  // Back on a parallel line 1 m away (two 90 degree corners), and a closed loop.
+  EXPECT_THAT(message({{0, 0}, {100, 0}, {100, 1}, {0, 1}}), HasSubstr("comes back onto itself"));
+  EXPECT_THAT(message({{0, 0}, {10, 0}, {10, 10}, {0, 10}, {0, 0.5}}),
+              HasSubstr("comes back onto itself"));
+  // Real geometry passes: a U-turn of radius 6 m, a 90 degree corner, a tight S-bend.
+  std::vector<Point2> u_turn;
+  for (int k = 0; k <= 36; ++k) {
+    const double a = M_PI * k / 36.0;
+    u_turn.emplace_back(6.0 * std::sin(a), 6.0 - 6.0 * std::cos(a));
+  }
+  u_turn.emplace_back(-50.0, 12.0);
+  EXPECT_EQ(message(u_turn), "");
+  EXPECT_EQ(message({{0, 0}, {50, 0}, {50, 50}}), "");
+  EXPECT_EQ(message({{0, 0}, {10, 0}, {15, 5}, {20, 0}, {30, 0}}), "");
+  const auto o = self_overlap(Polyline({{0, 0}, {100, 0}, {20, 0}}), 3.5, 7.0);
+  ASSERT_TRUE(o.has_value());
+  EXPECT_EQ(o->vertex, 2);
+  EXPECT_DOUBLE_EQ(o->s_near_m, 20.0);
 }
 
 TEST(Route, ConcatenatesLanesIntoOneCentreline) {

@@ -193,6 +193,8 @@ TEST(Scenario, BadDocumentsNameTheField) {
       {[](json& d) { d.erase("ego"); }, "scenario.ego is missing"},
       {[](json& d) { d["ego"].erase("yaw"); }, "ego.yaw is missing"},
       {[](json& d) { d["ego"]["v"] = -2.0; }, "ego.v must be >= 0, got -2"},
+      {[](json& d) { d["ego"]["x"] = 1e7; },
+       "Scenario::from_json(): ego (x, y) = (1e+07, 0) is farther than 100000 m from the origin"},
       {[](json& d) { d["stop_lines"][0]["s_m"] = 500.0; }, "stop line 1: s_m must be in [0, 150]"},
       {[](json& d) { d["stop_lines"][0]["light"]["green_s"] = 50.0; },
        "stop_lines[0].light.green_s must be in [0, cycle_s], got 50"},

@@ -18,6 +18,16 @@ void require(bool ok, std::string_view where, std::string_view field, std::strin
 void require_int(bool ok, std::string_view where, std::string_view field, std::string_view rule,
                  long long value);
 
+/// The largest |x| or |y| (m) of a scenario's map, ego and road users. The planner's states
+/// and features are float32 (7 significant digits): at 1e5 m a position is rounded by up to
+/// 4 mm, at 1e7 m by 0.5 m (route s shifted by 0.3 m was measured there). Maps in UTM or other
+/// geographic coordinates must be recentred (subtract an origin) before they are written.
+inline constexpr double kMaxCoordinateM = 1e5;
+
+/// Throws std::invalid_argument "<where> = (x, y) is farther than 1e+05 m from the origin ..."
+/// when |x| or |y| exceeds kMaxCoordinateM.
+void check_coordinate(double x, double y, std::string_view where);
+
 /// The largest reward weight the planner accepts. Rewards are sums of theta_i * f_i in float
 /// arithmetic (max 3.4e38): a weight above it (1e39, 1e308) is inf as a float and turns rewards
 /// into NaN. 1e20 lies above every weight training can produce (exp(LOG_THETA_CLAMP = 25) over

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <optional>
 #include <vector>
 
 namespace dse {
@@ -44,6 +45,21 @@ class Polyline {
   std::vector<Point2> points_;
   std::vector<double> s_;
 };
+
+/// A place where a polyline comes back near itself: vertex `vertex` (at arc length `s_m`) lies
+/// `distance_m` from the point at arc length `s_near_m`.
+struct SelfOverlap {
+  int vertex = -1;
+  double s_m = 0.0;
+  double s_near_m = 0.0;
+  double distance_m = 0.0;
+};
+
+/// The first vertex of `line` within `reach_m` of the line at a place more than `separation_m`
+/// away along it (a line that doubles back on itself or loops), or nullopt. A lane's rule is
+/// reach = its width, separation = twice it (docs/scenario-format.md); the Python twin is
+/// dse.util.polyline.self_overlap. O(N^2) in the points: a load-time check.
+std::optional<SelfOverlap> self_overlap(const Polyline& line, double reach_m, double separation_m);
 
 /// Wraps an angle to (-pi, pi].
 double wrap_angle(double angle);

@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from dse import _core
 from dse.util.series import window_slope
 
 __all__ = [
     "FLOAT_COLUMNS",
     "INT_COLUMNS",
+    "MAX_COORDINATE_M",
     "MAX_STEP_M",
     "ODOMETRY_COLUMNS",
     "Odometry",
@@ -166,13 +168,18 @@ class Odometry:
         return odom
 
 
+#: The largest |x| or |y| (m) of a drive: the scenario's range (``dse::kMaxCoordinateM``).
+MAX_COORDINATE_M: float = float(_core.MAX_COORDINATE_M)
+
+
 def validate_odometry(
     odometry: Odometry, *, max_step_m: float = MAX_STEP_M, where: str = "validate_odometry()"
 ) -> None:
     """Check an odometry's values; raise ValueError naming the field, the index and the value.
 
-    Requires at least one sample, finite float fields, time strictly increasing, ``v >= 0`` and
-    no position jump larger than `max_step_m` (default :data:`MAX_STEP_M` = 5 m) between
+    Requires at least one sample, finite float fields, time strictly increasing, ``v >= 0``,
+    positions within :data:`MAX_COORDINATE_M` of the origin (the scenario's range) and no position
+    jump larger than `max_step_m` (default :data:`MAX_STEP_M` = 5 m) between
     consecutive samples.
     """
     if not isinstance(odometry, Odometry):
@@ -198,6 +205,14 @@ def validate_odometry(
     if len(bad):
         i = int(bad[0])
         raise ValueError(f"{where}: v[{i}] must be >= 0, got {float(odometry.v[i])!r}")
+    far = np.flatnonzero(np.maximum(np.abs(odometry.x), np.abs(odometry.y)) > MAX_COORDINATE_M)
+    if len(far):
+        i = int(far[0])
+        raise ValueError(
+            f"{where}: (x, y)[{i}] = ({float(odometry.x[i])!r}, {float(odometry.y[i])!r}) must "
+            f"lie within {MAX_COORDINATE_M:g} m of the origin in x and y (the scenario's range: "
+            "the planner's float32 states); recentre the drive with its map"
+        )
     step = np.hypot(np.diff(odometry.x), np.diff(odometry.y))
     bad = np.flatnonzero(step > max_step_m)
     if len(bad):

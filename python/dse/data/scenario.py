@@ -125,6 +125,7 @@ class ScenarioDoc(TypedDict, total=False):
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "MAX_COORDINATE_M",
     "SITUATION_LANE_FOLLOWING",
     "SITUATION_NAMES",
     "SITUATION_SHARP_TURN",
@@ -155,6 +156,9 @@ __all__ = [
 FORMAT_NAME = "dse-scenario"
 #: Version 2 adds the ego's start acceleration and steering; version 1 files are still read.
 FORMAT_VERSION = 2
+#: The largest |x| or |y| (m) a scenario may hold (``dse::kMaxCoordinateM``): the planner's
+#: states are float32, which at 1e5 m round a position by up to 4 mm (0.5 m at 1e7 m).
+MAX_COORDINATE_M: float = float(_core.MAX_COORDINATE_M)
 
 SITUATION_SHARP_TURN = 1
 SITUATION_TURN_AT_LIGHT = 2
@@ -316,12 +320,30 @@ class _Checker:
                 raise self.fail(p, "must be a pair [x, y]", pt)
             out[i, 0] = self.number(pt[0], f"{p}[0]")
             out[i, 1] = self.number(pt[1], f"{p}[1]")
+        self.coordinates(out, path)
         seg = np.hypot(*np.diff(out, axis=0).T)
         bad = np.flatnonzero(seg <= 1e-9)
         if len(bad):
             i = int(bad[0])
             raise self.fail(f"{path}[{i + 1}]", f"must differ from point {i}", pts[i + 1])
         return out
+
+    def coordinates(self, xy: np.ndarray, path: str) -> None:
+        """:meth:`coordinate` of every row of a polyline ``xy`` (N, 2), naming ``path[i]``."""
+        far = np.flatnonzero(np.abs(xy).max(axis=1) > MAX_COORDINATE_M)
+        if len(far):
+            self.coordinate(float(xy[far[0], 0]), float(xy[far[0], 1]), f"{path}[{far[0]}]")
+
+    def coordinate(self, x: float, y: float, path: str) -> None:
+        """|x|, |y| <= MAX_COORDINATE_M (the planner's float32 states), else ValueError."""
+        if abs(x) > MAX_COORDINATE_M or abs(y) > MAX_COORDINATE_M:
+            raise self.fail(
+                path,
+                f"must lie within {MAX_COORDINATE_M:g} m of the origin in x and y (the "
+                "planner's float32 states would round it by more than 4 mm; recentre the map "
+                "by subtracting an origin from every coordinate)",
+                [x, y],
+            )
 
     def unique_ids(self, items: list[Any], path: str) -> list[int]:
         ids: list[int] = []
@@ -393,7 +415,17 @@ def _check_lanes(ck: _Checker, sc: dict[str, Any]) -> tuple[dict[int, float], di
         p = f"lanes[{i}]"
         pts = ck.polyline(ck.req(lane, p, "centerline"), f"{p}.centerline")
         lane_len[lane["id"]] = float(pl.arc_length(pts)[-1])
-        ck.positive(ck.req(lane, p, "width_m"), f"{p}.width_m")
+        width = ck.positive(ck.req(lane, p, "width_m"), f"{p}.width_m")
+        overlap = pl.self_overlap(pts, width, 2.0 * width)
+        if overlap is not None:
+            k, s_k, s_near, dist = overlap
+            raise ck.fail(
+                f"{p}.centerline[{k}]",
+                f"(s = {s_k:.1f} m) lies {dist:.2f} m from s = {s_near:.1f} m, within the lane "
+                f"width {width:g} m of a place more than twice the width away along it: a lane "
+                "that doubles back or loops makes the route position ambiguous (split it)",
+                pts[k].tolist(),
+            )
         ck.positive(ck.req(lane, p, "speed_limit_mps"), f"{p}.speed_limit_mps")
         succ = ck.arr(lane.get("successors", []), f"{p}.successors")
         for k, sid in enumerate(succ):
@@ -444,6 +476,7 @@ def _check_objects_and_users(ck: _Checker, sc: dict[str, Any]) -> None:
         p = f"objects[{i}]"
         for key in ("x", "y", "yaw"):
             ck.number(ck.req(ob, p, key), f"{p}.{key}")
+        ck.coordinate(ob["x"], ob["y"], f"{p} (x, y)")
         for key in ("length_m", "width_m"):
             ck.positive(ck.req(ob, p, key), f"{p}.{key}")
     users = ck.arr(sc.get("road_users", []), "road_users")
@@ -461,6 +494,7 @@ def _check_objects_and_users(ck: _Checker, sc: dict[str, Any]) -> None:
             if not isinstance(row, list) or len(row) != 5:
                 raise ck.fail(rp, "must be a row [t, x, y, yaw, v]", row)
             vals = [ck.number(x, f"{rp}[{j}]") for j, x in enumerate(row)]
+            ck.coordinate(vals[1], vals[2], f"{rp} (x, y)")
             if not vals[0] > t_prev:
                 raise ck.fail(f"{rp}[0]", "time must increase strictly", vals[0])
             t_prev = vals[0]
@@ -482,6 +516,7 @@ def _check_route_ego_segments(
     ego = ck.obj(ck.req(sc, "", "ego"), "ego")
     for key in ("x", "y", "yaw"):
         ck.number(ck.req(ego, "ego", key), f"ego.{key}")
+    ck.coordinate(ego["x"], ego["y"], "ego (x, y)")
     v = ck.number(ck.req(ego, "ego", "v"), "ego.v")
     if v < 0.0:
         raise ck.fail("ego.v", "must be >= 0", v)

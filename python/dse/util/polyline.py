@@ -22,6 +22,7 @@ __all__ = [
     "interpolate",
     "project_many",
     "project_window",
+    "self_overlap",
     "wrap_angle",
 ]
 
@@ -154,3 +155,38 @@ def project_many(
         d_out[start : start + chunk] = np.sqrt(dist2[rows, k]) * np.where(cross >= 0.0, 1.0, -1.0)
         s_out[start : start + chunk] = s_cum[k] + u[rows, k] * np.sqrt(len2[k])
     return s_out, d_out
+
+
+def self_overlap(
+    points: ArrayLike, reach: float, separation: float, chunk: int = 256
+) -> tuple[int, float, float, float] | None:
+    """The first vertex that lies within ``reach`` of the polyline at a place more than
+    ``separation`` away along it (a line that doubles back or loops), or None.
+
+    Returns (vertex index, its arc length, the arc length of the nearby place, the distance).
+    A lane's rule (docs/scenario-format.md): ``reach`` = its width, ``separation`` = twice it;
+    only turns tighter than about 0.55 widths in radius (or sharper than 120 degrees at one
+    vertex) come so close to themselves. The C++ twin is ``dse::self_overlap``.
+    """
+    pts = as_points(points)
+    s_cum = arc_length(pts)
+    if s_cum[-1] <= separation:
+        return None  # no two places so far apart along it
+    a = pts[:-1]
+    ab = pts[1:] - a
+    len2 = np.einsum("ij,ij->i", ab, ab)
+    seg_len = np.sqrt(len2)
+    for start in range(0, pts.shape[0], chunk):
+        qc = pts[start : start + chunk]
+        ap = qc[:, None, :] - a[None, :, :]
+        u = np.clip(np.einsum("mij,ij->mi", ap, ab) / len2, 0.0, 1.0)
+        diff = ap - u[..., None] * ab[None, :, :]
+        dist = np.sqrt(np.einsum("mij,mij->mi", diff, diff))
+        s_near = s_cum[:-1][None, :] + u * seg_len[None, :]
+        gap = np.abs(s_near - s_cum[start : start + chunk, None])
+        bad = (dist < reach) & (gap > separation)
+        if bad.any():
+            m, j = np.argwhere(bad)[0]
+            i = start + int(m)
+            return i, float(s_cum[i]), float(s_near[m, j]), float(dist[m, j])
+    return None

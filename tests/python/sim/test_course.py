@@ -461,6 +461,19 @@ def _mutations() -> list[tuple[str, Any, str]]:
         ),
         ("bool id", set_(["lanes", 0, "id"], True), r"lanes\[0\]\.id must be an integer"),
         ("users", users, r"road_users\[0\]\.trajectory\[1\]\[0\] time must increase strictly"),
+        (
+            "doubles back",
+            set_(["lanes", 0, "centerline"], [[0.0, 0.0], [100.0, 0.0], [20.0, 0.0]]),
+            r"lanes\[0\]\.centerline\[2\] \(s = 180\.0 m\) lies 0\.00 m from s = 20\.0 m, within "
+            r"the lane width .* doubles back or loops",
+        ),
+        (
+            "far lane",
+            set_(["lanes", 0, "centerline", 0], [2e5, 0.0]),
+            r"lanes\[0\]\.centerline\[0\] must lie within 100000 m of the origin .*recentre",
+        ),
+        ("far ego", set_(["ego", "x"], 1e7), r"ego \(x, y\) must lie within 100000 m"),
+        ("far object", set_(["objects", 0, "y"], -3e5), r"objects\[0\] \(x, y\) must lie within"),
     ]
 
 

@@ -371,6 +371,10 @@ def test_validate_odometry_accepts_a_good_one() -> None:
             r"position jumps 10\.400 m from sample 2 to sample 3",
         ),
         ({"v": np.array([8.0, 8.0, -0.5, 8.0, 8.0])}, r"v\[2\] must be >= 0, got -0\.5"),
+        (
+            {"x": 1e7 + np.arange(5) * 0.8},
+            r"\(x, y\)\[0\] = \(10000000\.0, 0\.0\) must lie within 100000 m of the origin",
+        ),
     ],
 )
 def test_validate_odometry_names_index_and_value(override: dict[str, Any], message: str) -> None:
