@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,6 +28,12 @@ from dse.sim.playback import PlaybackConfig, build_buffer
 METHODS = ("piirl", "piirl-situation", "pilirl", "pidirl", "pidirl-set")
 
 
+# In-place edits of a shard's arrays below write every chunk, as the buffer does: zarr by
+# default deletes a chunk of fill values, which the buffer reports as damage (a missing chunk).
+def every_chunk() -> Any:
+    return zarr.config.set({"array.write_empty_chunks": True})
+
+
 @pytest.fixture(scope="module")
 def buffer(tmp_path_factory) -> Path:
     """30 s of calm driving on the default course at 256 policies (segments 0-2, all train in
@@ -42,8 +49,9 @@ def buffer(tmp_path_factory) -> Path:
     for shard in Buffer(out).shard_paths:
         group = zarr.open_group(str(shard), mode="r+")
         if int(np.asarray(group["segment_id"][:1])[0]) == 1:
-            split = group["split"]
-            split[:] = 1
+            with every_chunk():
+                split = group["split"]
+                split[:] = 1
     return out
 
 
@@ -183,14 +191,16 @@ def test_bad_input_raises_clear_errors(buffer: Path, tmp_path: Path) -> None:
     shards = Buffer(broken).shard_paths
     for shard in shards:
         group = zarr.open_group(str(shard), mode="r+")
-        split = group["split"]
-        split[:] = 0
+        with every_chunk():
+            split = group["split"]
+            split[:] = 0
     with pytest.raises(ValueError, match="no cycles in split 'test'"):
         train(broken, TrainConfig(epochs=1, progress=False), tmp_path / "run0")
     for shard in shards:
         group = zarr.open_group(str(shard), mode="r+")
-        filtered = group["filtered"]
-        filtered[:] = True
+        with every_chunk():
+            filtered = group["filtered"]
+            filtered[:] = True
     with pytest.raises(ValueError, match="no valid demonstration"):
         load_cycles(broken, "train")
 
