@@ -6,6 +6,8 @@
 * :mod:`dse.irl.validation`: the validation split carved from the train split, by group;
 * :mod:`dse.irl.selection`: per-epoch metrics, the kept epoch, early stopping, lr schedules;
 * :mod:`dse.irl.train`: the training loop, checkpoints and model files (``dse train``).
+* :mod:`dse.irl.checkpoint_files`: the checks of those files on load and save (zip CRCs,
+  finite weights within a bound).
 """
 
 from __future__ import annotations

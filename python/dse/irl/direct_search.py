@@ -44,13 +44,14 @@ from tqdm import tqdm
 
 from dse import _core
 from dse.data.buffer import Buffer
+from dse.irl.checkpoint_files import save_torch_file
 from dse.irl.data import CycleData, load_cycles
 from dse.irl.maths import NUM_FEATURES, FeatureScale
 from dse.irl.piirl import PIIRL
 from dse.irl.registry import DIRECT_SEARCH
 from dse.irl.train import MODEL_KIND, MODEL_SCHEMA_VERSION, TrainConfig, load_model
 from dse.util.config import write_config
-from dse.util.io import atomic_open, atomic_path, atomic_write_json
+from dse.util.io import atomic_open, atomic_write_json
 
 __all__ = [
     "RESULT_FILE",
@@ -425,8 +426,7 @@ def _save_model(result: DirectSearchResult, data: CycleData, path: Path) -> Dire
         "feature_scale": list(scale.scale),
         "state_dict": model.state_dict(),
     }
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    save_torch_file(payload, path)
     back = model.theta_raw(model.log_theta.detach())[0]
     return dataclasses.replace(result, theta=tuple(float(x) for x in back.tolist()))
 

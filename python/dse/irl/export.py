@@ -35,6 +35,7 @@ from torch import nn
 from dse import _core
 from dse.data.buffer import SPLITS, Buffer, BufferError, read_manifest
 from dse.irl.base import RewardModel
+from dse.irl.checkpoint_files import check_container, check_tensors
 from dse.irl.data import CycleData
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES
 from dse.irl.pidirl import PIDIRL, PIDIRLSet
@@ -168,16 +169,18 @@ def _jit_load(path: Path) -> tuple[torch.jit.ScriptModule, dict[str, Any]]:
 
 def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """Reads an exported file: (TorchScript module or None, metadata). Raises ValueError for a
-    file that is not a dse reward model of this schema version."""
+    file that is not a dse reward model of this schema version, or is damaged."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p} does not exist")
     module = None
     if p.suffix == ".pt":
+        check_container(p, "TorchScript reward model")  # torch.jit.load checks no CRC
         try:
             module, meta = _jit_load(p)
         except (RuntimeError, ValueError) as err:
             raise ValueError(f"{p} is not a readable TorchScript reward model: {err}") from None
+        check_tensors(module.state_dict(), p)
     else:
         try:
             meta = json.loads(p.read_text())

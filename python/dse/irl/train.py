@@ -40,6 +40,13 @@ from tqdm import tqdm
 from dse import _core
 from dse.data.buffer import Buffer
 from dse.irl.base import RewardModel
+from dse.irl.checkpoint_files import (
+    CHECKPOINT_KIND,
+    MODEL_KIND,
+    MODEL_SCHEMA_VERSION,
+    load_payload,
+    save_torch_file,
+)
 from dse.irl.data import CycleData, action_scale, load_cycles
 from dse.irl.maths import FeatureScale
 from dse.irl.pidirl import PIDIRL
@@ -60,7 +67,7 @@ from dse.irl.train_config import (
 )
 from dse.irl.validation import ValidationSplit, validation_split
 from dse.util.config import write_config
-from dse.util.io import atomic_path, atomic_write_json
+from dse.util.io import atomic_write_json
 
 __all__ = [
     "MODEL_SCHEMA_VERSION",
@@ -75,37 +82,6 @@ __all__ = [
     "save_model",
     "train",
 ]
-
-MODEL_SCHEMA_VERSION = 1
-MODEL_KIND = "dse-irl-model"
-CHECKPOINT_KIND = "dse-irl-checkpoint"
-
-
-def _atomic_save(obj: Any, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-def _check_schema(payload: Any, path: Path, kind: str) -> dict[str, Any]:
-    if not isinstance(payload, dict) or payload.get("kind") != kind:
-        raise ValueError(f"{path} is not a {kind} file")
-    version = payload.get("schema_version")
-    if version != MODEL_SCHEMA_VERSION:
-        raise ValueError(
-            f"{path}: {kind} schema version {version} is not supported by this dse "
-            f"(expects {MODEL_SCHEMA_VERSION}); retrain the model"
-        )
-    return payload
-
-
-def _load(path: Path, kind: str) -> dict[str, Any]:
-    if not path.exists():
-        raise FileNotFoundError(f"{path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for damaged files
-        raise ValueError(f"{path} is not a readable {kind} file: {err}") from None
-    return _check_schema(payload, path, kind)
 
 
 def _model_from_payload(payload: dict[str, Any], path: Path) -> RewardModel:
@@ -127,11 +103,12 @@ def _model_from_payload(payload: dict[str, Any], path: Path) -> RewardModel:
 def load_model(path: str | Path) -> tuple[RewardModel, dict[str, Any]]:
     """Loads ``model.pt`` (or the one in a run folder); returns the model (in eval mode) and the
     file's metadata (method, config, buffer, epoch, feature names, scales). Raises ValueError for
-    a file of another schema version or kind."""
+    a file of another schema version or kind, and DamagedFileError (a ValueError) for a damaged
+    one or one whose weights are not finite and bounded (:mod:`dse.irl.checkpoint_files`)."""
     p = Path(path)
     if p.is_dir():
         p = p / "model.pt"
-    payload = _load(p, MODEL_KIND)
+    payload = load_payload(p, MODEL_KIND)
     model = _model_from_payload(payload, p)
     meta = {k: v for k, v in payload.items() if k != "state_dict"}
     return model, meta
@@ -156,8 +133,8 @@ def checkpoints(run_dir: Path) -> list[Path]:
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """A checkpoint's payload (schema-checked)."""
-    return _load(path, CHECKPOINT_KIND)
+    """A checkpoint's payload (container, schema and tensors checked: ``load_payload``)."""
+    return load_payload(path, CHECKPOINT_KIND)
 
 
 def run_epoch(
@@ -385,7 +362,7 @@ def _save_checkpoint(
 ) -> None:
     """Writes ``out/checkpoints/epoch_NNNN.pt`` (model, optimiser, metrics, the best epoch so
     far with its state) and deletes all but the newest ``config.keep_checkpoints``."""
-    _atomic_save(
+    save_torch_file(
         {
             "kind": CHECKPOINT_KIND,
             "schema_version": MODEL_SCHEMA_VERSION,
@@ -583,5 +560,5 @@ def save_model(
         payload["action_scale"] = [float(x) for x in model.action_scale]
         # The P its subset rule was applied to: with the rule, the exact input policies.
         payload["policies"] = _policies(model)
-    _atomic_save(payload, path)
+    save_torch_file(payload, path)
     return path

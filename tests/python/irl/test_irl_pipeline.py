@@ -227,5 +227,5 @@ def test_bad_input_raises_clear_errors(buffer: Path, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="schema version 99 is not supported"):
         train(buffer, TrainConfig(epochs=2, progress=False), run, resume=True)
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable dse-irl-model"):
+    with pytest.raises(ValueError, match=r"is not a dse-irl-model file \(not a zip archive"):
         load_model(tmp_path / "junk.pt")
