@@ -26,8 +26,9 @@ from __future__ import annotations
 import pickle
 import re
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 
@@ -44,7 +45,9 @@ __all__ = [
     "check_tensors",
     "load_payload",
     "load_torch_file",
+    "newest_intact",
     "save_torch_file",
+    "set_aside",
     "tensor_problem",
 ]
 
@@ -57,13 +60,16 @@ WEIGHT_LIMIT = 1e6
 MOMENT_SQ_LIMIT = WEIGHT_LIMIT**2
 """Largest value of an optimiser second moment (``exp_avg_sq``: a mean squared gradient)."""
 
+T = TypeVar("T")
+
 _ZIP_MAGIC = b"PK\x03\x04"
 _DOS_DIRECTORY = 0x10  # the external attribute bit miniz (torch's reader) takes for a folder
 
 
 class DamagedFileError(ValueError):
     """A torch file that is empty, truncated, not a zip archive, fails a CRC, cannot be read by
-    torch or holds a non-finite or out-of-bound tensor."""
+    torch or holds a non-finite or out-of-bound tensor: what a resume skips for an older
+    checkpoint (:func:`dse.irl.train.train`)."""
 
 
 def check_container(path: Path, kind: str) -> None:
@@ -216,3 +222,34 @@ def save_torch_file(payload: Any, path: Path) -> None:
         raise ValueError(f"{path} not written: {problem}; the training diverged (lower the lr)")
     with atomic_open(path, "wb") as fh:
         torch.save(payload, fh)
+
+
+def newest_intact(
+    paths: list[Path], load: Callable[[Path], T], what: str
+) -> tuple[Path, T, list[tuple[Path, DamagedFileError]]]:
+    """The newest of ``paths`` (oldest first) that ``load`` reads without
+    :class:`DamagedFileError`, its payload, and the newer damaged ones with their errors
+    (newest first). Raises ValueError (beginning ``what``) when every one is damaged; other
+    errors of ``load`` propagate."""
+    damaged: list[tuple[Path, DamagedFileError]] = []
+    for path in reversed(paths):
+        try:
+            return path, load(path), damaged
+        except DamagedFileError as err:
+            damaged.append((path, err))
+    raise ValueError(
+        f"{what}: none of its {len(paths)} checkpoints is intact "
+        f"({'; '.join(str(err) for _, err in damaged)}); they are left as they are"
+    )
+
+
+def set_aside(path: Path) -> Path:
+    """Renames the damaged ``path`` to ``path.damaged`` (``.damaged.N`` where that is taken) and
+    returns the new name: the file is kept for inspection but leaves the checkpoint glob, and a
+    rewrite of its epoch neither overwrites nor prunes it."""
+    aside, n = path.with_name(path.name + ".damaged"), 0
+    while aside.exists():
+        n += 1
+        aside = path.with_name(f"{path.name}.damaged.{n}")
+    path.rename(aside)
+    return aside

@@ -45,7 +45,9 @@ from dse.irl.checkpoint_files import (
     MODEL_KIND,
     MODEL_SCHEMA_VERSION,
     load_payload,
+    newest_intact,
     save_torch_file,
+    set_aside,
 )
 from dse.irl.data import CycleData, action_scale, load_cycles
 from dse.irl.maths import FeatureScale
@@ -305,11 +307,22 @@ class _State:
     best: Best | None
 
 
-def _resume(checkpoint: Path, config: TrainConfig, buffer: str | Path, out: Path) -> _State:
-    """The state saved in ``checkpoint`` (checked against ``config`` and ``buffer``)."""
-    payload = load_checkpoint(checkpoint)
+def _resume(existing: list[Path], config: TrainConfig, buffer: str | Path, out: Path) -> _State:
+    """The state saved in the newest intact checkpoint of ``existing`` (oldest first; checked
+    against ``config`` and ``buffer``). Newer damaged ones (DamagedFileError: truncated, a CRC
+    mismatch, a tensor not finite or beyond the limit) are set aside (``.damaged``) with a
+    warning naming them and the checkpoint used; ValueError when none is intact."""
+    what = f"train(): cannot resume {out}"
+    checkpoint, payload, damaged = newest_intact(existing, load_checkpoint, what)
     _check_resumable(payload, config, buffer, out)
     model = _model_from_payload(payload, checkpoint)
+    for path, err in damaged:
+        aside = set_aside(path)
+        print(
+            f"dse train: warning: {err}; resuming from {checkpoint} instead (the damaged file is "
+            f"kept as {aside})",
+            file=sys.stderr,
+        )
     best = payload.get("best")
     return _State(
         model,
@@ -465,9 +478,10 @@ def train(
     (PILIRL: E-step), a shuffled pass of mini-batch Adam over the fitted target cycles at the
     scheduled learning rate, train / val / test metrics, a checkpoint and the metrics files;
     early stopping after ``config.patience`` epochs without a better validation metric.
-    ``resume`` continues from the newest checkpoint (the config must match but for
-    :data:`RESUMABLE_CHANGES`), the best epoch so far included; without it a folder that
-    already holds checkpoints is refused."""
+    ``resume`` continues from the newest intact checkpoint (the config must match but for
+    :data:`RESUMABLE_CHANGES`), the best epoch so far included; a newer damaged one is set
+    aside with a warning (:func:`_resume`). Without it a folder that already holds checkpoints
+    is refused."""
 
     started = time.perf_counter()
     config = config.resolved()
@@ -476,7 +490,7 @@ def train(
     torch.set_num_threads(config.threads)
     data = _load_split_data(Buffer(buffer), config)
     if existing:
-        state = _resume(existing[-1], config, buffer, out)
+        state = _resume(existing, config, buffer, out)
     else:
         state = _initial_state(config, data)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)

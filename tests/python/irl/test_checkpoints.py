@@ -1,6 +1,7 @@
 """Damaged torch files: checkpoints, model.pt and exported TorchScript models that are
 truncated, fail a CRC, are random bytes or hold a weight that is not finite or beyond the limit
-are refused by file name (never read as a model)."""
+are refused by file name (never read as a model), and a resume falls back over a damaged newest
+checkpoint to the intact one before it, keeping the damaged file."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from dse.data.buffer import SPLITS, ShardWriter, create_or_check_manifest
 from dse.irl import load_model
 from dse.irl.checkpoint_files import WEIGHT_LIMIT
 from dse.irl.export import export_run, load_exported
-from dse.irl.train import TrainConfig, load_checkpoint, save_model, train
+from dse.irl.train import TrainConfig, checkpoints, load_checkpoint, save_model, train
 
 P, STEPS, CYCLES = 32, 2, 16  # policies, rollout steps, cycles per segment
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -105,6 +106,70 @@ def _set_weight(path: Path, value: float, key: str = "log_theta") -> None:
     payload = torch.load(path, weights_only=True)
     payload["state_dict"][key].view(-1)[3] = value
     torch.save(payload, path)
+
+
+def _scores(rows: list[dict[str, float]]) -> list[dict[str, float]]:
+    """The metric rows without their timings."""
+    timing = ("seconds", "eval_seconds", "elapsed_s")
+    return [{k: v for k, v in r.items() if k not in timing} for r in rows]
+
+
+# --- resume ----------------------------------------------------------------------------------
+
+
+def test_a_truncated_last_checkpoint_falls_back_to_the_one_before(
+    buffer: Path, run: Path, tmp_path: Path, capsys
+) -> None:
+    cut, reference = _copy(run, tmp_path, "cut"), _copy(run, tmp_path, "reference")
+    last = cut / "checkpoints" / "epoch_0002.pt"
+    truncated = last.read_bytes()[: last.stat().st_size // 2]
+    last.write_bytes(truncated)
+    (reference / "checkpoints" / "epoch_0002.pt").unlink()
+
+    resumed = train(buffer, _config(epochs=3), cut, resume=True)
+    err = capsys.readouterr().err
+    assert f"{last} is damaged: truncated" in err
+    assert f"resuming from {cut / 'checkpoints' / 'epoch_0001.pt'} instead" in err
+    # Kept, byte for byte, out of the way of the epoch 2 written again.
+    aside = cut / "checkpoints" / "epoch_0002.pt.damaged"
+    assert f"kept as {aside}" in err and aside.read_bytes() == truncated
+    assert [p.name for p in checkpoints(cut)] == ["epoch_0002.pt", "epoch_0003.pt"]
+
+    expected = train(buffer, _config(epochs=3), reference, resume=True)
+    np.testing.assert_equal(_scores(resumed.metrics), _scores(expected.metrics))  # NaN == NaN
+    assert [r["epoch"] for r in resumed.metrics] == [0, 1, 2, 3]
+    for k, v in expected.model.state_dict().items():
+        assert torch.equal(resumed.model.state_dict()[k], v), k
+
+
+def test_a_resume_without_an_intact_checkpoint_is_refused_leaving_the_files(
+    buffer: Path, run: Path, tmp_path: Path
+) -> None:
+    cut = _copy(run, tmp_path)
+    first, last = checkpoints(cut)
+    first.write_bytes(first.read_bytes()[:100])
+    _set_weight(last, 1e30)
+    before = {p.name: p.read_bytes() for p in (cut / "checkpoints").iterdir()}
+    with pytest.raises(ValueError, match=r"cannot resume .*none of its 2 checkpoints is intact"):
+        train(buffer, _config(epochs=3), cut, resume=True)
+    assert {p.name: p.read_bytes() for p in (cut / "checkpoints").iterdir()} == before
+
+
+def test_the_cli_resume_of_a_1e30_checkpoint_warns_and_uses_the_one_before(
+    buffer: Path, run: Path, tmp_path: Path, capsys
+) -> None:
+    cut = _copy(run, tmp_path)
+    _set_weight(cut / "checkpoints" / "epoch_0002.pt", 1e30)
+    args = ["train", str(buffer), "--out", str(cut), "--epochs", "3", "--resume"]
+    assert main([*args, "--validation", "0", "--no-progress", "--threads", "1"]) == 0
+    err = capsys.readouterr().err
+    assert (
+        "epoch_0002.pt is damaged or from a diverged run: tensor state_dict.log_theta[0, 3]" in err
+    )
+    assert "resuming from" in err and "epoch_0001.pt instead" in err
+    final = load_checkpoint(cut / "checkpoints" / "epoch_0003.pt")
+    assert float(final["state_dict"]["log_theta"].abs().max()) < 100
+    assert 0 < final["metrics"][-1]["train_loss"] < 100  # not the issue's 3.6e10
 
 
 # --- what load refuses -----------------------------------------------------------------------
