@@ -40,6 +40,15 @@ from tqdm import tqdm
 from dse import _core
 from dse.data.buffer import Buffer
 from dse.irl.base import RewardModel
+from dse.irl.checkpoint_files import (
+    CHECKPOINT_KIND,
+    MODEL_KIND,
+    MODEL_SCHEMA_VERSION,
+    load_payload,
+    newest_intact,
+    save_torch_file,
+    set_aside,
+)
 from dse.irl.data import CycleData, action_scale, load_cycles
 from dse.irl.maths import FeatureScale
 from dse.irl.pidirl import PIDIRL
@@ -60,7 +69,7 @@ from dse.irl.train_config import (
 )
 from dse.irl.validation import ValidationSplit, validation_split
 from dse.util.config import write_config
-from dse.util.io import atomic_path, atomic_write_json
+from dse.util.io import atomic_write_json
 
 __all__ = [
     "MODEL_SCHEMA_VERSION",
@@ -75,37 +84,6 @@ __all__ = [
     "save_model",
     "train",
 ]
-
-MODEL_SCHEMA_VERSION = 1
-MODEL_KIND = "dse-irl-model"
-CHECKPOINT_KIND = "dse-irl-checkpoint"
-
-
-def _atomic_save(obj: Any, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-def _check_schema(payload: Any, path: Path, kind: str) -> dict[str, Any]:
-    if not isinstance(payload, dict) or payload.get("kind") != kind:
-        raise ValueError(f"{path} is not a {kind} file")
-    version = payload.get("schema_version")
-    if version != MODEL_SCHEMA_VERSION:
-        raise ValueError(
-            f"{path}: {kind} schema version {version} is not supported by this dse "
-            f"(expects {MODEL_SCHEMA_VERSION}); retrain the model"
-        )
-    return payload
-
-
-def _load(path: Path, kind: str) -> dict[str, Any]:
-    if not path.exists():
-        raise FileNotFoundError(f"{path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for damaged files
-        raise ValueError(f"{path} is not a readable {kind} file: {err}") from None
-    return _check_schema(payload, path, kind)
 
 
 def _model_from_payload(payload: dict[str, Any], path: Path) -> RewardModel:
@@ -127,11 +105,12 @@ def _model_from_payload(payload: dict[str, Any], path: Path) -> RewardModel:
 def load_model(path: str | Path) -> tuple[RewardModel, dict[str, Any]]:
     """Loads ``model.pt`` (or the one in a run folder); returns the model (in eval mode) and the
     file's metadata (method, config, buffer, epoch, feature names, scales). Raises ValueError for
-    a file of another schema version or kind."""
+    a file of another schema version or kind, and DamagedFileError (a ValueError) for a damaged
+    one or one whose weights are not finite and bounded (:mod:`dse.irl.checkpoint_files`)."""
     p = Path(path)
     if p.is_dir():
         p = p / "model.pt"
-    payload = _load(p, MODEL_KIND)
+    payload = load_payload(p, MODEL_KIND)
     model = _model_from_payload(payload, p)
     meta = {k: v for k, v in payload.items() if k != "state_dict"}
     return model, meta
@@ -156,8 +135,8 @@ def checkpoints(run_dir: Path) -> list[Path]:
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """A checkpoint's payload (schema-checked)."""
-    return _load(path, CHECKPOINT_KIND)
+    """A checkpoint's payload (container, schema and tensors checked: ``load_payload``)."""
+    return load_payload(path, CHECKPOINT_KIND)
 
 
 def run_epoch(
@@ -328,11 +307,22 @@ class _State:
     best: Best | None
 
 
-def _resume(checkpoint: Path, config: TrainConfig, buffer: str | Path, out: Path) -> _State:
-    """The state saved in ``checkpoint`` (checked against ``config`` and ``buffer``)."""
-    payload = load_checkpoint(checkpoint)
+def _resume(existing: list[Path], config: TrainConfig, buffer: str | Path, out: Path) -> _State:
+    """The state saved in the newest intact checkpoint of ``existing`` (oldest first; checked
+    against ``config`` and ``buffer``). Newer damaged ones (DamagedFileError: truncated, a CRC
+    mismatch, a tensor not finite or beyond the limit) are set aside (``.damaged``) with a
+    warning naming them and the checkpoint used; ValueError when none is intact."""
+    what = f"train(): cannot resume {out}"
+    checkpoint, payload, damaged = newest_intact(existing, load_checkpoint, what)
     _check_resumable(payload, config, buffer, out)
     model = _model_from_payload(payload, checkpoint)
+    for path, err in damaged:
+        aside = set_aside(path)
+        print(
+            f"dse train: warning: {err}; resuming from {checkpoint} instead (the damaged file is "
+            f"kept as {aside})",
+            file=sys.stderr,
+        )
     best = payload.get("best")
     return _State(
         model,
@@ -385,7 +375,7 @@ def _save_checkpoint(
 ) -> None:
     """Writes ``out/checkpoints/epoch_NNNN.pt`` (model, optimiser, metrics, the best epoch so
     far with its state) and deletes all but the newest ``config.keep_checkpoints``."""
-    _atomic_save(
+    save_torch_file(
         {
             "kind": CHECKPOINT_KIND,
             "schema_version": MODEL_SCHEMA_VERSION,
@@ -488,9 +478,10 @@ def train(
     (PILIRL: E-step), a shuffled pass of mini-batch Adam over the fitted target cycles at the
     scheduled learning rate, train / val / test metrics, a checkpoint and the metrics files;
     early stopping after ``config.patience`` epochs without a better validation metric.
-    ``resume`` continues from the newest checkpoint (the config must match but for
-    :data:`RESUMABLE_CHANGES`), the best epoch so far included; without it a folder that
-    already holds checkpoints is refused."""
+    ``resume`` continues from the newest intact checkpoint (the config must match but for
+    :data:`RESUMABLE_CHANGES`), the best epoch so far included; a newer damaged one is set
+    aside with a warning (:func:`_resume`). Without it a folder that already holds checkpoints
+    is refused."""
 
     started = time.perf_counter()
     config = config.resolved()
@@ -499,7 +490,7 @@ def train(
     torch.set_num_threads(config.threads)
     data = _load_split_data(Buffer(buffer), config)
     if existing:
-        state = _resume(existing[-1], config, buffer, out)
+        state = _resume(existing, config, buffer, out)
     else:
         state = _initial_state(config, data)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -583,5 +574,5 @@ def save_model(
         payload["action_scale"] = [float(x) for x in model.action_scale]
         # The P its subset rule was applied to: with the rule, the exact input policies.
         payload["policies"] = _policies(model)
-    _atomic_save(payload, path)
+    save_torch_file(payload, path)
     return path
