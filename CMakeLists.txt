@@ -28,6 +28,7 @@ find_package(Threads REQUIRED)
 add_library(dse_core STATIC
   cpp/src/types.cpp
   cpp/src/check.cpp
+  cpp/src/json_file.cpp
   cpp/src/geometry.cpp
   cpp/src/road_model.cpp
   cpp/src/scenario.cpp

@@ -13,6 +13,7 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 
+#include "dse/json_file.hpp"
 #include "dse/reward_loader.hpp"
 
 namespace {
@@ -102,14 +103,7 @@ int main(int argc, char** argv) {
     const auto d = dse::default_theta();
     Eigen::VectorXd fb = options.fallback.size() ? options.fallback
                                                  : Eigen::Map<const Eigen::VectorXd>(d.data(), 15);
-    std::ifstream in(cycles_path);
-    if (!in) throw std::invalid_argument("cannot read " + cycles_path);
-    json doc;
-    try {
-      doc = json::parse(in);
-    } catch (const json::exception& e) {
-      throw std::invalid_argument(cycles_path + ": malformed JSON: " + e.what());
-    }
+    const json doc = dse::read_json_file(cycles_path);
     if (!doc.is_object() || !doc.contains("cycles") || !doc.at("cycles").is_array() ||
         doc.at("cycles").empty()) {
       throw std::invalid_argument(cycles_path + ": expected {\"cycles\": [...]} with cycles");

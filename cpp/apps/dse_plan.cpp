@@ -14,6 +14,7 @@
 
 #include "dse/check.hpp"
 #include "dse/closed_loop.hpp"
+#include "dse/json_file.hpp"
 #include "dse/planner.hpp"
 #include "dse/reward_loader.hpp"
 #include "dse/scenario.hpp"
@@ -23,14 +24,7 @@ namespace {
 using nlohmann::json;
 
 Eigen::VectorXd load_theta(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::invalid_argument("--theta: cannot read " + path);
-  json doc;
-  try {
-    doc = json::parse(in);
-  } catch (const json::exception& e) {
-    throw std::invalid_argument("--theta " + path + ": malformed JSON: " + e.what());
-  }
+  json doc = dse::read_json_file(path, "--theta " + path);
   Eigen::VectorXd theta(dse::kNumFeatures);
   const auto defaults = dse::default_theta();
   for (int i = 0; i < dse::kNumFeatures; ++i) theta[i] = defaults[i];

@@ -1,20 +1,17 @@
 #include "dse/reward_loader.hpp"
 
-#include <fstream>
 #include <stdexcept>
 
 #include "dse/features.hpp"
+#include "dse/json_file.hpp"
 
 namespace dse {
 
 namespace {
 
 bool is_zip(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::invalid_argument("reward model " + path + ": cannot read the file");
-  char magic[4] = {0, 0, 0, 0};
-  in.read(magic, 4);
-  return in.gcount() == 4 && magic[0] == 'P' && magic[1] == 'K' && magic[2] == 3 && magic[3] == 4;
+  // Refuses a directory and an empty file by name.
+  return read_file_bytes(path, "reward model " + path).compare(0, 4, "PK\x03\x04") == 0;
 }
 
 }  // namespace

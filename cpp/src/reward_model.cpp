@@ -3,14 +3,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
 #include <stdexcept>
 
 #include "dse/check.hpp"
+#include "dse/json_file.hpp"
 
 namespace dse {
 
@@ -59,22 +58,6 @@ int int_member(const json& doc, const std::string& key, const std::string& path,
   return v.get<int>();
 }
 
-json parse_json(const std::string& text, const std::string& path) {
-  try {
-    return json::parse(text);
-  } catch (const json::exception& e) {
-    fail(path, std::string("malformed JSON: ") + e.what());
-  }
-}
-
-std::string read_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::invalid_argument("reward model " + path + ": cannot read the file");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 RowMatrixXd read_psi_by_situation(const json& doc, int clusters, const std::string& path) {
   const json& by = member(doc, "psi_by_situation", path);
   if (!by.is_object()) fail(path, "psi_by_situation must be {\"1\": [...], ..., \"4\": [...]}");
@@ -107,7 +90,7 @@ RowMatrixXd read_psi_by_situation(const json& doc, int clusters, const std::stri
 // --- metadata ---
 
 RewardModelInfo parse_reward_meta(const std::string& json_text, const std::string& path) {
-  const json doc = parse_json(json_text, path);
+  const json doc = parse_json_text(json_text, "reward model " + path);
   if (!doc.is_object()) fail(path, "expected a JSON object");
   if (!doc.contains("kind") || doc.at("kind") != "dse-reward-model") {
     fail(path, "not a dse reward model (kind must be \"dse-reward-model\", got " +
@@ -169,14 +152,19 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
 }
 
 std::unique_ptr<RewardModel> load_json_reward_model(const std::string& path) {
-  const std::string text = read_file(path);
+  const std::string text = read_file_bytes(path, "reward model " + path);
   if (text.compare(0, 4, "PK\x03\x04") == 0) {  // the zip magic of a TorchScript archive
     fail(path,
          "a TorchScript encoder archive, not a JSON model: encoders run through libtorch, in "
          "dse-plan --reward and dse-infer (load_reward_model)");
   }
+  const std::string binary = utf8_error(text);
+  if (!binary.empty()) {
+    fail(path, "neither a JSON reward model (not UTF-8 text: " + binary +
+                   ") nor a TorchScript archive (no zip header)");
+  }
   RewardModelInfo info = parse_reward_meta(text, path);
-  const json doc = json::parse(text);
+  const json doc = parse_json_text(text, "reward model " + path);
   if (info.model == "linear") {
     return std::make_unique<LinearReward>(read_weights(member(doc, "theta", path), path, "theta"),
                                           info);

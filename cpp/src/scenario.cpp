@@ -1,10 +1,10 @@
 #include "dse/scenario.hpp"
 
 #include <cmath>
-#include <fstream>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <stdexcept>
+
+#include "dse/json_file.hpp"
 
 namespace dse {
 
@@ -93,15 +93,26 @@ json points_json(const Polyline& line) {
 
 json id_or_null(const std::optional<int>& id) { return id ? json(*id) : json(nullptr); }
 
+Scenario from_doc(const json& doc);
+
 }  // namespace
 
 Scenario Scenario::from_json(const std::string& text) {
-  json doc;
+  return from_doc(parse_json_text(text, "Scenario::from_json()"));
+}
+
+Scenario Scenario::load(const std::string& path) {
+  const json doc = read_json_file(path, "Scenario::load(): " + path);
   try {
-    doc = json::parse(text);
-  } catch (const json::exception& e) {
-    throw std::invalid_argument(std::string("Scenario::from_json(): malformed JSON: ") + e.what());
+    return from_doc(doc);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(path + ": " + e.what());
   }
+}
+
+namespace {
+
+Scenario from_doc(const json& doc) {
   const std::string root = "scenario";
   const json& format = field(doc, root, "format");
   if (format != "dse-scenario") {
@@ -246,17 +257,7 @@ Scenario Scenario::from_json(const std::string& text) {
   return sc;
 }
 
-Scenario Scenario::load(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::invalid_argument("Scenario::load(): cannot read scenario file " + path);
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  try {
-    return from_json(buffer.str());
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(path + ": " + e.what());
-  }
-}
+}  // namespace
 
 std::string Scenario::to_json() const {
   json doc;

@@ -126,7 +126,12 @@ TEST_F(DsePlan, BadScenariosFailWithAClearMessage) {
     std::string path, message;
   };
   const std::vector<Case> cases = {
-      {(dir_ / "missing.json").string(), "cannot read scenario file"},
+      {(dir_ / "missing.json").string(), "cannot read the file"},
+      {dir_.string(), "is a directory, not a file"},
+      {write("empty.json", ""), "is empty (0 bytes)"},
+      {write("dup.json",
+             "{\"version\": 1, " + read_text(test::data_path("straight.json")).substr(1)),
+       "duplicate key \"version\" in the top-level object"},
       {write("malformed.json", "{\"format\": \"dse-scenario\", \"version\": "), "malformed JSON"},
       {scenario_with("v3.json", [](json& d) { d["version"] = 3; }),
        "scenario.version must be in [1, 2], got 3"},
@@ -169,7 +174,10 @@ TEST_F(DsePlan, BadThetaFilesFailWithAClearMessage) {
   }
   const Result missing = run_straight("--theta '" + (dir_ / "nope.json").string() + "'");
   EXPECT_NE(missing.exit_code, 0);
-  EXPECT_THAT(missing.err, HasSubstr("--theta: cannot read"));
+  EXPECT_THAT(missing.err, HasSubstr("--theta " + (dir_ / "nope.json").string() + ": cannot read"));
+  const Result folder = run_straight("--theta '" + dir_.string() + "'");
+  EXPECT_NE(folder.exit_code, 0);
+  EXPECT_THAT(folder.err, HasSubstr("--theta " + dir_.string() + ": is a directory, not a file"));
 }
 
 // DISABLED: a theta file with a number out of double range (1e999) fails, but with nlohmann's
@@ -243,6 +251,14 @@ TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
                                   R"(, "theta": [1, 1, 1, -2, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]})"),
        "theta[3] (lat_acceleration) must be finite and >= 0, got -2"},
   };
+  std::string random(256, '\0');
+  for (size_t i = 0; i < random.size(); ++i) random[i] = static_cast<char>((i * 151 + 7) % 256);
+  cases.push_back(
+      {write("random.bin", random),
+       "neither a JSON reward model (not UTF-8 text: byte 0x9e at line 1, column 2) nor "
+       "a TorchScript archive"});
+  cases.push_back({dir_.string(), "is a directory, not a file"});
+  cases.push_back({write("empty.pt", ""), "is empty (0 bytes)"});
   if (DSE_WITH_TORCH_BUILD) {
     cases.push_back({test_encoder("truncated"), "not a readable TorchScript archive"});
     cases.push_back({test_encoder("wrong_shape"), "encoder output has 14 values"});

@@ -241,7 +241,35 @@ TEST_F(ScenarioFile, MissingFileNamesThePath) {
   const std::string path = (dir_ / "nope.json").string();
   EXPECT_THAT([&] { Scenario::load(path); },
               ThrowsMessage<std::invalid_argument>(
-                  AllOf(HasSubstr("cannot read scenario file"), HasSubstr(path))));
+                  HasSubstr("Scenario::load(): " + path + ": cannot read the file")));
+}
+
+TEST_F(ScenarioFile, AFolderAnEmptyFileAndNonUtf8BytesAreNamedAsSuch) {
+  const std::string folder = (dir_ / "folder.json").string();
+  std::filesystem::create_directories(folder);
+  const std::string empty = write("empty.json", "");
+  const std::string latin1 = write("latin1.json", "{\"format\": \"dse-sc\xe9nario\"}");
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {folder, "is a directory, not a file"},
+      {empty, "is empty (0 bytes)"},
+      {latin1, "is not UTF-8 text: byte 0xe9 at line 1, column 19"},
+  };
+  for (const auto& [path, message] : cases) {
+    EXPECT_THAT([&] { Scenario::load(path); },
+                ThrowsMessage<std::invalid_argument>(HasSubstr(path + ": " + message)));
+  }
+}
+
+TEST_F(ScenarioFile, ADuplicateKeyIsRefusedNotSilentlyOverwritten) {
+  std::string text = straight_doc().dump();
+  text.insert(1, "\"version\": 1, ");  // the later "version" would win silently
+  const std::string path = write("dup.json", text);
+  EXPECT_THAT([&] { Scenario::load(path); },
+              ThrowsMessage<std::invalid_argument>(
+                  HasSubstr(path + ": duplicate key \"version\" in the top-level object")));
+  EXPECT_THAT([&] { Scenario::from_json(text); },
+              ThrowsMessage<std::invalid_argument>(
+                  HasSubstr("Scenario::from_json(): duplicate key \"version\"")));
 }
 
 TEST_F(ScenarioFile, ParseErrorsNameTheFileAndTheField) {

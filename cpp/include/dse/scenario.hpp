@@ -34,9 +34,11 @@ struct Scenario {
   Route route() const { return Route(road, route_lanes); }
 
   /// Parses the JSON text; throws std::invalid_argument "Scenario::from_json(): <path>: ..."
-  /// naming the offending field (e.g. "lanes[2].width_m must be positive, got -1").
+  /// naming the offending field (e.g. "lanes[2].width_m must be positive, got -1"), a duplicate
+  /// key, text that is not UTF-8 or nests deeper than kMaxJsonDepth (json_file.hpp).
   static Scenario from_json(const std::string& text);
-  /// Reads a file; throws std::invalid_argument naming the file when it cannot be read or parsed.
+  /// Reads a file; throws std::invalid_argument naming the file when it cannot be read (missing,
+  /// a directory, empty) or parsed.
   static Scenario load(const std::string& path);
   std::string to_json() const;
 };

@@ -57,7 +57,7 @@ def test_bad_scenarios_name_the_field(data_dir, mutate, match):
 def test_malformed_json_and_missing_file(tmp_path):
     with pytest.raises(ValueError, match="malformed JSON"):
         dse.Scenario.from_json("{not json")
-    with pytest.raises(ValueError, match="cannot read scenario file"):
+    with pytest.raises(ValueError, match=r"missing\.json: cannot read the file"):
         dse.Scenario.load(str(tmp_path / "missing.json"))
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "dse-scenario", "version": 1}')
