@@ -23,6 +23,9 @@ namespace {
 
 using nlohmann::json;
 
+// Most cycles a run may ask for (2.8 h at 10 Hz): the cycle log is reserved up front.
+constexpr int kMaxCycles = 100000;
+
 Eigen::VectorXd load_theta(const std::string& path) {
   json doc = dse::read_json_file(path, "--theta " + path);
   Eigen::VectorXd theta(dse::kNumFeatures);
@@ -80,7 +83,8 @@ int main(int argc, char** argv) {
   app.add_option("--inference-threads", inference_threads,
                  "libtorch intra-op threads of the encoder (it shares the cores with the planner)")
       ->check(CLI::Range(1, 64));
-  app.add_option("--cycles", cycles, "maximum number of 10 Hz cycles")->check(CLI::PositiveNumber);
+  app.add_option("--cycles", cycles, "maximum number of 10 Hz cycles")
+      ->check(CLI::Range(1, kMaxCycles));
   app.add_option("--out", out_dir, "output directory");
   app.add_option("--policies", policies, "policies per cycle (a power of two)");
   app.add_option("--threads", threads, "planner threads")->check(CLI::Range(1, 64));

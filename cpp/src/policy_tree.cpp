@@ -63,6 +63,11 @@ void PolicyTreeParams::validate() const {
           steer_concentration);
   require(accel_concentration >= 1.0, kWhere, "accel_concentration", "be >= 1",
           accel_concentration);
+  // In double before num_steps() rounds to int: 1e6 / 0.1 must be refused, not overflow.
+  const double steps = std::round(horizon_s / dt_s);
+  require_int(steps <= kMaxSteps, kWhere, "horizon_s / dt_s",
+              "give at most " + std::to_string(kMaxSteps) + " steps",
+              static_cast<long long>(std::min(steps, 9e18)));
   require_int(num_steps() >= kNumControlPoints, kWhere, "horizon_s / dt_s",
               "give at least " + std::to_string(kNumControlPoints) + " steps", num_steps());
   // In double: four ints can overflow any integer type.
@@ -71,6 +76,10 @@ void PolicyTreeParams::validate() const {
   require_int(policies <= kMaxPolicies, kWhere, "branching",
               "give at most " + std::to_string(kMaxPolicies) + " policies",
               static_cast<long long>(std::min(policies, 9e18)));
+  require_int(policies * steps <= static_cast<double>(kMaxPolicySteps), kWhere, "policies x steps",
+              "be at most " + std::to_string(kMaxPolicySteps) + " (the states of " +
+                  std::to_string(kMaxPolicies) + " policies over 50 steps)",
+              static_cast<long long>(policies * steps));
 }
 
 int PolicyTreeParams::num_policies() const {

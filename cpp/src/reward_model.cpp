@@ -49,11 +49,14 @@ std::string string_member(const json& doc, const std::string& key, const std::st
   return v.get<std::string>();
 }
 
-int int_member(const json& doc, const std::string& key, const std::string& path, int lo) {
+// `hi` bounds what the model's buffers are sized by (a corrupt 2e9 must not end in bad_alloc).
+int int_member(const json& doc, const std::string& key, const std::string& path, int lo,
+               int hi = std::numeric_limits<int>::max()) {
   const json& v = member(doc, key, path);
-  if (!v.is_number_integer() || v.get<int64_t>() < lo ||
-      v.get<int64_t>() > std::numeric_limits<int>::max()) {
-    fail(path, key + " must be an integer >= " + std::to_string(lo) + ", got " + v.dump());
+  if (!v.is_number_integer() || v.get<int64_t>() < lo || v.get<int64_t>() > hi) {
+    const bool capped = hi < std::numeric_limits<int>::max();
+    fail(path, key + " must be an integer >= " + std::to_string(lo) +
+                   (capped ? " and <= " + std::to_string(hi) : "") + ", got " + v.dump());
   }
   return v.get<int>();
 }
@@ -143,8 +146,8 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
     if (!e.is_object()) fail(path, "encoder must be an object, got " + e.dump());
     const std::string where = path;
     info.architecture = string_member(e, "architecture", where);
-    info.subset = int_member(e, "subset", where, 1);
-    info.history = int_member(e, "history", where, 1);
+    info.subset = int_member(e, "subset", where, 1, kMaxPolicies);
+    info.history = int_member(e, "history", where, 1, kMaxEncoderHistory);
     const std::string rule = string_member(e, "subset_rule", where);
     if (rule != "stride") fail(path, "encoder.subset_rule \"" + rule + "\" is not supported");
   }

@@ -20,6 +20,7 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
+using ::testing::Not;
 using ::testing::StartsWith;
 
 using test::read_text;
@@ -200,6 +201,16 @@ TEST_F(DsePlan, BadOptionsFail) {
   const Result dt = run_straight("--dt 0");
   EXPECT_NE(dt.exit_code, 0);
   EXPECT_THAT(dt.err, HasSubstr("dt_s must be positive, got 0"));
+  // Option limits read as such (not "not in range 0 to 1.797e308").
+  const Result cycles = run_straight("--cycles 0");
+  EXPECT_NE(cycles.exit_code, 0);
+  EXPECT_THAT(cycles.err, HasSubstr("--cycles: Value 0 not in range 1 to 100000"));
+  EXPECT_THAT(cycles.err, Not(HasSubstr("1797693")));
+  // A horizon whose tree could not be allocated is refused by its limit, not by std::bad_alloc.
+  const Result horizon = run_straight("--horizon 1e6");
+  EXPECT_NE(horizon.exit_code, 0);
+  EXPECT_THAT(horizon.err,
+              HasSubstr("horizon_s / dt_s must give at most 1000 steps, got 10000000"));
   const Result threads = run_straight("--threads 0");
   EXPECT_NE(threads.exit_code, 0);
   EXPECT_THAT(threads.err, HasSubstr("threads"));
@@ -260,6 +271,11 @@ TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
   cases.push_back({dir_.string(), "is a directory, not a file"});
   cases.push_back({write("empty.pt", ""), "is empty (0 bytes)"});
   if (DSE_WITH_TORCH_BUILD) {
+    // Sizes the encoder's buffers are made from: a limit, not std::bad_alloc.
+    cases.push_back({test_encoder("huge_history"),
+                     "history must be an integer >= 1 and <= 1000, got 2000000000"});
+    cases.push_back({test_encoder("huge_subset"),
+                     "subset must be an integer >= 1 and <= 4194304, got 2000000000"});
     cases.push_back({test_encoder("truncated"), "not a readable TorchScript archive"});
     cases.push_back({test_encoder("wrong_shape"), "encoder output has 14 values"});
   }

@@ -9,6 +9,7 @@ raises.pt      raises when any feature exceeds 1000
 no_meta.pt     good.pt without dse_meta.json
 not_encoder.pt good.pt whose metadata says "linear"
 old_schema.pt  good.pt with schema_version 0
+huge_history.pt, huge_subset.pt  good.pt whose metadata asks for h = 2e9, K = 2e9
 truncated.pt   the first half of good.pt
 """
 
@@ -26,6 +27,7 @@ FEATURES = (
     "end_direction min_progress"
 ).split()
 SUBSET = 8
+ENCODER = {"architecture": "conv", "subset": SUBSET, "subset_rule": "stride", "history": 2}
 
 
 def good(f: torch.Tensor, a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -69,12 +71,7 @@ def meta(**overrides: object) -> str:
         "feature_names": FEATURES,
         "trained_on": {"buffer": "", "scenarios": ["straight"], "policies": 64},
         "dse_version": "test",
-        "encoder": {
-            "architecture": "conv",
-            "subset": SUBSET,
-            "subset_rule": "stride",
-            "history": 2,
-        },
+        "encoder": ENCODER,
     }
     doc.update(overrides)
     return json.dumps(doc)
@@ -93,6 +90,8 @@ def main(out: Path) -> None:
     for name, doc in (
         ("not_encoder", meta(model="linear")),
         ("old_schema", meta(schema_version=0)),
+        ("huge_history", meta(encoder={**ENCODER, "history": 2_000_000_000})),
+        ("huge_subset", meta(encoder={**ENCODER, "subset": 2_000_000_000})),
     ):
         torch.jit.save(
             modules["good"], str(out / f"{name}.pt"), _extra_files={"dse_meta.json": doc}

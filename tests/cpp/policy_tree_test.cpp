@@ -75,6 +75,20 @@ TEST(PolicyTreeParams, ValidateNamesTheField) {
   check([](PolicyTreeParams& p) { p.accel_concentration = 0.0; },
         "accel_concentration must be >= 1, got 0");
   check([](PolicyTreeParams& p) { p.branching = {64, 64, 64, 64}; }, "at most 4194304 policies");
+  // Sizes the tree is allocated by: refused by their limits, not by std::bad_alloc.
+  check([](PolicyTreeParams& p) { p.horizon_s = 1e6; },
+        "PolicyTreeParams: horizon_s / dt_s must give at most 1000 steps, got 10000000");
+  check([](PolicyTreeParams& p) { p.dt_s = 1e-300; }, "must give at most 1000 steps");
+  check(
+      [](PolicyTreeParams& p) {
+        p.branching = {64, 64, 64, 16};
+        p.horizon_s = 10.0;
+      },
+      "policies x steps must be at most 209715200 (the states of 4194304 policies over 50 "
+      "steps), got 419430400");
+  PolicyTreeParams longest;
+  longest.horizon_s = 100.0;
+  EXPECT_NO_THROW(longest.validate());
 }
 
 TEST(PolicyTree, SegmentsTileTheHorizon) {

@@ -15,6 +15,10 @@ namespace dse {
 /// Most policies a tree may hold: a sanity cap on memory (the leaf level's states alone are
 /// ~1.2 GB at this size with a 5 s / 0.1 s horizon: P x 12 steps x 6 floats).
 inline constexpr int kMaxPolicies = 1 << 22;
+/// Most integration steps a horizon may have (horizon_s / dt_s: 100 s at 0.1 s), and most
+/// policy-steps P x N: the leaf states' memory of kMaxPolicies over the default 50 steps.
+inline constexpr int kMaxSteps = 1000;
+inline constexpr long long kMaxPolicySteps = 50LL * kMaxPolicies;
 
 struct PolicyTreeParams {
   /// Children per node at each of the 4 levels; P = product. Each must be >= 1.

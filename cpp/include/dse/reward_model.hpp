@@ -21,6 +21,9 @@
 namespace dse {
 
 inline constexpr int kRewardSchemaVersion = 1;
+/// Largest encoder history h a model file may ask for: the mean of the last h predictions, 100 s
+/// of cycles at 10 Hz.
+inline constexpr int kMaxEncoderHistory = 1000;
 
 /// What a model file says about itself (its metadata, docs/reward-models.md).
 struct RewardModelInfo {
