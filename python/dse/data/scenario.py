@@ -17,7 +17,7 @@ import numpy as np
 
 from dse import _core
 from dse.util import polyline as pl
-from dse.util.io import atomic_write_text
+from dse.util.io import atomic_write_text, read_json
 
 
 class LightDoc(TypedDict, total=False):
@@ -514,16 +514,8 @@ def write_scenario(scenario: ScenarioDoc, path: str | os.PathLike[str]) -> Path:
 def read_scenario(path: str | os.PathLike[str]) -> ScenarioDoc:
     """Read and validate a scenario JSON file; ValueError names the file, the field and the bad
     value (``"read_scenario(course.json): lanes[0].width_m must be positive, got 0"``)."""
-    p = Path(path)
-    where = f"read_scenario({p})"
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"{where}: cannot read the file: {e}") from e
-    try:
-        doc: ScenarioDoc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{where}: malformed JSON: {e}") from e
+    where = f"read_scenario({Path(path)})"
+    doc: ScenarioDoc = read_json(path, where=where)
     validate_scenario(doc, where=where)
     return doc
 

@@ -42,7 +42,7 @@ from dse.irl.piirl import NUM_SITUATIONS, PIIRL, PIIRLSituation
 from dse.irl.pilirl import PILIRL
 from dse.irl.train import load_model
 from dse.util.config import write_config
-from dse.util.io import atomic_path
+from dse.util.io import atomic_path, parse_json_text, read_json
 
 REWARD_MODEL_KIND = "dse-reward-model"
 REWARD_SCHEMA_VERSION = 1
@@ -163,7 +163,7 @@ def _jit_load(path: Path) -> tuple[torch.jit.ScriptModule, dict[str, Any]]:
     extra = {META_FILE: ""}
     with _jit_deprecation_ignored("load"):
         module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    return module, json.loads(extra[META_FILE])
+    return module, parse_json_text(extra[META_FILE], META_FILE)
 
 
 def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
@@ -179,10 +179,7 @@ def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
         except (RuntimeError, ValueError) as err:
             raise ValueError(f"{p} is not a readable TorchScript reward model: {err}") from None
     else:
-        try:
-            meta = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
-            raise ValueError(f"{p} is not a JSON reward model: {err}") from None
+        meta = read_json(p, where=f"{p} is not a JSON reward model")
     if not isinstance(meta, dict) or meta.get("kind") != REWARD_MODEL_KIND:
         raise ValueError(f"{p}: kind must be {REWARD_MODEL_KIND!r}")
     if meta.get("schema_version") != REWARD_SCHEMA_VERSION:

@@ -1,5 +1,6 @@
 """Layer 0, helpers every layer uses: run configuration (TOML, resolved config files), atomic
-file writes, number formatting, numpy polyline geometry, where the executables are.
+file writes, the JSON file reader, number formatting, numpy polyline geometry, where the
+executables are.
 """
 
 from dse.util.config import (
@@ -16,10 +17,13 @@ from dse.util.fmt import (
     pct,
 )
 from dse.util.io import (
+    MAX_JSON_DEPTH,
     atomic_open,
     atomic_path,
     atomic_write_json,
     atomic_write_text,
+    parse_json_text,
+    read_json,
     temporary_path,
 )
 from dse.util.polyline import (
@@ -37,6 +41,7 @@ from dse.util.polyline import (
 
 __all__ = [
     "JOIN_TOLERANCE_M",
+    "MAX_JSON_DEPTH",
     "arc_length",
     "as_points",
     "atomic_open",
@@ -51,9 +56,11 @@ __all__ = [
     "headings",
     "interpolate",
     "load_config",
+    "parse_json_text",
     "pct",
     "project_many",
     "project_window",
+    "read_json",
     "temporary_path",
     "to_jsonable",
     "wrap_angle",

@@ -1,23 +1,38 @@
 """Atomic file writes: a file is written to a temporary sibling and renamed into place
 (``os.replace``), so a reader (or a killed run that resumes) sees the old file or the new one,
-never a torn one. The one home of this pattern: every writer of the package calls these."""
+never a torn one. The one home of this pattern: every writer of the package calls these.
+
+And the one JSON file reader (:func:`read_json`), the twin of the C++ ``read_json_file``
+(cpp/include/dse/json_file.hpp): a bad file is a ValueError naming the file and the problem."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
 __all__ = [
+    "MAX_JSON_DEPTH",
     "atomic_open",
     "atomic_path",
     "atomic_write_json",
     "atomic_write_text",
+    "parse_json_text",
+    "read_json",
     "temporary_path",
 ]
+
+#: Deepest nesting of arrays and objects a JSON file may have (the C++ ``kMaxJsonDepth``):
+#: deeper input is refused before ``json.loads`` recurses into it (RecursionError).
+MAX_JSON_DEPTH = 64
+
+# A JSON string (its escapes included) and the brackets outside strings: the depth check.
+_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')
+_BRACKET = re.compile(r"[\[\]{}]")
 
 
 def temporary_path(path: str | os.PathLike[str]) -> Path:
@@ -70,3 +85,61 @@ def atomic_write_json(
 ) -> Path:
     """Writes ``payload`` as JSON (``indent``, a trailing newline) to ``path`` atomically."""
     return atomic_write_text(path, json.dumps(payload, indent=indent, **dump) + "\n")
+
+
+def read_json(path: str | os.PathLike[str], *, where: str | None = None) -> Any:
+    """The JSON document in ``path``. ValueError ``"<where>: <problem>"`` (``where``: the path
+    unless given) when the file is missing or unreadable, a directory, empty, or not what
+    :func:`parse_json_text` accepts."""
+    p = Path(path)
+    name = str(p) if where is None else where
+    if p.is_dir():
+        raise ValueError(f"{name}: is a directory, not a file")
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise ValueError(f"{name}: cannot read the file: {e.strerror or e}") from None
+    if not data:
+        raise ValueError(f"{name}: is empty (0 bytes)")
+    return parse_json_text(data, name)
+
+
+def parse_json_text(data: bytes | str, where: str) -> Any:
+    """Parses ``data``; ValueError ``"<where>: <problem>"`` when it is not UTF-8, nests arrays
+    and objects deeper than :data:`MAX_JSON_DEPTH`, is malformed, or repeats a key in an
+    object (``json.loads`` keeps the last one silently)."""
+    if isinstance(data, bytes):
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as e:
+            line = data.count(b"\n", 0, e.start) + 1
+            column = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
+            raise ValueError(
+                f"{where}: is not UTF-8 text: byte 0x{data[e.start]:02x} at line {line}, "
+                f"column {column}"
+            ) from None
+    else:
+        text = data
+    depth = 0
+    for bracket in _BRACKET.finditer(_STRING.sub("", text)):
+        depth += 1 if bracket.group() in "[{" else -1
+        if depth > MAX_JSON_DEPTH:
+            raise ValueError(
+                f"{where}: arrays and objects nest deeper than {MAX_JSON_DEPTH} levels"
+            )
+
+    def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in out:
+                raise ValueError(
+                    f"{where}: duplicate key {json.dumps(key)} in an object (each key may "
+                    "appear once)"
+                )
+            out[key] = value
+        return out
+
+    try:
+        return json.loads(text, object_pairs_hook=unique)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{where}: malformed JSON: {e}") from None
