@@ -14,6 +14,7 @@
 
 #include "dse/check.hpp"
 #include "dse/closed_loop.hpp"
+#include "dse/json_file.hpp"
 #include "dse/planner.hpp"
 #include "dse/reward_loader.hpp"
 #include "dse/scenario.hpp"
@@ -22,15 +23,11 @@ namespace {
 
 using nlohmann::json;
 
+// Most cycles a run may ask for (2.8 h at 10 Hz): the cycle log is reserved up front.
+constexpr int kMaxCycles = 100000;
+
 Eigen::VectorXd load_theta(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::invalid_argument("--theta: cannot read " + path);
-  json doc;
-  try {
-    doc = json::parse(in);
-  } catch (const json::exception& e) {
-    throw std::invalid_argument("--theta " + path + ": malformed JSON: " + e.what());
-  }
+  json doc = dse::read_json_file(path, "--theta " + path);
   Eigen::VectorXd theta(dse::kNumFeatures);
   const auto defaults = dse::default_theta();
   for (int i = 0; i < dse::kNumFeatures; ++i) theta[i] = defaults[i];
@@ -86,7 +83,8 @@ int main(int argc, char** argv) {
   app.add_option("--inference-threads", inference_threads,
                  "libtorch intra-op threads of the encoder (it shares the cores with the planner)")
       ->check(CLI::Range(1, 64));
-  app.add_option("--cycles", cycles, "maximum number of 10 Hz cycles")->check(CLI::PositiveNumber);
+  app.add_option("--cycles", cycles, "maximum number of 10 Hz cycles")
+      ->check(CLI::Range(1, kMaxCycles));
   app.add_option("--out", out_dir, "output directory");
   app.add_option("--policies", policies, "policies per cycle (a power of two)");
   app.add_option("--threads", threads, "planner threads")->check(CLI::Range(1, 64));

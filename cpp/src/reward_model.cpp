@@ -3,14 +3,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
 #include <stdexcept>
 
 #include "dse/check.hpp"
+#include "dse/json_file.hpp"
 
 namespace dse {
 
@@ -50,29 +49,16 @@ std::string string_member(const json& doc, const std::string& key, const std::st
   return v.get<std::string>();
 }
 
-int int_member(const json& doc, const std::string& key, const std::string& path, int lo) {
+// `hi` bounds what the model's buffers are sized by (a corrupt 2e9 must not end in bad_alloc).
+int int_member(const json& doc, const std::string& key, const std::string& path, int lo,
+               int hi = std::numeric_limits<int>::max()) {
   const json& v = member(doc, key, path);
-  if (!v.is_number_integer() || v.get<int64_t>() < lo ||
-      v.get<int64_t>() > std::numeric_limits<int>::max()) {
-    fail(path, key + " must be an integer >= " + std::to_string(lo) + ", got " + v.dump());
+  if (!v.is_number_integer() || v.get<int64_t>() < lo || v.get<int64_t>() > hi) {
+    const bool capped = hi < std::numeric_limits<int>::max();
+    fail(path, key + " must be an integer >= " + std::to_string(lo) +
+                   (capped ? " and <= " + std::to_string(hi) : "") + ", got " + v.dump());
   }
   return v.get<int>();
-}
-
-json parse_json(const std::string& text, const std::string& path) {
-  try {
-    return json::parse(text);
-  } catch (const json::exception& e) {
-    fail(path, std::string("malformed JSON: ") + e.what());
-  }
-}
-
-std::string read_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::invalid_argument("reward model " + path + ": cannot read the file");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
 }
 
 RowMatrixXd read_psi_by_situation(const json& doc, int clusters, const std::string& path) {
@@ -108,7 +94,7 @@ RowMatrixXd read_psi_by_situation(const json& doc, int clusters, const std::stri
 // --- metadata ---
 
 RewardModelInfo parse_reward_meta(const std::string& json_text, const std::string& path) {
-  const json doc = parse_json(json_text, path);
+  const json doc = parse_json_text(json_text, "reward model " + path);
   if (!doc.is_object()) fail(path, "expected a JSON object");
   if (!doc.contains("kind") || doc.at("kind") != "dse-reward-model") {
     fail(path, "not a dse reward model (kind must be \"dse-reward-model\", got " +
@@ -161,8 +147,8 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
     if (!e.is_object()) fail(path, "encoder must be an object, got " + e.dump());
     const std::string where = path;
     info.architecture = string_member(e, "architecture", where);
-    info.subset = int_member(e, "subset", where, 1);
-    info.history = int_member(e, "history", where, 1);
+    info.subset = int_member(e, "subset", where, 1, kMaxPolicies);
+    info.history = int_member(e, "history", where, 1, kMaxEncoderHistory);
     const std::string rule = string_member(e, "subset_rule", where);
     if (rule != "stride") fail(path, "encoder.subset_rule \"" + rule + "\" is not supported");
   }
@@ -170,14 +156,19 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
 }
 
 std::unique_ptr<RewardModel> load_json_reward_model(const std::string& path) {
-  const std::string text = read_file(path);
+  const std::string text = read_file_bytes(path, "reward model " + path);
   if (text.compare(0, 4, "PK\x03\x04") == 0) {  // the zip magic of a TorchScript archive
     fail(path,
          "a TorchScript encoder archive, not a JSON model: encoders run through libtorch, in "
          "dse-plan --reward and dse-infer (load_reward_model)");
   }
+  const std::string binary = utf8_error(text);
+  if (!binary.empty()) {
+    fail(path, "neither a JSON reward model (not UTF-8 text: " + binary +
+                   ") nor a TorchScript archive (no zip header)");
+  }
   RewardModelInfo info = parse_reward_meta(text, path);
-  const json doc = json::parse(text);
+  const json doc = parse_json_text(text, "reward model " + path);
   if (info.model == "linear") {
     return std::make_unique<LinearReward>(read_weights(member(doc, "theta", path), path, "theta"),
                                           info);

@@ -20,6 +20,7 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
+using ::testing::Not;
 using ::testing::StartsWith;
 
 using test::read_text;
@@ -126,7 +127,12 @@ TEST_F(DsePlan, BadScenariosFailWithAClearMessage) {
     std::string path, message;
   };
   const std::vector<Case> cases = {
-      {(dir_ / "missing.json").string(), "cannot read scenario file"},
+      {(dir_ / "missing.json").string(), "cannot read the file"},
+      {dir_.string(), "is a directory, not a file"},
+      {write("empty.json", ""), "is empty (0 bytes)"},
+      {write("dup.json",
+             "{\"version\": 1, " + read_text(test::data_path("straight.json")).substr(1)),
+       "duplicate key \"version\" in the top-level object"},
       {write("malformed.json", "{\"format\": \"dse-scenario\", \"version\": "), "malformed JSON"},
       {scenario_with("v3.json", [](json& d) { d["version"] = 3; }),
        "scenario.version must be in [1, 2], got 3"},
@@ -170,7 +176,10 @@ TEST_F(DsePlan, BadThetaFilesFailWithAClearMessage) {
   }
   const Result missing = run_straight("--theta '" + (dir_ / "nope.json").string() + "'");
   EXPECT_NE(missing.exit_code, 0);
-  EXPECT_THAT(missing.err, HasSubstr("--theta: cannot read"));
+  EXPECT_THAT(missing.err, HasSubstr("--theta " + (dir_ / "nope.json").string() + ": cannot read"));
+  const Result folder = run_straight("--theta '" + dir_.string() + "'");
+  EXPECT_NE(folder.exit_code, 0);
+  EXPECT_THAT(folder.err, HasSubstr("--theta " + dir_.string() + ": is a directory, not a file"));
 }
 
 // DISABLED: a theta file with a number out of double range (1e999) fails, but with nlohmann's
@@ -193,6 +202,16 @@ TEST_F(DsePlan, BadOptionsFail) {
   const Result dt = run_straight("--dt 0");
   EXPECT_NE(dt.exit_code, 0);
   EXPECT_THAT(dt.err, HasSubstr("dt_s must be positive, got 0"));
+  // Option limits read as such (not "not in range 0 to 1.797e308").
+  const Result cycles = run_straight("--cycles 0");
+  EXPECT_NE(cycles.exit_code, 0);
+  EXPECT_THAT(cycles.err, HasSubstr("--cycles: Value 0 not in range 1 to 100000"));
+  EXPECT_THAT(cycles.err, Not(HasSubstr("1797693")));
+  // A horizon whose tree could not be allocated is refused by its limit, not by std::bad_alloc.
+  const Result horizon = run_straight("--horizon 1e6");
+  EXPECT_NE(horizon.exit_code, 0);
+  EXPECT_THAT(horizon.err,
+              HasSubstr("horizon_s / dt_s must give at most 1000 steps, got 10000000"));
   const Result threads = run_straight("--threads 0");
   EXPECT_NE(threads.exit_code, 0);
   EXPECT_THAT(threads.err, HasSubstr("threads"));
@@ -244,7 +263,20 @@ TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
                                   R"(, "theta": [1, 1, 1, -2, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]})"),
        "theta[3] (lat_acceleration) must be finite and >= 0, got -2"},
   };
+  std::string random(256, '\0');
+  for (size_t i = 0; i < random.size(); ++i) random[i] = static_cast<char>((i * 151 + 7) % 256);
+  cases.push_back(
+      {write("random.bin", random),
+       "neither a JSON reward model (not UTF-8 text: byte 0x9e at line 1, column 2) nor "
+       "a TorchScript archive"});
+  cases.push_back({dir_.string(), "is a directory, not a file"});
+  cases.push_back({write("empty.pt", ""), "is empty (0 bytes)"});
   if (DSE_WITH_TORCH_BUILD) {
+    // Sizes the encoder's buffers are made from: a limit, not std::bad_alloc.
+    cases.push_back({test_encoder("huge_history"),
+                     "history must be an integer >= 1 and <= 1000, got 2000000000"});
+    cases.push_back({test_encoder("huge_subset"),
+                     "subset must be an integer >= 1 and <= 4194304, got 2000000000"});
     cases.push_back({test_encoder("truncated"), "not a readable TorchScript archive"});
     cases.push_back({test_encoder("wrong_shape"), "encoder output has 14 values"});
   }
