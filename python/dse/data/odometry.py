@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dse import _core
+from dse.util.io import decode_utf8
 from dse.util.series import window_slope
 
 __all__ = [
@@ -122,7 +123,7 @@ class Odometry:
         p = Path(path)
         where = f"Odometry.from_csv({p})"
         try:
-            lines = p.read_text(encoding="utf-8").splitlines()
+            lines = decode_utf8(p.read_bytes(), where).splitlines()
         except OSError as e:
             raise ValueError(f"{where}: cannot read the file: {e}") from e
         if not lines:

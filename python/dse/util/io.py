@@ -21,6 +21,7 @@ __all__ = [
     "atomic_path",
     "atomic_write_json",
     "atomic_write_text",
+    "decode_utf8",
     "parse_json_text",
     "read_json",
     "temporary_path",
@@ -104,22 +105,25 @@ def read_json(path: str | os.PathLike[str], *, where: str | None = None) -> Any:
     return parse_json_text(data, name)
 
 
+def decode_utf8(data: bytes, where: str) -> str:
+    """``data`` as UTF-8 text; ValueError ``"<where>: is not UTF-8 text: byte 0x.. at line L,
+    column C"`` otherwise."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        column = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
+        raise ValueError(
+            f"{where}: is not UTF-8 text: byte 0x{data[e.start]:02x} at line {line}, "
+            f"column {column}"
+        ) from None
+
+
 def parse_json_text(data: bytes | str, where: str) -> Any:
     """Parses ``data``; ValueError ``"<where>: <problem>"`` when it is not UTF-8, nests arrays
     and objects deeper than :data:`MAX_JSON_DEPTH`, is malformed, or repeats a key in an
     object (``json.loads`` keeps the last one silently)."""
-    if isinstance(data, bytes):
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as e:
-            line = data.count(b"\n", 0, e.start) + 1
-            column = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
-            raise ValueError(
-                f"{where}: is not UTF-8 text: byte 0x{data[e.start]:02x} at line {line}, "
-                f"column {column}"
-            ) from None
-    else:
-        text = data
+    text = decode_utf8(data, where) if isinstance(data, bytes) else data
     depth = 0
     for bracket in _BRACKET.finditer(_STRING.sub("", text)):
         depth += 1 if bracket.group() in "[{" else -1
