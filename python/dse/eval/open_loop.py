@@ -52,6 +52,7 @@ from dse.irl.registry import DIRECT_SEARCH
 from dse.irl.train import load_model
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest
 from dse.util.config import write_config
+from dse.util.io import read_json
 
 __all__ = [
     "EVAL_DIR",
@@ -389,7 +390,7 @@ def evaluate_run(
     extras = model.score_extras
     cycles = evaluate_scores(data, model.score(data, config.history), config, extras)
     metrics_path = run / "metrics.json"
-    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else None
+    metrics = read_json(metrics_path) if metrics_path.exists() else None
     summary = summarize(str(meta["method"]), cycles, metrics, extras)
     cache = (
         direct_search

@@ -35,6 +35,11 @@ def load_config(cls: type[T], path: Path | None = None, **overrides: Any) -> T:
             raise FileNotFoundError(f"config file {path} does not exist") from None
         except tomllib.TOMLDecodeError as err:
             raise ValueError(f"config file {path} is not valid TOML: {err}") from None
+        except UnicodeDecodeError as err:
+            raise ValueError(
+                f"config file {path} is not valid TOML: not UTF-8 text (byte "
+                f"0x{err.object[err.start]:02x} at offset {err.start})"
+            ) from None
         for key, value in data.items():
             if key not in names:
                 raise ValueError(

@@ -705,8 +705,6 @@ MODEL_CASES = [
         2,
         "dse evaluate: error: {tmp}/run/metrics.json",
         "damaged-detected",
-        xfail="dse.eval.open_loop.evaluate_run reads metrics.json with a bare json.loads: the "
-        "message is 'Expecting value: line 1 column 1 (char 0)', naming no file",
     ),
     Case(
         "train-config-toml-random-bytes",
@@ -716,8 +714,6 @@ MODEL_CASES = [
         "dse train: error: config file {tmp}/junk.toml",
         "refused",
         check=_nothing_at("run"),
-        xfail="dse.util.config.load_config catches tomllib.TOMLDecodeError only: non-UTF-8 bytes "
-        "give \"'utf-8' codec can't decode byte ...\", naming no file",
     ),
 ]
 
