@@ -17,6 +17,24 @@ else()
 endif()
 option(DSE_BUILD_PYTHON "Build the pybind11 extension dse._core" ${DSE_PYTHON_DEFAULT})
 
+# `make sanitize`: every target (core, reward loader, executables, extension, tests) built with
+# AddressSanitizer + UndefinedBehaviorSanitizer; any report fails the run.
+option(DSE_SANITIZE "Build with -fsanitize=address,undefined (make sanitize)" OFF)
+if(DSE_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+  set(CMAKE_INTERPROCEDURAL_OPTIMIZATION OFF)
+endif()
+# `make fuzz`: the libFuzzer targets of tests/fuzz; every target instrumented for libFuzzer's
+# coverage feedback (needs clang).
+option(DSE_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang)" OFF)
+if(DSE_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3 REQUIRED)
@@ -124,6 +142,18 @@ if(DSE_BUILD_PYTHON)
   endif()
 else()
   install(TARGETS dse-plan dse-infer DESTINATION bin)
+endif()
+
+# --- fuzz targets (`make fuzz`: clang's libFuzzer, with ASan + UBSan) ---
+if(DSE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "DSE_FUZZ needs clang (CXX=clang++), got ${CMAKE_CXX_COMPILER_ID}")
+  endif()
+  foreach(target json_text scenario reward_json reward_meta)
+    add_executable(fuzz_${target} tests/fuzz/fuzz_${target}.cpp)
+    target_link_libraries(fuzz_${target} PRIVATE dse_core)
+    target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+  endforeach()
 endif()
 
 # --- tests ---

@@ -11,7 +11,7 @@ BUILD := build/py
 DEMO_OUT ?= runs/demo
 JOBS ?= $(shell nproc)
 
-.PHONY: all deps venv install test ctest pytest demo real lint format stubs benchmark clean
+.PHONY: all deps venv install test ctest pytest sanitize fuzz demo real lint format stubs benchmark clean
 
 all: install
 
@@ -53,6 +53,53 @@ pytest: install
 # CI runs this: the linters first (cheap), then both suites.
 test: lint ctest pytest
 
+# ASan + UBSan (issue 14): the whole C++ build in build/sanitize, its ctest suite, then the
+# pytest binding tests (tests/python/core) against the sanitized extension, loaded into the
+# venv's Python with libasan preloaded (leak checks off there: CPython keeps its objects alive).
+SAN_BUILD := build/sanitize
+SAN_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1 \
+  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+sanitize: $(VENV)/.stamp
+	cmake -S . -B $(SAN_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DDSE_SANITIZE=ON \
+	  -DDSE_BUILD_TESTS=ON -DDSE_BUILD_PYTHON=ON -DPython_EXECUTABLE=$(abspath $(PY)) \
+	  -Dpybind11_DIR=$$($(PY) -m pybind11 --cmakedir) > $(SAN_BUILD).configure.log
+	cmake --build $(SAN_BUILD) -j $(JOBS)
+	$(SAN_ENV) ctest --test-dir $(SAN_BUILD) --output-on-failure -j $(JOBS)
+	rm -rf $(SAN_BUILD)/pkg && mkdir -p $(SAN_BUILD)/pkg && cp -r python/dse $(SAN_BUILD)/pkg/
+	cp $(SAN_BUILD)/_core*.so $(SAN_BUILD)/pkg/dse/
+	cd tests && ASAN_OPTIONS=detect_leaks=0 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+	  LD_PRELOAD=$$(gcc -print-file-name=libasan.so):$$(gcc -print-file-name=libubsan.so) \
+	  PYTHONPATH=$(abspath $(SAN_BUILD))/pkg ../$(PY) -m pytest -c ../pyproject.toml \
+	  --rootdir=.. -q -p no:cacheprovider python/core
+
+# libFuzzer (clang, ASan + UBSan) on the C++ readers, FUZZ_SECONDS each (CI: 60 s; a longer
+# campaign: make fuzz FUZZ_SECONDS=3600), from the seed corpora of tests/fuzz and tests/data;
+# inputs that add coverage collect in build/fuzz/corpus/<target>, a crash or sanitizer report
+# stops the run and leaves its input in build/fuzz/. Then the hypothesis fuzz tests of the Python
+# readers with FUZZ_EXAMPLES examples each.
+FUZZ_BUILD := build/fuzz
+FUZZ_SECONDS ?= 60
+FUZZ_EXAMPLES ?= 5000
+FUZZ_TARGETS := json_text scenario reward_json reward_meta
+fuzz: install
+	CC=clang CXX=clang++ cmake -S . -B $(FUZZ_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+	  -DDSE_FUZZ=ON -DDSE_WITH_TORCH=OFF -DDSE_BUILD_PYTHON=OFF > $(FUZZ_BUILD).configure.log
+	cmake --build $(FUZZ_BUILD) -j $(JOBS) --target $(addprefix fuzz_,$(FUZZ_TARGETS))
+	for t in $(FUZZ_TARGETS); do \
+	  case $$t in scenario) seeds=tests/data;; json_text) seeds="tests/data tests/fuzz/corpus/reward";; \
+	    *) seeds=tests/fuzz/corpus/reward;; esac; \
+	  mkdir -p $(FUZZ_BUILD)/corpus/$$t; \
+	  echo "fuzz_$$t: $(FUZZ_SECONDS) s"; \
+	  (cd $(FUZZ_BUILD) && UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ./fuzz_$$t \
+	    -max_total_time=$(FUZZ_SECONDS) -max_len=8192 -timeout=10 -rss_limit_mb=2048 \
+	    -dict=$(abspath tests/fuzz/json.dict) -print_final_stats=1 -print_coverage=0 \
+	    corpus/$$t $$(for d in $$seeds; do echo $(abspath .)/$$d; done) \
+	    > fuzz_$$t.log 2>&1) || { tail -40 $(FUZZ_BUILD)/fuzz_$$t.log; exit 1; }; \
+	  grep -E "stat::number_of_executed_units|stat::new_units_added|cov:" $(FUZZ_BUILD)/fuzz_$$t.log | tail -3; \
+	done
+	cd tests && DSE_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) ../$(PY) -m pytest -c ../pyproject.toml \
+	  --rootdir=.. -q -p no:cacheprovider python/fuzz
+
 demo: install
 	$(VENV)/bin/dse demo --out $(DEMO_OUT)
 
@@ -68,12 +115,12 @@ lint: $(VENV)/.stamp
 	$(VENV)/bin/ruff format --check python tests/python benchmarks
 	$(VENV)/bin/mypy
 	cd python && ../$(VENV)/bin/lint-imports ../pyproject.toml --no-cache
-	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
+	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp tests/fuzz/*.cpp
 
 format: $(VENV)/.stamp
 	$(VENV)/bin/ruff format python tests/python benchmarks
 	$(VENV)/bin/ruff check --fix python tests/python benchmarks
-	clang-format -i cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp
+	clang-format -i cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp tests/fuzz/*.cpp
 
 # Regenerates python/dse/_core.pyi from the built extension.
 stubs: install
