@@ -68,7 +68,7 @@ from dse.util import polyline as pl
 from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
-from dse.util.io import atomic_write_json
+from dse.util.io import atomic_write_json, read_json
 from dse.util.series import robust_slope
 
 __all__ = [
@@ -202,7 +202,7 @@ def select_drives(
     recordings."""
     groups: dict[str, list[DriveSource]] = {}
     for src in sorted(sources, key=lambda s: s.name):
-        doc = json.loads(Path(src.scenario).read_text())
+        doc = read_json(src.scenario)
         if doc.get("split", "train") != split:
             continue
         odo = Odometry.from_csv(src.odometry)

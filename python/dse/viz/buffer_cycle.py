@@ -12,6 +12,7 @@ import numpy as np
 from dse import _core
 from dse.data.buffer import Buffer
 from dse.sim.playback import PlaybackConfig
+from dse.util.io import read_json
 from dse.viz.policy_set import plot_policy_set
 
 __all__ = [
@@ -23,7 +24,7 @@ __all__ = [
 def road_users_at(scenario_path: str | Path, time_s: float) -> np.ndarray:
     """(U, 2) positions of the scenario's recorded road users at ``time_s`` (those whose
     recording covers it), linearly interpolated."""
-    sc = json.loads(Path(scenario_path).read_text())
+    sc = read_json(scenario_path)
     out = []
     for user in sc.get("road_users", []):
         rows = np.asarray(user.get("trajectory", []), dtype=float)

@@ -13,9 +13,11 @@ from dse.data.trajectory import Drive
 from dse.eval.traffic_loop import (
     START_PAST_S,
     drive_start_scenario,
+    select_drives,
     start_controls,
     start_index,
 )
+from dse.sim.multi_playback import DriveSource
 
 
 def _human(v0: float, accel: float, yaw_rate: float, noise: float, seed: int = 0) -> Drive:
@@ -96,3 +98,14 @@ def test_the_start_scenario_carries_the_state_and_controls_as_version_2() -> Non
         "a": accel,
         "steer": steer,
     }
+
+
+def test_drive_selection_refuses_a_damaged_scenario_naming_the_file(tmp_path) -> None:
+    bad = tmp_path / "drive.json"
+    bad.write_bytes(b'{"format": "dse-scenario", "split": "test\xff"}')
+    src = DriveSource(str(bad), str(tmp_path / "drive.csv"), "x/drive/1", "x/drive")
+    with pytest.raises(ValueError, match=r"drive\.json: is not UTF-8 text: byte 0xff at line 1"):
+        select_drives([src], "test", 0, 0.0)
+    bad.write_text('{"split": "test", "split": "train"}')
+    with pytest.raises(ValueError, match=r'drive\.json: duplicate key "split"'):
+        select_drives([src], "test", 0, 0.0)
