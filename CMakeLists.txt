@@ -36,6 +36,15 @@ if(DSE_FUZZ)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+# Where the CMake package's files go below the install prefix: a wheel keeps them inside the
+# Python package (site-packages/dse/...), a plain `cmake --install` at the prefix's root.
+if(DEFINED SKBUILD)
+  set(DSE_DEV_PREFIX dse/)
+else()
+  set(DSE_DEV_PREFIX "")
+endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
@@ -63,7 +72,14 @@ add_library(dse_core STATIC
   cpp/src/reward_model.cpp
   cpp/src/situation.cpp
 )
-target_include_directories(dse_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
+target_include_directories(dse_core PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>
+                                           $<INSTALL_INTERFACE:${DSE_DEV_PREFIX}${CMAKE_INSTALL_INCLUDEDIR}>)
+set_target_properties(dse_core PROPERTIES EXPORT_NAME core)
+if(DSE_SANITIZE)
+  # A sanitized libdse_core needs the sanitizer runtimes in whatever links it, the CMake
+  # package's consumers included.
+  target_link_options(dse_core INTERFACE -fsanitize=address,undefined)
+endif()
 target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::nlohmann_json
                                       Threads::Threads)
 target_compile_options(dse_core PRIVATE -Wall -Wextra -Wpedantic)
@@ -74,13 +90,20 @@ target_compile_definitions(dse_core PUBLIC DSE_VERSION="${PROJECT_VERSION}")
 
 # --- reward model files: JSON models, and TorchScript encoders through libtorch ---
 # libtorch comes from the torch wheel of the Python that builds us (torch.utils.cmake_prefix_path);
-# only dse_reward links it, never dse_core or the Python extension.
-option(DSE_WITH_TORCH "Load TorchScript encoders in dse-plan / dse-infer (libtorch)" ON)
-if(DSE_WITH_TORCH)
+# only dse_reward links it, never dse_core or the Python extension. AUTO (the default) builds the
+# TorchScript runtime when that Python has torch and leaves it out otherwise (an isolated
+# `pip install .` has no torch: the planner and JSON reward models work, a .pt model is refused
+# with a message); ON requires libtorch, OFF never looks for it.
+set(DSE_WITH_TORCH AUTO CACHE STRING "TorchScript encoders in dse-plan / dse-infer: AUTO, ON, OFF")
+set_property(CACHE DSE_WITH_TORCH PROPERTY STRINGS AUTO ON OFF)
+if(NOT DSE_WITH_TORCH STREQUAL "OFF")
+  # The Python that builds us; with the extension's components, which pybind11 reuses.
+  if(DSE_BUILD_PYTHON)
+    find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+  else()
+    find_package(Python COMPONENTS Interpreter REQUIRED)
+  endif()
   if(NOT Torch_DIR)
-    if(NOT Python_EXECUTABLE)
-      find_package(Python COMPONENTS Interpreter REQUIRED)
-    endif()
     execute_process(
       COMMAND ${Python_EXECUTABLE} -c "import torch.utils; print(torch.utils.cmake_prefix_path)"
       OUTPUT_VARIABLE DSE_TORCH_PREFIX OUTPUT_STRIP_TRAILING_WHITESPACE
@@ -89,15 +112,36 @@ if(DSE_WITH_TORCH)
       list(APPEND CMAKE_PREFIX_PATH ${DSE_TORCH_PREFIX})
     endif()
   endif()
-  find_package(Torch CONFIG)
-  if(NOT Torch_FOUND)
-    message(FATAL_ERROR "DSE_WITH_TORCH: libtorch not found (install torch==2.13.0 into the "
-                        "Python that builds dse, or configure with -DDSE_WITH_TORCH=OFF)")
+  find_package(Torch CONFIG QUIET)
+  if(Torch_FOUND)
+    set(DSE_WITH_TORCH ON)
+  elseif(DSE_WITH_TORCH STREQUAL "ON")
+    message(FATAL_ERROR "DSE_WITH_TORCH=ON: libtorch not found (install torch==2.13.0 into the "
+                        "Python that builds dse, or configure with -DDSE_WITH_TORCH=AUTO or OFF)")
+  else()
+    message(STATUS "dse: no libtorch in ${Python_EXECUTABLE}: building without the TorchScript "
+                   "encoder runtime (JSON reward models only)")
+    set(DSE_WITH_TORCH OFF)
   endif()
-  get_filename_component(DSE_TORCH_LIB_DIR "${TORCH_LIBRARY}" DIRECTORY)
+endif()
+if(DSE_WITH_TORCH)
+  message(STATUS "dse: TorchScript encoder runtime with libtorch ${Torch_VERSION} (${Torch_DIR})")
+  # dse-plan / dse-infer find libtorch relative to themselves: installed into a Python
+  # environment's scripts directory (bin), next to the torch wheel in its platlib; never an
+  # absolute path into the builder's environment.
+  execute_process(
+    COMMAND ${Python_EXECUTABLE} -c
+            "import os, sysconfig; print(os.path.relpath(sysconfig.get_path('platlib'), sysconfig.get_path('scripts')))"
+    OUTPUT_VARIABLE DSE_SCRIPTS_TO_PLATLIB OUTPUT_STRIP_TRAILING_WHITESPACE
+    RESULT_VARIABLE DSE_RELPATH_RC)
+  if(NOT DSE_RELPATH_RC EQUAL 0)
+    message(FATAL_ERROR "dse: could not ask ${Python_EXECUTABLE} for its platlib directory")
+  endif()
+  set(DSE_TORCH_RPATH "$ORIGIN/${DSE_SCRIPTS_TO_PLATLIB}/torch/lib")
 endif()
 add_library(dse_reward STATIC cpp/src/reward_loader.cpp)
 target_link_libraries(dse_reward PUBLIC dse_core)
+set_target_properties(dse_reward PROPERTIES EXPORT_NAME reward)
 target_compile_options(dse_reward PRIVATE -Wall -Wextra -Wpedantic)
 if(DSE_WITH_TORCH)
   target_sources(dse_reward PRIVATE cpp/src/torchscript_runtime.cpp)
@@ -111,8 +155,7 @@ target_link_libraries(dse-plan PRIVATE dse_reward CLI11::CLI11)
 add_executable(dse-infer cpp/apps/dse_infer.cpp)
 target_link_libraries(dse-infer PRIVATE dse_reward CLI11::CLI11)
 if(DSE_WITH_TORCH)
-  # Installed into the venv's bin: find libtorch in the venv's torch wheel.
-  set_target_properties(dse-plan dse-infer PROPERTIES INSTALL_RPATH "${DSE_TORCH_LIB_DIR}")
+  set_target_properties(dse-plan dse-infer PROPERTIES INSTALL_RPATH "${DSE_TORCH_RPATH}")
 endif()
 
 # --- the Python extension ---
@@ -136,13 +179,31 @@ if(DSE_BUILD_PYTHON)
     bindings/closed_loop.cpp
   )
   target_link_libraries(_core PRIVATE dse_core)
-  install(TARGETS _core DESTINATION dse)
+  install(TARGETS _core DESTINATION dse COMPONENT dse_python)
   if(DEFINED SKBUILD_SCRIPTS_DIR)
-    install(TARGETS dse-plan dse-infer DESTINATION ${SKBUILD_SCRIPTS_DIR})
+    install(TARGETS dse-plan dse-infer DESTINATION ${SKBUILD_SCRIPTS_DIR} COMPONENT dse_python)
   endif()
 else()
-  install(TARGETS dse-plan dse-infer DESTINATION bin)
+  install(TARGETS dse-plan dse-infer DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT dse_python)
 endif()
+
+# --- the CMake package (component dse_dev): headers, libdse_core / libdse_reward, dseConfig ---
+# `cmake --install BUILD --component dse_dev --prefix P`, then find_package(dse) with
+# CMAKE_PREFIX_PATH=P gives dse::core and dse::reward. A wheel carries the same files inside the
+# Python package (site-packages/dse/include, lib, lib/cmake/dse): `dse.cmake_dir()` names it.
+set(DSE_CMAKE_DIR ${DSE_DEV_PREFIX}${CMAKE_INSTALL_LIBDIR}/cmake/dse)
+install(DIRECTORY cpp/include/dse DESTINATION ${DSE_DEV_PREFIX}${CMAKE_INSTALL_INCLUDEDIR}
+        COMPONENT dse_dev FILES_MATCHING PATTERN "*.hpp")
+install(TARGETS dse_core dse_reward EXPORT dseTargets
+        ARCHIVE DESTINATION ${DSE_DEV_PREFIX}${CMAKE_INSTALL_LIBDIR} COMPONENT dse_dev)
+install(EXPORT dseTargets NAMESPACE dse:: DESTINATION ${DSE_CMAKE_DIR} COMPONENT dse_dev)
+configure_package_config_file(cmake/dseConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/dseConfig.cmake
+                              INSTALL_DESTINATION ${DSE_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/dseConfigVersion.cmake
+                                 COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dseConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/dseConfigVersion.cmake cmake/DseOpenCV.cmake
+        DESTINATION ${DSE_CMAKE_DIR} COMPONENT dse_dev)
 
 # --- fuzz targets (`make fuzz`: clang's libFuzzer, with ASan + UBSan) ---
 if(DSE_FUZZ)
@@ -178,6 +239,16 @@ if(DSE_BUILD_TESTS)
       DSE_WITH_TORCH_BUILD=$<BOOL:${DSE_WITH_TORCH}>)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
   endforeach()
+  # The CMake package seen from outside: install it, build tests/cmake_consumer against it with
+  # find_package(dse), plan one cycle.
+  add_test(NAME cmake_consumer
+    COMMAND ${CMAKE_COMMAND} -DDSE_BUILD_DIR=${CMAKE_BINARY_DIR}
+            -DDSE_SOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}
+            -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/cmake_consumer
+            -DSCENARIO=${CMAKE_CURRENT_SOURCE_DIR}/tests/data/straight.json
+            -DGENERATOR=${CMAKE_GENERATOR}
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/tests/cmake_consumer/run.cmake)
+  set_tests_properties(cmake_consumer PROPERTIES TIMEOUT 300)
   # TorchScript archives for the reward-model tests, written by the Python (and torch) that
   # builds us.
   if(DSE_WITH_TORCH)

@@ -11,7 +11,7 @@ BUILD := build/py
 DEMO_OUT ?= runs/demo
 JOBS ?= $(shell nproc)
 
-.PHONY: all deps venv install test ctest pytest sanitize fuzz demo real lint format stubs benchmark clean
+.PHONY: all deps venv install test ctest pytest sanitize fuzz demo real docs lint format stubs benchmark clean
 
 all: install
 
@@ -40,8 +40,10 @@ venv: $(VENV)/.stamp
 
 # The package: C++ core, extension, dse-plan and the GoogleTest suite in one CMake build dir.
 install: $(VENV)/.stamp
+	@# The distribution was called `dse` before it took a name that is free on PyPI.
+	@if $(PIP) show -q dse > /dev/null 2>&1; then $(PIP) uninstall -y -q dse; fi
 	CMAKE_BUILD_PARALLEL_LEVEL=$(JOBS) $(PIP) install -q --no-build-isolation --no-deps \
-	  -C cmake.define.DSE_BUILD_TESTS=ON -C build-dir=$(BUILD) .
+	  -C cmake.define.DSE_BUILD_TESTS=ON -C cmake.define.DSE_WITH_TORCH=ON -C build-dir=$(BUILD) .
 
 ctest: install
 	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
@@ -61,7 +63,7 @@ SAN_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1 \
   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 sanitize: $(VENV)/.stamp
 	cmake -S . -B $(SAN_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DDSE_SANITIZE=ON \
-	  -DDSE_BUILD_TESTS=ON -DDSE_BUILD_PYTHON=ON -DPython_EXECUTABLE=$(abspath $(PY)) \
+	  -DDSE_BUILD_TESTS=ON -DDSE_WITH_TORCH=ON -DDSE_BUILD_PYTHON=ON -DPython_EXECUTABLE=$(abspath $(PY)) \
 	  -Dpybind11_DIR=$$($(PY) -m pybind11 --cmakedir) > $(SAN_BUILD).configure.log
 	cmake --build $(SAN_BUILD) -j $(JOBS)
 	$(SAN_ENV) ctest --test-dir $(SAN_BUILD) --output-on-failure -j $(JOBS)
@@ -110,17 +112,25 @@ REAL_OUT ?= runs/real
 real: install
 	$(VENV)/bin/dse real --data $(REAL_DATA) --out $(REAL_OUT)
 
+# The API reference (issue 15): HTML pages of the installed package from its docstrings, the
+# extension's from python/dse/_core.pyi (make stubs) -> build/docs/index.html.
+DOCS_OUT ?= build/docs
+docs: install
+	rm -rf $(DOCS_OUT)
+	$(VENV)/bin/python -m dse.util.api_docs $(DOCS_OUT)
+	@echo "API reference: $(DOCS_OUT)/index.html"
+
 lint: $(VENV)/.stamp
 	$(VENV)/bin/ruff check python tests/python benchmarks
 	$(VENV)/bin/ruff format --check python tests/python benchmarks
 	$(VENV)/bin/mypy
 	cd python && ../$(VENV)/bin/lint-imports ../pyproject.toml --no-cache
-	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp tests/fuzz/*.cpp
+	clang-format --dry-run --Werror cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp tests/fuzz/*.cpp tests/cmake_consumer/*.cpp
 
 format: $(VENV)/.stamp
 	$(VENV)/bin/ruff format python tests/python benchmarks
 	$(VENV)/bin/ruff check --fix python tests/python benchmarks
-	clang-format -i cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp tests/fuzz/*.cpp
+	clang-format -i cpp/include/dse/*.hpp cpp/src/*.hpp cpp/src/*.cpp cpp/apps/*.cpp bindings/*.cpp bindings/*.hpp tests/cpp/*.cpp tests/cpp/*.hpp tests/fuzz/*.cpp tests/cmake_consumer/*.cpp
 
 # Regenerates python/dse/_core.pyi from the built extension.
 stubs: install

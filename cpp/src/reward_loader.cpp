@@ -21,8 +21,9 @@ std::unique_ptr<RewardModel> load_reward_model(const std::string& path,
   if (!is_zip(path)) return load_json_reward_model(path);
   if (!torchscript_available()) {
     throw std::invalid_argument("reward model " + path +
-                                ": a TorchScript encoder, but this build has no libtorch "
-                                "(configure with DSE_WITH_TORCH=ON)");
+                                ": a TorchScript encoder, but this dse was built without libtorch "
+                                "(no torch in the Python that built it: install torch==2.13.0 "
+                                "there and rebuild with DSE_WITH_TORCH=ON)");
   }
   Eigen::VectorXd fallback = options.fallback;
   if (fallback.size() == 0) {
@@ -39,7 +40,7 @@ bool torchscript_available() { return false; }
 
 std::unique_ptr<EncoderRuntime> load_torchscript_runtime(const std::string& path, int,
                                                          RewardModelInfo*) {
-  throw std::invalid_argument("reward model " + path + ": this build has no libtorch");
+  throw std::invalid_argument("reward model " + path + ": this dse was built without libtorch");
 }
 #endif
 

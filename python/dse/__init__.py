@@ -8,6 +8,8 @@ inverse reinforcement learning. This module is the typed facade: import from ``d
 
 from __future__ import annotations
 
+import pathlib
+
 from dse._core import (
     FEATURE_NAMES,
     MAP_CHANNELS,
@@ -65,6 +67,21 @@ from dse._core import (
 )
 from dse._core import __version__ as __version__
 
+
+def cmake_dir() -> str:
+    """The folder of dse's CMake package in this installation (``dseConfig.cmake``, target
+    ``dse::core``): ``cmake -Ddse_DIR=$(python -c "import dse; print(dse.cmake_dir())")``.
+    Raises FileNotFoundError when this installation has none (a source tree on PYTHONPATH)."""
+    root = pathlib.Path(__file__).resolve().parent
+    found = sorted(root.glob("lib*/cmake/dse/dseConfig.cmake"))
+    if not found:
+        raise FileNotFoundError(
+            f"no dseConfig.cmake below {root}: this dse is not an installed wheel "
+            "(cmake --install BUILD --component dse_dev --prefix P gives one under P)"
+        )
+    return str(found[0].parent)
+
+
 __all__ = [
     "FEATURE_NAMES",
     "MAP_CHANNELS",
@@ -113,6 +130,7 @@ __all__ = [
     "TrafficLight",
     "VehicleParams",
     "VehicleState",
+    "cmake_dir",
     "default_theta",
     "drive_closed_loop",
     "integrate_step",

@@ -13,6 +13,9 @@ from pathlib import Path
 SubParsers = argparse._SubParsersAction
 
 __all__ = [
+    "DATA_COMMANDS",
+    "DISTRIBUTION",
+    "EXTRA_OF_MODULE",
     "build_parser",
     "main",
 ]
@@ -338,14 +341,50 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The commands of :mod:`dse.apps.data_commands` (no torch needed); the others are in
+#: :mod:`dse.apps.commands`.
+DATA_COMMANDS = frozenset(
+    {
+        "cmd_scenario_generate",
+        "cmd_drive",
+        "cmd_buffer_build",
+        "cmd_buffer_info",
+        "cmd_buffer_verify",
+        "cmd_buffer_show",
+        "cmd_import_commonroad",
+    }
+)
+#: The optional dependencies and the extra of the distribution that installs each.
+EXTRA_OF_MODULE = {
+    "torch": "train",
+    "cma": "train",
+    "markdown_it": "train",
+    "commonroad": "commonroad",
+    "shapely": "commonroad",
+}
+DISTRIBUTION = "driving-style-encoder"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     # The command implementations import torch, matplotlib and zarr (seconds); loading them only
     # once the arguments parsed keeps `dse --help` and argument errors instant.
-    commands = importlib.import_module("dse.apps.commands")
+    module = "dse.apps.data_commands" if args.func in DATA_COMMANDS else "dse.apps.commands"
     try:
+        commands = importlib.import_module(module)
         return int(getattr(commands, args.func)(args))
+    except ModuleNotFoundError as err:
+        missing = (err.name or "").split(".")[0]
+        if missing not in EXTRA_OF_MODULE:
+            raise
+        extra = EXTRA_OF_MODULE[missing]
+        print(
+            f"dse {args.command}: error: this command needs {missing}, which is not installed: "
+            f"pip install '{DISTRIBUTION}[{extra}]'",
+            file=sys.stderr,
+        )
+        return 2
     except (ValueError, FileNotFoundError, KeyError) as err:
         print(f"dse {args.command}: error: {err}", file=sys.stderr)
         return 2

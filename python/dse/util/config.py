@@ -4,10 +4,9 @@ and written in full beside every run's outputs."""
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from pathlib import Path
 from typing import Any, TypeVar
-
-import tomllib
 
 from dse.util.io import atomic_write_json
 
