@@ -35,6 +35,7 @@ from dse.irl.base import score_cycles
 from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
 from dse.report.baselines import baseline_lines, learned, motion_section
+from dse.report.html import write_html_page
 from dse.report.tables import distance_cell
 from dse.report.traffic_loop import traffic_section
 from dse.util.fmt import fmt
@@ -499,10 +500,12 @@ def real_section(real_dir: str | Path, fig_dir: Path, rel: str, level: int = 2) 
 
 def write_real_report(real_dir: str | Path, out: str | Path | None = None) -> Path:
     """Writes the real-data section as its own Markdown file (default ``REAL_DIR/report.md``,
-    plots in ``REAL_DIR/report_files/``); returns its path."""
+    plots in ``REAL_DIR/report_files/``) and the same as one self-contained page
+    (``report.html``, :func:`dse.report.html.write_html_page`); returns the Markdown path."""
     real_dir = Path(real_dir)
     md = Path(out) if out is not None else real_dir / "report.md"
     fig_dir = md.parent / (md.stem + "_files")
     text = real_section(real_dir, fig_dir, fig_dir.name, level=1)
     md.write_text(text)
+    write_html_page(md)
     return md

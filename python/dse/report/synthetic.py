@@ -34,6 +34,7 @@ from dse.irl.data import load_cycles
 from dse.irl.registry import find_runs, sort_methods
 from dse.report.baselines import baseline_lines, learned, motion_section
 from dse.report.closed_loop import report_section
+from dse.report.html import write_html_page
 from dse.report.real import real_section
 from dse.report.tables import distance_cell, reduction_cell, relative_pct, situation_mean
 from dse.util.fmt import fmt, pct
@@ -362,7 +363,8 @@ def _beside_paper_lines(ordered: dict[str, dict[str, Any]]) -> list[str]:
 
 
 def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
-    """Writes the report of the runs in ``root``; returns the Markdown path."""
+    """Writes the report of the runs in ``root`` (Markdown, and the same as one self-contained
+    page beside it, ``report.html``); returns the Markdown path."""
     config = config or ReportConfig()
     root = Path(root)
     run_paths = find_runs(root)
@@ -399,6 +401,7 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
 
     L += report_section(root, md_path.parent)  # only when ROOT/closed_loop/ exists
     md_path.write_text("\n".join(L) + "\n")
+    write_html_page(md_path)  # the same report as one self-contained page, report.html
     return md_path
 
 

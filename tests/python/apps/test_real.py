@@ -290,6 +290,8 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
         assert heading in report
     assert (out / "report_files" / "real_cycle_0.png").stat().st_size > 10_000
     assert "OpenStreetMap" in report
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert "Reward weights" in page and "<table>" in page and 'src="report_files/' not in page
     _check_closed_loop(out, summary, report)
     results = sorted((out / "closed_loop" / "drives").glob("*/result.json"))
     stamps = [p.stat().st_mtime_ns for p in results]

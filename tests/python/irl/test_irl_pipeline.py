@@ -151,6 +151,11 @@ def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
     assert {"ed_curves.png", "optimal_distance_hist.png", "weights_segment_1.png"} <= pngs
     for name in pngs:
         assert f"report_files/{name}" in report
+    # The same report as one self-contained page: its tables, every figure embedded.
+    page = (runs / "report.html").read_text(encoding="utf-8")
+    assert "<td>direct search</td>" in page and "Expert demonstrator" in page
+    assert page.count('src="data:image/png;base64,') >= len(pngs)
+    assert 'src="report_files/' not in page
 
 
 def test_resumed_training_equals_an_uninterrupted_run(buffer: Path, tmp_path: Path) -> None:
