@@ -62,6 +62,13 @@ def _add_buffer(sub: SubParsers) -> None:
     build.add_argument("scenario", type=Path, nargs="?", help="scenario JSON of the --drives")
     build.add_argument("--drives", type=Path, nargs="+", help="odometry CSVs")
     build.add_argument(
+        "--label-from-scenario",
+        action="store_true",
+        help="--drives are recordings of one's own with only t, x, y, yaw, v (a optional): "
+        "compute s, segment_id and situation from the scenario's route and segments "
+        "(docs/own-data.md); the labelled CSVs go to OUT/labelled_drives/",
+    )
+    build.add_argument(
         "--imported",
         type=Path,
         nargs="+",

@@ -22,6 +22,7 @@ from dse.sim.course import generate_course
 from dse.sim.course_params import CourseParams
 from dse.sim.driver import DriverStyle, drive
 from dse.sim.expert import drive_expert
+from dse.sim.labels import label_drive
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
 from dse.sim.playback import PlaybackConfig, build_buffer
 from dse.util.config import load_config, write_config
@@ -104,7 +105,17 @@ def cmd_buffer_build(args: argparse.Namespace) -> int:
     if args.scenario is None or not args.drives:
         raise ValueError("buffer build needs SCENARIO and --drives, or --imported DIR...")
     scenario = read_scenario(args.scenario)
-    drives = [Odometry.from_csv(p, require_labels=True) for p in args.drives]
+    if args.label_from_scenario:
+        drives = [
+            label_drive(
+                Odometry.from_csv(p, validate=False, derived_missing=True),
+                scenario,
+                where=f"{p} (--label-from-scenario {args.scenario})",
+            )
+            for p in args.drives
+        ]
+    else:
+        drives = [Odometry.from_csv(p, require_labels=True) for p in args.drives]
     _check_out_dir(args.out)
     summary = build_buffer(
         args.scenario,
@@ -117,12 +128,19 @@ def cmd_buffer_build(args: argparse.Namespace) -> int:
     )
     for warning in summary["warnings"]:
         print(f"dse buffer: warning: {warning}", file=sys.stderr)
+    if args.label_from_scenario:
+        labelled = Path(args.out) / "labelled_drives"
+        labelled.mkdir(exist_ok=True)
+        for i, (path, odo) in enumerate(zip(args.drives, drives, strict=True)):
+            odo.to_csv(labelled / f"{i}-{Path(path).name}")  # unique: names may repeat
+        print(f"labelled drives (s, segment_id, situation from the scenario): {labelled}")
     write_config(
         config,
         Path(args.out),
         name="build_config.json",
         scenario=str(args.scenario),
         drives=[str(p) for p in args.drives],
+        label_from_scenario=args.label_from_scenario,
         workers=args.workers,
         summary=summary,
     )

@@ -5,6 +5,7 @@ playback, the CommonRoad import) uses this one record.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -21,6 +22,7 @@ __all__ = [
     "INT_COLUMNS",
     "MAX_COORDINATE_M",
     "MAX_STEP_M",
+    "MEASURED_COLUMNS",
     "ODOMETRY_COLUMNS",
     "Odometry",
     "steering_from_odometry",
@@ -37,6 +39,9 @@ MAX_STEP_M = 5.0
 #: CSV column order of :meth:`Odometry.to_csv`.
 ODOMETRY_COLUMNS = ("t", "x", "y", "yaw", "v", "a", "s", "segment_id", "situation")
 FLOAT_COLUMNS = ("t", "x", "y", "yaw", "v", "a", "s")
+#: What a recording of one's own measures; ``a``, ``s`` and the labels can be derived
+#: (:func:`dse.sim.labels.label_drive`).
+MEASURED_COLUMNS = ("t", "x", "y", "yaw", "v")
 INT_COLUMNS = ("segment_id", "situation")
 # Odometry
 # --------------------------------------------------------------------------------------------
@@ -114,11 +119,17 @@ class Odometry:
 
     @classmethod
     def from_csv(
-        cls, path: str | os.PathLike[str], validate: bool = True, require_labels: bool = False
+        cls,
+        path: str | os.PathLike[str],
+        validate: bool = True,
+        require_labels: bool = False,
+        derived_missing: bool = False,
     ) -> Odometry:
         """Read a CSV written by :meth:`to_csv` (columns by header name; ``segment_id`` and
         ``situation`` may be missing and default to -1 / 0, unless `require_labels`: then
-        ValueError). Validates with :func:`validate_odometry` unless `validate` is false.
+        ValueError). With `derived_missing` only ``t, x, y, yaw, v`` are required and a missing
+        ``a`` or ``s`` reads as NaN, for :func:`dse.sim.labels.label_drive` to compute (it then
+        validates). Validates with :func:`validate_odometry` unless `validate` is false.
         ValueError names the file, line and column of a bad entry."""
         p = Path(path)
         where = f"Odometry.from_csv({p})"
@@ -129,7 +140,8 @@ class Odometry:
         if not lines:
             raise ValueError(f"{where}: the file is empty")
         header = [h.strip() for h in lines[0].split(",")]
-        missing = [c for c in FLOAT_COLUMNS if c not in header]
+        required = MEASURED_COLUMNS if derived_missing else FLOAT_COLUMNS
+        missing = [c for c in required if c not in header]
         if missing:
             raise ValueError(
                 f"{where}: header must name columns {list(ODOMETRY_COLUMNS)}, "
@@ -154,7 +166,8 @@ class Odometry:
                 )
             for name in ODOMETRY_COLUMNS:
                 if name not in idx:
-                    data[name].append(-1.0 if name == "segment_id" else 0.0)
+                    fill = -1.0 if name == "segment_id" else 0.0
+                    data[name].append(math.nan if name in ("a", "s") else fill)
                     continue
                 cell = cells[idx[name]].strip()
                 try:

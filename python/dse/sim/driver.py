@@ -42,6 +42,7 @@ from dse.sim.driver_route import (
     in_lane_obstacles,
     needed_decel,
 )
+from dse.sim.labels import segment_labels
 from dse.util import polyline as pl
 
 __all__ = [
@@ -494,7 +495,7 @@ def drive(
         car.locate()
 
     s_arr = np.asarray(rec["s"])
-    segment_id, situation = _label(scenario, s_arr)
+    segment_id, situation = segment_labels(scenario, s_arr)
     odom = Odometry(
         t=np.asarray(rec["t"]),
         x=np.asarray(rec["x"]),
@@ -508,18 +509,3 @@ def drive(
     )
     validate_odometry(odom, where="drive()")
     return odom
-
-
-def _label(scenario: ScenarioDoc, s: FloatArray) -> tuple[IntArray, IntArray]:
-    """Segment id and situation (N,) int64 of route arc lengths `s` (N,); -1 / 0 outside every
-    segment."""
-    segs = sorted(scenario.get("segments", []), key=lambda sg: sg["s_start_m"])
-    if not segs:
-        return np.full(len(s), -1, dtype=np.int64), np.zeros(len(s), dtype=np.int64)
-    start = np.array([sg["s_start_m"] for sg in segs])
-    end = np.array([sg["s_end_m"] for sg in segs])
-    ids = np.array([sg["id"] for sg in segs], dtype=np.int64)
-    sit = np.array([sg["situation"] for sg in segs], dtype=np.int64)
-    pos = np.clip(np.searchsorted(start, s, side="right") - 1, 0, None)
-    inside = (s >= start[pos] - 1e-9) & (s <= end[pos] + 1e-9)
-    return np.where(inside, ids[pos], -1), np.where(inside, sit[pos], 0)
