@@ -366,6 +366,7 @@ EXTRA_OF_MODULE = {
     "torch": "train",
     "cma": "train",
     "markdown_it": "train",
+    "plotly": "train",
     "commonroad": "commonroad",
     "shapely": "commonroad",
 }

@@ -45,6 +45,7 @@ from dse.viz.evaluation import (
     plot_segment_bars,
     plot_weights_per_cycle,
 )
+from dse.viz.interactive import theta_along_drive
 
 __all__ = [
     "PAPER_DISTANCE_ROWS",
@@ -401,7 +402,16 @@ def write_report(root: str | Path, config: ReportConfig | None = None) -> Path:
 
     L += report_section(root, md_path.parent)  # only when ROOT/closed_loop/ exists
     md_path.write_text("\n".join(L) + "\n")
-    write_html_page(md_path)  # the same report as one self-contained page, report.html
+    # The same report as one self-contained page, report.html, where θ along each test segment
+    # can be explored (method menu, values on hover) below its static figure.
+    methods = [m for m in ordered if m != "baseline"]
+    explore = {
+        f"weights_segment_{s}.png": theta_along_drive(
+            ordered, methods, ("segment_id", s), names, f"log10 θ per cycle, test segment {s}"
+        )
+        for s in segments
+    }
+    write_html_page(md_path, interactive=explore)
     return md_path
 
 

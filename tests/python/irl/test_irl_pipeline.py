@@ -156,6 +156,9 @@ def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
     assert "<td>direct search</td>" in page and "Expert demonstrator" in page
     assert page.count('src="data:image/png;base64,') >= len(pngs)
     assert 'src="report_files/' not in page
+    # θ along every test segment, explorable (plotly) below its static figure.
+    segments = sorted(int(n.split("_")[-1][:-4]) for n in pngs if n.startswith("weights_segment_"))
+    assert page.count('class="plotly-graph-div"') == len(segments) > 0
 
 
 def test_resumed_training_equals_an_uninterrupted_run(buffer: Path, tmp_path: Path) -> None:
