@@ -236,6 +236,7 @@ def cmd_import_commonroad(args: argparse.Namespace) -> int:
             "files",
             "imported_files",
             "tracks",
+            "planning_scenarios",
             "seconds",
             "situations_cycles_at_horizon",
             "skipped_counts",

@@ -78,12 +78,12 @@ from dse.data.scenario import (
     StopLineDoc,
     light_state_at,
     route_stop_lines,
-    validate_scenario,
 )
 from dse.importers.commonroad.drives import road_users_near, track_odometry, user_rows
 from dse.importers.commonroad.duplicates import drop_duplicate_tracks, recording_digest
 from dse.importers.commonroad.map import MapData, convert_map
-from dse.importers.commonroad.outputs import output_names, safe_target
+from dse.importers.commonroad.outputs import output_names, safe_target, write_scenario_checked
+from dse.importers.commonroad.planning import import_planning_problems
 from dse.importers.commonroad.reader import (
     CREDITS,
     DECIMALS,
@@ -97,7 +97,6 @@ from dse.importers.commonroad.reader import (
 from dse.importers.commonroad.route import extend_route, match_route, route_stop_lines_of
 from dse.importers.commonroad.tracks import TrackData, check_track, read_tracks
 from dse.util import polyline as pl
-from dse.util.io import atomic_write_text
 
 __all__ = [
     "FileResult",
@@ -141,24 +140,6 @@ def collect_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     return out
 
 
-def _write_scenario(sc: ScenarioDoc, path: Path) -> None:
-    """Validate and write a scenario like :func:`dse.data.scenario.write_scenario`, but validate the
-    road users' rows with numpy (they are most of the file: finite by construction, time
-    strictly increasing) and the rest with :func:`validate_scenario`."""
-    for i, user in enumerate(sc["road_users"]):
-        rows = np.asarray(user["trajectory"], dtype=np.float64)
-        if rows.ndim != 2 or rows.shape[1] != 5 or not np.isfinite(rows).all():
-            raise ValueError(f"road_users[{i}].trajectory must hold finite rows [t, x, y, yaw, v]")
-        if (np.diff(rows[:, 0]) <= 0).any():
-            raise ValueError(f"road_users[{i}].trajectory time must increase strictly")
-    light = {
-        **sc,
-        "road_users": [{**u, "trajectory": u["trajectory"][:2]} for u in sc["road_users"]],
-    }
-    validate_scenario(light, where=f"write_scenario({path.name})")
-    atomic_write_text(path, json.dumps(sc, separators=(",", ":"), allow_nan=False) + "\n")
-
-
 @dataclass
 class FileResult:
     """What :func:`import_file` made of one file."""
@@ -174,6 +155,8 @@ class FileResult:
     lights: int = 0
     tracks_total: int = 0
     tracks: list[dict[str, Any]] = field(default_factory=list)
+    #: Scenarios of planning problems, written only when no vehicle was drivable (.planning).
+    planning: list[dict[str, Any]] = field(default_factory=list)
     skipped: list[Skip] = field(default_factory=list)
     situations: Counter[str] = field(default_factory=Counter)
     cycles_at_horizon: Counter[str] = field(default_factory=Counter)
@@ -390,7 +373,7 @@ def _import_track(
     result.lights_dropped += dropped
     target.mkdir(parents=True, exist_ok=True)
     try:
-        _write_scenario(sc, target / f"{oid}.json")
+        write_scenario_checked(sc, target / f"{oid}.json")
     except ValueError as e:
         result.skipped.append(_track_skip(where, oid, "bad_scenario", f"{where}: {e}"))
         return
@@ -441,7 +424,7 @@ def import_file(
     target = safe_target(out_dir, name or default, p)
     result = FileResult(file=str(p), folder=folder, split=file_split(p, config.test_every))
     try:
-        scenario, version = read_commonroad(p)
+        scenario, version, problems = read_commonroad(p)
     except CommonRoadImportError as e:
         result.skipped.append(Skip(where, "file", None, "not_commonroad", str(e)))
         result.seconds = time.perf_counter() - start
@@ -470,6 +453,10 @@ def import_file(
         _import_track(p, target, result, map_data, tracks, rows_by_id, track, config, dt)
     if not result.tracks:
         result.skipped.append(_no_vehicle_skip(result, where))
+        result.planning, skips = import_planning_problems(
+            p, target, problems, map_data, tracks, rows_by_id, config, result.scenario_id, dt
+        )
+        result.skipped.extend(skips)
     result.seconds = time.perf_counter() - start
     return result
 
@@ -538,6 +525,7 @@ class ImportSummary:
             "files": len(self.results),
             "imported_files": self.imported_files,
             "tracks": self.tracks,
+            "planning_scenarios": [pl for r in self.results for pl in r.planning],
             "seconds": round(self.seconds, 3),
             "files_per_s": round(len(self.results) / self.seconds, 3) if self.seconds else 0.0,
             "situation_ids": {str(k): v for k, v in SITUATIONS.items()},

@@ -11,11 +11,17 @@ name, never ``..``.
 
 from __future__ import annotations
 
+import json
 import os
 from collections import defaultdict
 from pathlib import Path
 
-__all__ = ["output_names", "safe_target"]
+import numpy as np
+
+from dse.data.scenario import ScenarioDoc, validate_scenario
+from dse.util.io import atomic_write_text
+
+__all__ = ["output_names", "safe_target", "write_scenario_checked"]
 
 
 def _part(name: str, default: str) -> str:
@@ -98,3 +104,21 @@ def safe_target(out_dir: str | os.PathLike[str], name: Path, source: Path) -> Pa
             f"outside --out {root}"
         )
     return target
+
+
+def write_scenario_checked(sc: ScenarioDoc, path: Path) -> None:
+    """Validate and write a scenario like :func:`dse.data.scenario.write_scenario`, but validate the
+    road users' rows with numpy (they are most of the file: finite by construction, time
+    strictly increasing) and the rest with :func:`validate_scenario`."""
+    for i, user in enumerate(sc["road_users"]):
+        rows = np.asarray(user["trajectory"], dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != 5 or not np.isfinite(rows).all():
+            raise ValueError(f"road_users[{i}].trajectory must hold finite rows [t, x, y, yaw, v]")
+        if (np.diff(rows[:, 0]) <= 0).any():
+            raise ValueError(f"road_users[{i}].trajectory time must increase strictly")
+    light = {
+        **sc,
+        "road_users": [{**u, "trajectory": u["trajectory"][:2]} for u in sc["road_users"]],
+    }
+    validate_scenario(light, where=f"write_scenario({path.name})")
+    atomic_write_text(path, json.dumps(sc, separators=(",", ":"), allow_nan=False) + "\n")

@@ -161,10 +161,10 @@ def quiet_commonroad() -> Iterator[None]:
         log.setLevel(level)
 
 
-def read_commonroad(path: str | os.PathLike[str]) -> tuple[Any, str]:
+def read_commonroad(path: str | os.PathLike[str]) -> tuple[Any, str, Any]:
     """Read a CommonRoad file with commonroad-io. Returns (the ``Scenario``, the format version,
-    e.g. "2018b", or "" where the reader does not say). Raises :class:`CommonRoadImportError`
-    naming the file when it is not a readable CommonRoad file."""
+    e.g. "2018b", or "" where the reader does not say, the ``PlanningProblemSet``). Raises
+    :class:`CommonRoadImportError` naming the file when it is not a readable CommonRoad file."""
     # heavy optional dependency: commonroad-io, needed by the CommonRoad import only
     from commonroad.common.file_reader import CommonRoadFileReader
 
@@ -174,7 +174,7 @@ def read_commonroad(path: str | os.PathLike[str]) -> tuple[Any, str]:
     try:
         with quiet_commonroad():
             reader = CommonRoadFileReader(str(p))
-            scenario, _ = reader.open()
+            scenario, problems = reader.open()
     except Exception as e:  # the reader raises anything from XML errors to AttributeError
         detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise CommonRoadImportError(
@@ -184,7 +184,7 @@ def read_commonroad(path: str | os.PathLike[str]) -> tuple[Any, str]:
     dt = scenario.dt
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise CommonRoadImportError(f"{p}: time step size must be positive, got {scenario.dt!r}")
-    return scenario, version
+    return scenario, version, problems
 
 
 # --------------------------------------------------------------------------------------------
