@@ -101,9 +101,9 @@ if(NOT DSE_WITH_TORCH STREQUAL "OFF")
   if(DSE_BUILD_PYTHON)
     find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
   else()
-    find_package(Python COMPONENTS Interpreter REQUIRED)
+    find_package(Python COMPONENTS Interpreter)
   endif()
-  if(NOT Torch_DIR)
+  if(NOT Torch_DIR AND Python_Interpreter_FOUND)
     execute_process(
       COMMAND ${Python_EXECUTABLE} -c "import torch.utils; print(torch.utils.cmake_prefix_path)"
       OUTPUT_VARIABLE DSE_TORCH_PREFIX OUTPUT_STRIP_TRAILING_WHITESPACE
@@ -119,10 +119,14 @@ if(NOT DSE_WITH_TORCH STREQUAL "OFF")
     message(FATAL_ERROR "DSE_WITH_TORCH=ON: libtorch not found (install torch==2.13.0 into the "
                         "Python that builds dse, or configure with -DDSE_WITH_TORCH=AUTO or OFF)")
   else()
-    message(STATUS "dse: no libtorch in ${Python_EXECUTABLE}: building without the TorchScript "
-                   "encoder runtime (JSON reward models only)")
+    message(STATUS "dse: no libtorch (Python: ${Python_EXECUTABLE}): building without the "
+                   "TorchScript encoder runtime (JSON reward models only)")
     set(DSE_WITH_TORCH OFF)
   endif()
+endif()
+if(DSE_WITH_TORCH AND NOT Python_Interpreter_FOUND)
+  message(FATAL_ERROR "DSE_WITH_TORCH=ON needs the Python whose torch wheel holds libtorch (its "
+                      "RPATH is computed from that Python's layout): -DPython_EXECUTABLE=...")
 endif()
 if(DSE_WITH_TORCH)
   message(STATUS "dse: TorchScript encoder runtime with libtorch ${Torch_VERSION} (${Torch_DIR})")

@@ -1,8 +1,10 @@
 """The wheel round trip (issue 15): `pip wheel .` with build isolation (no torch in the build
 environment), installed into a fresh virtual environment with no extras, plans: the Python API,
 dse-plan, the data commands, and the CMake package inside the wheel through find_package(dse).
-The learning commands name the extra they need. Slow (a full Release build of the planner and
-the extension, minutes on 2 cores); `make test` runs it."""
+The learning commands name the extra they need. Slow (a full build of the planner and the
+extension); `make test` runs it. The wheel is built unoptimised (`-C cmake.build-type=Debug`,
+no -g): what is tested is the packaging (isolation, extras, RPATHs, the CMake package), and -O3
+would double the test's time; a user's `pip wheel .` builds Release."""
 
 from __future__ import annotations
 
@@ -52,6 +54,7 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
         [
             builder / "bin" / "python", "-m", "pip", "wheel", ROOT, "--no-deps",
             "-w", work / "dist", "-C", f"build-dir={work / 'build'}",
+            "-C", "cmake.build-type=Debug", "-C", "cmake.define.CMAKE_CXX_FLAGS_DEBUG=-O0",
         ]
     )  # fmt: skip
     print(f"isolated pip wheel: {time.perf_counter() - start:.0f} s")
