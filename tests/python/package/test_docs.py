@@ -19,7 +19,7 @@ def test_api_reference_covers_the_extension_and_every_layer(tmp_path: Path) -> N
     facade = (tmp_path / "docs" / "dse.html").read_text()
     # The planner's API comes from the C++ extension's stub: class, method and its docstring.
     assert "Planner" in facade
-    assert "Plans one cycle" in facade or "plan" in facade
+    assert "Plans one cycle" in facade
     train = (tmp_path / "docs" / "dse" / "irl" / "train.html").read_text()
     assert "TrainConfig" in train
 
