@@ -1,5 +1,6 @@
-"""Cycle latency of the real-time loop with a learned reward: ``dse-plan --reward ENCODER.pt``
-on the default course for P = 4,096 and 16,384 policies, N cycles, R repeats, against the
+"""Cycle latency of the real-time loop with a learned reward: ``dse-plan --reward ENCODER`` on
+the default course for P = 4,096 and 16,384 policies, N cycles, R repeats, with the encoder in
+each runtime (TorchScript ``.pt`` and AOTInductor ``.pt2``, the same weights), against the
 baseline (``dse-plan`` without ``--reward``, the fixed hand-tuned theta) in the same run.
 
 Prints the median and the 99th percentile of the full cycle (``trajectory.csv`` ``total_ms``:
@@ -8,11 +9,12 @@ and of the inference alone (``inference_ms``), pooled over the repeats, and the 
 full cycle to the baseline's. Targets on the 2-core dev machine: inference <= 10 ms and the full
 cycle at P = 16,384 <= 50 ms at the 99th percentile.
 
-Usage: python benchmarks/cycle_latency.py [--model ENCODER.pt] [--cycles 200] [--repeats 3]
-       [--policies 4096 16384] [--threads 2] [--inference-threads 1]
+Usage: python benchmarks/cycle_latency.py [--model ENCODER.pt|.pt2 ...] [--cycles 200]
+       [--repeats 3] [--policies 4096 16384] [--threads 2] [--inference-threads 1]
+       [--formats torchscript aoti]
 Without --model it trains a tiny PIDIRL encoder first (the default course, 20 s of calm driving
-at 1,024 policies, one epoch, K = 256; the weights do not change the latency) and exports it.
-Not a test.
+at 1,024 policies, one epoch, K = 256; the weights do not change the latency) and exports it in
+every format of --formats (the AOTInductor compile takes a minute). Not a test.
 """
 
 from __future__ import annotations
@@ -27,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 
-def tiny_encoder(root: Path, method: str) -> Path:
+def tiny_encoders(root: Path, method: str, formats: list[str]) -> list[Path]:
     from dse.data.scenario import write_scenario
-    from dse.irl.export import export_run
+    from dse.irl.export import ENCODER_FORMATS, ExportConfig, export_run
     from dse.irl.train import TrainConfig, train
     from dse.sim.course import default_course
     from dse.sim.driver import DriverStyle, drive
@@ -43,7 +45,11 @@ def tiny_encoder(root: Path, method: str) -> Path:
     build_buffer(path, scenario, drives, buffer, PlaybackConfig(policies=1024), progress=False)
     config = TrainConfig(method=method, epochs=1, test_split=None, progress=False)
     train(buffer, config, root / "run")
-    return Path(export_run(root / "run", root / "encoder.pt")["path"])
+    out = []
+    for fmt in formats:
+        path = root / fmt / ("encoder" + ENCODER_FORMATS[fmt])
+        out.append(Path(export_run(root / "run", path, ExportConfig(format=fmt))["path"]))
+    return out
 
 
 def run(
@@ -74,7 +80,16 @@ def stats(x: np.ndarray) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--model", type=Path, default=None, help="exported encoder (.pt)")
+    parser.add_argument(
+        "--model", type=Path, nargs="+", default=None, help="exported encoders (.pt / .pt2)"
+    )
+    parser.add_argument(
+        "--formats",
+        nargs="+",
+        default=["torchscript", "aoti"],
+        choices=["torchscript", "aoti"],
+        help="runtimes of the tiny encoder (without --model)",
+    )
     parser.add_argument("--method", default="pidirl", choices=["pidirl", "pidirl-set"])
     parser.add_argument("--cycles", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
@@ -92,48 +107,55 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        model = args.model or tiny_encoder(root, args.method)
+        models = args.model or tiny_encoders(root, args.method, args.formats)
         scenario = root / "course_bench.json"
         write_scenario(default_course(), scenario)
-        print(f"model {model}, {args.cycles} cycles x {args.repeats} repeats, dse-plan {exe}")
+        names = ", ".join(str(m) for m in models)
+        print(f"models {names}; {args.cycles} cycles x {args.repeats} repeats, dse-plan {exe}")
         header = (
-            f"{'P':>6} | {'baseline med / p99 ms':>21} | {'reward med / p99 ms':>19} | "
-            f"{'inference med / p99 ms':>22} | ratio (median)"
+            f"{'P':>6} | {'runtime':<11} | {'baseline med / p99 ms':>21} | "
+            f"{'reward med / p99 ms':>19} | {'inference med / p99 ms':>22} | ratio (median)"
         )
         print(header)
         print("-" * len(header))
         for p in args.policies:
-            base, full, inference = [], [], []
-            for r in range(args.repeats):
-                b = run(exe, scenario, root / f"base_{p}_{r}", p, args, None)
-                f = run(exe, scenario, root / f"reward_{p}_{r}", p, args, model)
-                base.append(b["total_ms"])
-                full.append(f["total_ms"])
-                inference.append(f["inference_ms"])
+            base: list[np.ndarray] = []
+            full: dict[Path, list[np.ndarray]] = {m: [] for m in models}
+            inference: dict[Path, list[np.ndarray]] = {m: [] for m in models}
+            for r in range(args.repeats):  # interleaved: the baseline and each runtime per repeat
+                base.append(run(exe, scenario, root / f"base_{p}_{r}", p, args, None)["total_ms"])
+                for i, m in enumerate(models):
+                    f = run(exe, scenario, root / f"reward_{p}_{r}_{i}", p, args, m)
+                    full[m].append(f["total_ms"])
+                    inference[m].append(f["inference_ms"])
             bm, bp = stats(np.concatenate(base))
-            fm, fp = stats(np.concatenate(full))
-            im, ip = stats(np.concatenate(inference))
-            row = {
-                "policies": p,
-                "baseline_ms_median": bm,
-                "baseline_ms_p99": bp,
-                "cycle_ms_median": fm,
-                "cycle_ms_p99": fp,
-                "inference_ms_median": im,
-                "inference_ms_p99": ip,
-                "ratio_median": fm / bm,
-                "inference_target_met": ip <= 10.0,
-                "cycle_target_met": p != 16384 or fp <= 50.0,
-            }
-            results.append(row)
-            print(
-                f"{p:>6} | {bm:>9.2f} / {bp:>9.2f} | {fm:>8.2f} / {fp:>8.2f} | "
-                f"{im:>10.2f} / {ip:>9.2f} | {fm / bm:.2f}"
-            )
+            for m in models:
+                fm, fp = stats(np.concatenate(full[m]))
+                im, ip = stats(np.concatenate(inference[m]))
+                runtime = "aoti" if m.suffix == ".pt2" else "torchscript"
+                row = {
+                    "policies": p,
+                    "runtime": runtime,
+                    "model": str(m),
+                    "baseline_ms_median": bm,
+                    "baseline_ms_p99": bp,
+                    "cycle_ms_median": fm,
+                    "cycle_ms_p99": fp,
+                    "inference_ms_median": im,
+                    "inference_ms_p99": ip,
+                    "ratio_median": fm / bm,
+                    "inference_target_met": ip <= 10.0,
+                    "cycle_target_met": p != 16384 or fp <= 50.0,
+                }
+                results.append(row)
+                print(
+                    f"{p:>6} | {runtime:<11} | {bm:>9.2f} / {bp:>9.2f} | {fm:>8.2f} / {fp:>8.2f} | "
+                    f"{im:>10.2f} / {ip:>9.2f} | {fm / bm:.2f}"
+                )
     print("targets: inference p99 <= 10 ms, full cycle p99 at P = 16384 <= 50 ms:")
     for row in results:
         verdict = "met" if row["inference_target_met"] else "MISSED"
-        line = f"  P = {row['policies']}: inference {verdict}"
+        line = f"  P = {row['policies']}, {row['runtime']}: inference {verdict}"
         if row["policies"] == 16384:
             line += f", cycle {'met' if row['cycle_target_met'] else 'MISSED'}"
         print(line)

@@ -149,6 +149,7 @@ int main(int argc, char** argv) {
                  {{"model", info.model},
                   {"method", info.method},
                   {"run_id", info.run_id},
+                  {"runtime", info.runtime},
                   {"subset", info.subset},
                   {"history", info.history}}}};
     std::ofstream(out_path) << out.dump() << "\n";

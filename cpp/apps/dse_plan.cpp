@@ -166,6 +166,7 @@ int main(int argc, char** argv) {
           {"model", info.model},
           {"method", info.method},
           {"run_id", info.run_id},
+          {"runtime", info.runtime},
           {"history", info.history},
           {"subset", info.subset},
           {"inference_threads", inference_threads},

@@ -362,6 +362,7 @@ EncoderReward::EncoderReward(std::unique_ptr<EncoderRuntime> runtime,
   if (!runtime_) throw std::invalid_argument("EncoderReward: no runtime");
   if (fallback_.size() != kNumFeatures) throw std::invalid_argument("EncoderReward: fallback size");
   info_ = std::move(info);
+  info_.runtime = runtime_->name();
   if (info_.subset < 1 || info_.history < 1) {
     throw std::invalid_argument("EncoderReward: subset and history must be >= 1");
   }

@@ -1,13 +1,13 @@
-// The TorchScript runtime of an encoder (libtorch). The only file that includes torch: another
-// runtime replaces it by implementing EncoderRuntime.
+// The TorchScript runtime of an encoder (libtorch); aoti_runtime.cpp is the other one. Only the
+// two runtimes include torch: another runtime replaces them by implementing EncoderRuntime.
 #include <ATen/Parallel.h>
 #include <torch/script.h>
 
 #include <mutex>
-#include <sstream>
 #include <stdexcept>
 
 #include "dse/reward_loader.hpp"
+#include "encoder_tensors.hpp"
 
 namespace dse {
 
@@ -15,30 +15,16 @@ namespace {
 
 constexpr const char* kMetaFile = "dse_meta.json";
 
-std::string shape_of(const at::Tensor& t) {
-  std::ostringstream ss;
-  ss << t.sizes();
-  return ss.str();
-}
-
 class TorchScriptRuntime : public EncoderRuntime {
  public:
-  TorchScriptRuntime(torch::jit::Module module, int k) : module_(std::move(module)) {
-    features_ = torch::zeros({1, k, kNumFeatures});
-    actions_ = torch::zeros({1, k, kNumActions});
-    valid_ = torch::zeros({1, k}, torch::kBool);
-    inputs_ = {features_, actions_, valid_};
+  TorchScriptRuntime(torch::jit::Module module, int k) : module_(std::move(module)), in_(k) {
+    inputs_ = {in_.features, in_.actions, in_.valid};
   }
   std::string name() const override { return "torchscript"; }
 
   void run(const float* features, const float* actions, const uint8_t* valid, int k,
            std::vector<float>& out) override {
-    if (k != features_.size(1)) throw std::invalid_argument("TorchScriptRuntime: wrong K");
-    std::copy(features, features + static_cast<size_t>(k) * kNumFeatures,
-              features_.data_ptr<float>());
-    std::copy(actions, actions + static_cast<size_t>(k) * kNumActions, actions_.data_ptr<float>());
-    bool* v = valid_.data_ptr<bool>();
-    for (int i = 0; i < k; ++i) v[i] = valid[i] != 0;
+    in_.fill(features, actions, valid, k, "TorchScriptRuntime");
     at::Tensor theta;
     try {
       c10::InferenceMode guard;
@@ -47,22 +33,17 @@ class TorchScriptRuntime : public EncoderRuntime {
         throw std::runtime_error("encoder forward() returned " + result.tagKind() +
                                  ", expected a tensor of shape [1, 15]");
       }
-      theta = result.toTensor().to(torch::kFloat).contiguous();
+      theta = result.toTensor();
     } catch (const c10::Error& e) {
       throw std::runtime_error(std::string("encoder forward() failed: ") +
                                e.what_without_backtrace());
     }
-    if (theta.dim() != 2 || theta.size(0) != 1) {
-      throw std::runtime_error("encoder output has shape " + shape_of(theta) +
-                               ", expected [1, 15]");
-    }
-    const float* p = theta.data_ptr<float>();
-    out.assign(p, p + theta.numel());
+    read_theta(theta, out);
   }
 
  private:
   torch::jit::Module module_;
-  at::Tensor features_, actions_, valid_;
+  EncoderTensors in_;
   std::vector<c10::IValue> inputs_;
 };
 
@@ -108,21 +89,7 @@ std::unique_ptr<EncoderRuntime> load_torchscript_runtime(const std::string& path
   auto runtime = std::make_unique<TorchScriptRuntime>(std::move(module), info->subset);
   // A check of the output shape, and the warm-up of TorchScript's profiling executor (its first
   // runs optimise the graph; they must not land in the first planning cycles).
-  const size_t k = static_cast<size_t>(info->subset);
-  std::vector<float> f(k * kNumFeatures, 0.0f), a(k * kNumActions, 0.0f), out;
-  std::vector<uint8_t> v(k, 1);
-  for (int i = 0; i < 3; ++i) {
-    try {
-      runtime->run(f.data(), a.data(), v.data(), static_cast<int>(k), out);
-    } catch (const std::exception& e) {
-      throw std::invalid_argument("reward model " + path + ": " + e.what());
-    }
-    if (out.size() != static_cast<size_t>(kNumFeatures)) {
-      throw std::invalid_argument("reward model " + path + ": encoder output has " +
-                                  std::to_string(out.size()) + " values, expected " +
-                                  std::to_string(kNumFeatures));
-    }
-  }
+  check_encoder_runtime(*runtime, info->subset, path);
   return runtime;
 }
 

@@ -224,9 +224,16 @@ std::string test_encoder(const std::string& name) {
   return std::string(DSE_TEST_ENCODER_DIR) + "/" + name + ".pt";
 }
 
-TEST_F(DsePlan, ALearnedEncoderDrivesAndLogsItsWeightsAndTiming) {
+class DsePlanEncoder : public DsePlan, public ::testing::WithParamInterface<std::string> {};
+
+// The same network in both runtimes: TorchScript (good.pt) and AOTInductor (good.pt2).
+INSTANTIATE_TEST_SUITE_P(Runtimes, DsePlanEncoder, ::testing::Values("torchscript", "aoti"));
+
+TEST_P(DsePlanEncoder, ALearnedEncoderDrivesAndLogsItsWeightsAndTiming) {
   if (!DSE_WITH_TORCH_BUILD) GTEST_SKIP() << "this build has no libtorch";
-  const Result r = run_straight("--reward '" + test_encoder("good") + "'");
+  const std::string model =
+      GetParam() == "aoti" ? std::string(DSE_TEST_ENCODER_DIR) + "/good.pt2" : test_encoder("good");
+  const Result r = run_straight("--reward '" + model + "'");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const fs::path out = dir_ / "out";
   std::ifstream csv(out / "trajectory.csv");
@@ -250,6 +257,7 @@ TEST_F(DsePlan, ALearnedEncoderDrivesAndLogsItsWeightsAndTiming) {
   EXPECT_THAT(r.err, HasSubstr("warning: the model was trained on policy sets of 64"));
   const json config = json::parse(read_text(out / "config.json"));
   EXPECT_EQ(config.at("reward").at("run_id"), "test-encoder");
+  EXPECT_EQ(config.at("reward").at("runtime"), GetParam());
   EXPECT_EQ(config.at("reward").at("history"), 2);
 }
 
@@ -277,7 +285,11 @@ TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
                      "history must be an integer >= 1 and <= 1000, got 2000000000"});
     cases.push_back({test_encoder("huge_subset"),
                      "subset must be an integer >= 1 and <= 4194304, got 2000000000"});
-    cases.push_back({test_encoder("truncated"), "not a readable TorchScript archive"});
+    cases.push_back({test_encoder("truncated"), "is damaged: truncated"});
+    cases.push_back({test_encoder("bitflip"), "does not match its CRC-32"});
+    const std::string packages = DSE_TEST_ENCODER_DIR;
+    cases.push_back({packages + "/bitflip.pt2", "does not match its CRC-32"});
+    cases.push_back({packages + "/foreign_isa.pt2", "compiled for the instruction set \"NEON\""});
     cases.push_back({test_encoder("wrong_shape"), "encoder output has 14 values"});
   }
   for (const auto& [path, message] : cases) {

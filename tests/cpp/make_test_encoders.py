@@ -11,11 +11,18 @@ not_encoder.pt good.pt whose metadata says "linear"
 old_schema.pt  good.pt with schema_version 0
 huge_history.pt, huge_subset.pt  good.pt whose metadata asks for h = 2e9, K = 2e9
 truncated.pt   the first half of good.pt
+bitflip.pt     good.pt with one bit of a stored member flipped (its CRC-32 no longer matches)
+good.pt2       good as an AOTInductor package (torch.export, aoti_compile_and_package)
+foreign_isa.pt2, bitflip.pt2  good.pt2 compiled "for NEON" (its metadata says so), and with one
+               bit of its shared library flipped
+wrong_k.pt2    good.pt2 whose metadata says subset 16 (the network was compiled for 8)
 """
 
 import json
+import logging
 import sys
 import warnings
+import zipfile
 from pathlib import Path
 
 import torch
@@ -98,6 +105,56 @@ def main(out: Path) -> None:
         )
     data = (out / "good.pt").read_bytes()
     (out / "truncated.pt").write_bytes(data[: len(data) // 2])
+    flip_bit(out / "good.pt", out / "bitflip.pt", "data/")
+    write_aoti(out)
+
+
+def flip_bit(src: Path, dst: Path, member: str) -> None:
+    """``src`` with one bit flipped in the middle of the first stored member whose name holds
+    ``member``."""
+    with zipfile.ZipFile(src) as archive:
+        info = next(i for i in archive.infolist() if member in i.filename and i.file_size > 8)
+    data = bytearray(src.read_bytes())
+    name_len, extra_len = (
+        int.from_bytes(data[info.header_offset + 26 : info.header_offset + 28], "little"),
+        int.from_bytes(data[info.header_offset + 28 : info.header_offset + 30], "little"),
+    )
+    at = info.header_offset + 30 + name_len + extra_len + info.file_size // 2
+    data[at] ^= 0x10
+    dst.write_bytes(bytes(data))
+
+
+def write_aoti(out: Path) -> None:
+    """good.pt2 and its broken copies."""
+    logging.getLogger("torch").setLevel(logging.ERROR)
+    # One policy set (batch 1, static shapes), as dse export --format aoti compiles.
+    example = (
+        torch.rand(1, SUBSET, 15),
+        torch.rand(1, SUBSET, 8),
+        torch.ones(1, SUBSET, dtype=torch.bool),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        program = torch.export.export(Good(), example, strict=False)
+        torch._inductor.aoti_compile_and_package(
+            program,
+            package_path=str(out / "good.pt2"),
+            inductor_configs={"aot_inductor.metadata": {"dse_meta.json": meta()}},
+        )
+    rewrite_metadata(out / "good.pt2", out / "foreign_isa.pt2", AOTI_CPU_ISA="NEON")
+    wrong_k = meta(encoder={**ENCODER, "subset": 2 * SUBSET})
+    rewrite_metadata(out / "good.pt2", out / "wrong_k.pt2", **{"dse_meta.json": wrong_k})
+    flip_bit(out / "good.pt2", out / "bitflip.pt2", ".so")
+
+
+def rewrite_metadata(src: Path, dst: Path, **entries: str) -> None:
+    """A copy of the package ``src`` whose metadata has ``entries`` (CRCs recomputed)."""
+    with zipfile.ZipFile(src) as old, zipfile.ZipFile(dst, "w") as new:
+        for info in old.infolist():
+            data = old.read(info)
+            if info.filename.endswith("_metadata.json"):
+                data = json.dumps({**json.loads(data), **entries}).encode()
+            new.writestr(info.filename, data, compress_type=zipfile.ZIP_STORED)
 
 
 if __name__ == "__main__":

@@ -51,8 +51,8 @@ std::string write_json(const std::string& name, const json& doc) {
   return path.string();
 }
 
-std::string encoder(const std::string& name) {
-  return std::string(DSE_TEST_ENCODER_DIR) + "/" + name + ".pt";
+std::string encoder(const std::string& name, const std::string& suffix = ".pt") {
+  return std::string(DSE_TEST_ENCODER_DIR) + "/" + name + suffix;
 }
 
 // A policy set of P policies with feature f(p, j) = p + j / 10 and action a(p, j) = p * 10 + j.
@@ -547,17 +547,12 @@ class TorchScript : public ::testing::Test {
   }
 };
 
-TEST_F(TorchScript, AGoodArchiveLoadsWithItsMetadataAndComputesItsClosedForm) {
-  auto model = load_reward_model(encoder("good"));
-  const RewardModelInfo& info = model->info();
-  EXPECT_EQ(info.model, "encoder");
-  EXPECT_EQ(info.subset, 8);
-  EXPECT_EQ(info.history, 2);
-  EXPECT_EQ(info.run_id, "test-encoder");
+// theta_j of good.pt / good.pt2 on make_set(32) with policy 4 invalid.
+void expect_good_closed_form(RewardModel& model) {
   PolicySet set = make_set(32);  // stride 4: policies 0, 4, ..., 28
   set.valid[4] = 0;
   Eigen::VectorXd theta(kNumFeatures);
-  model->infer(set, {}, theta);
+  model.infer(set, {}, theta);
   // theta_j = 1 + mean over valid subset members of f[:, j] + 0.5 * mean of a[:, 0].
   double mean_p = 0.0;
   int n = 0;
@@ -572,13 +567,24 @@ TEST_F(TorchScript, AGoodArchiveLoadsWithItsMetadataAndComputesItsClosedForm) {
   }
 }
 
+TEST_F(TorchScript, AGoodArchiveLoadsWithItsMetadataAndComputesItsClosedForm) {
+  auto model = load_reward_model(encoder("good"));
+  const RewardModelInfo& info = model->info();
+  EXPECT_EQ(info.model, "encoder");
+  EXPECT_EQ(info.subset, 8);
+  EXPECT_EQ(info.history, 2);
+  EXPECT_EQ(info.run_id, "test-encoder");
+  expect_good_closed_form(*model);
+}
+
 TEST_F(TorchScript, BrokenArchivesFailAtLoadWithAClearMessage) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"wrong_shape", "encoder output has 14 values, expected 15"},
       {"no_meta", "has no dse_meta.json"},
       {"not_encoder", "must hold an encoder"},
       {"old_schema", "schema_version 0 is not supported"},
-      {"truncated", "not a readable TorchScript archive"},
+      {"truncated", "is damaged: truncated"},
+      {"bitflip", "does not match its CRC-32"},
       {"does_not_exist", "cannot read the file"},
   };
   for (const auto& [name, message] : cases) {
@@ -603,6 +609,48 @@ TEST_F(TorchScript, RuntimeFailuresFallBackToTheLastGoodTheta) {
                 HasSubstr(name == "nan" ? "is not finite" : "feature out of range"));
     EXPECT_EQ(reward.failures(), 1);
   }
+}
+
+// --- AOTInductor packages (the second runtime) ---
+
+using Aoti = TorchScript;
+
+TEST_F(Aoti, AGoodPackageLoadsWithItsMetadataAndComputesTheSameClosedForm) {
+  auto model = load_reward_model(encoder("good", ".pt2"));
+  const RewardModelInfo& info = model->info();
+  EXPECT_EQ(info.model, "encoder");
+  EXPECT_EQ(info.subset, 8);
+  EXPECT_EQ(info.history, 2);
+  expect_good_closed_form(*model);
+}
+
+TEST_F(Aoti, ForeignOrDamagedPackagesFailAtLoadWithAClearMessage) {
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"foreign_isa", "compiled for the instruction set \"NEON\""},
+      {"bitflip", ".so\": its data does not match its CRC-32"},
+      {"wrong_k", "unmatched dim value at 1, expected: 8, but got: 16"},
+  };
+  for (const auto& [name, message] : cases) {
+    const std::string path = encoder(name, ".pt2");
+    EXPECT_THAT([&] { load_reward_model(path); },
+                ThrowsMessage<std::invalid_argument>(AllOf(HasSubstr(path), HasSubstr(message))))
+        << name;
+  }
+}
+
+TEST(CpuIsa, TheInstructionSetsOfThisCpuAreAcceptedAndOthersRefusedByName) {
+  EXPECT_EQ(cpu_isa_problem(""), "");
+  EXPECT_EQ(cpu_isa_problem("INVALID_VEC_ISA"), "");
+#if defined(__x86_64__)
+  __builtin_cpu_init();
+  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  EXPECT_EQ(cpu_isa_problem("AVX2").empty(), avx2);
+  const bool avx512 = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+                      __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512dq");
+  EXPECT_EQ(cpu_isa_problem("avx512").empty(), avx512);
+  if (!avx512) EXPECT_THAT(cpu_isa_problem("AVX512"), HasSubstr("this CPU lacks avx512"));
+#endif
+  EXPECT_THAT(cpu_isa_problem("SVE256"), HasSubstr("SVE256 is not one dse can check"));
 }
 
 }  // namespace

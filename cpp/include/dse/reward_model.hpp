@@ -37,6 +37,7 @@ struct RewardModelInfo {
   std::string architecture;  ///< encoder: "conv" or "set"
   int subset{0};             ///< encoder: K
   int history{1};            ///< encoder: h
+  std::string runtime;       ///< encoder: the EncoderRuntime's name ("torchscript", "aoti")
 };
 
 /// What the model may use about the cycle it gives weights for.

@@ -248,7 +248,14 @@ def _add_export(sub: SubParsers) -> None:
         "--out",
         type=Path,
         default=None,
-        help="FILE.pt (pidirl*) / FILE.json (RUN_DIR/reward_model.*)",
+        help="FILE.pt / FILE.pt2 (pidirl*, by --format) / FILE.json (RUN_DIR/reward_model.*)",
+    )
+    exp.add_argument(
+        "--format",
+        choices=("torchscript", "aoti"),
+        default=None,
+        help="an encoder's runtime: TorchScript (.pt, default) or AOTInductor (.pt2; compiles "
+        "with g++ for this CPU)",
     )
     exp.add_argument("--verify-cycles", type=int, default=None, help="cycles of the check (32)")
     exp.add_argument("--rtol", type=float, default=None, help="relative tolerance (1e-5)")

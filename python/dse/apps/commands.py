@@ -153,7 +153,12 @@ def _m(x: float | None) -> str:
 
 def cmd_export(args: argparse.Namespace) -> int:
     config = load_config(
-        ExportConfig, None, verify_cycles=args.verify_cycles, rtol=args.rtol, threads=args.threads
+        ExportConfig,
+        None,
+        verify_cycles=args.verify_cycles,
+        rtol=args.rtol,
+        threads=args.threads,
+        format=args.format,
     )
     result = export_run(args.run_dir, args.out, config)
     print(

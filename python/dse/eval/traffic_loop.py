@@ -256,7 +256,7 @@ def _drive_method(
 ) -> Drive:
     """One method through one drive, in C++ (bound loop, or dse-plan for an encoder)."""
     playback = PlaybackConfig(**{**job.playback, "seed": job.seed})
-    if model is not None and model.endswith(".pt"):
+    if model is not None and model.endswith((".pt", ".pt2")):
         with tempfile.TemporaryDirectory(dir=job.out) as tmp:
             cmd = [job.exe, str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
             cmd += ["--policies", str(playback.policies), "--horizon", str(playback.horizon_s)]

@@ -1,19 +1,22 @@
 """Export of trained reward models to the files the C++ planner loads without Python
 (``dse export RUN_DIR --out FILE``; the file contract is docs/reward-models.md).
 
-* ``pidirl`` / ``pidirl-set`` -> a TorchScript archive (``.pt``) of :class:`ExportedEncoder`,
+* ``pidirl`` / ``pidirl-set`` -> a TorchScript archive (``.pt``, ``--format torchscript``, the
+  default) or an AOTInductor package (``.pt2``, ``--format aoti``, :mod:`dse.irl.export_aoti`)
+  of :class:`ExportedEncoder`,
   whose ``forward(features, actions, valid)`` maps the raw encoder subset of one or more policy
   sets, (B, K, 15) / (B, K, 8) / (B, K) bool, to the raw weights ``theta_raw`` (B, 15) of the
   next cycle (feature / action normalisation and ``/ feature_scale`` folded in); the metadata is
-  the archive's extra file ``dse_meta.json``;
+  the archive's extra file (the package's metadata key) ``dse_meta.json``;
 * ``piirl`` -> JSON ``"model": "linear"``, ``piirl-situation`` -> ``"situation"``, ``pilirl`` ->
   ``"mixture"`` (raw ``theta_c`` and ``psi``).
 
-Every export is checked before it is put in place: the file is written to ``FILE.tmp``, read
-back (``torch.jit.load`` / ``json``) and run on cycles of the training buffer with the online
-semantics of docs/reward-models.md (:func:`online_theta`); the result must equal the model's own
-online weights to ``rtol``. Only then is it renamed to ``FILE`` (``os.replace``). The resolved
-export configuration goes to ``<stem>.config.json`` beside ``FILE``.
+Every export is checked before it is put in place: the file is written to ``FILE.tmp``
+(``FILE.tmp.pt2``), read back (``torch.jit.load`` / ``aoti_load_package`` / ``json``) and run on
+cycles of the training buffer with the online semantics of docs/reward-models.md
+(:func:`online_theta`); the result must equal the model's own online weights to ``rtol``. Only
+then is it renamed to ``FILE`` (``os.replace``). The resolved export configuration goes to
+``<stem>.config.json`` beside ``FILE``.
 
 (No ``from __future__ import annotations`` here: TorchScript reads the wrapper's annotations.)
 """
@@ -33,6 +36,7 @@ from torch import nn
 
 from dse import _core
 from dse.data.buffer import BufferError, read_manifest
+from dse.irl import export_aoti
 from dse.irl.base import RewardModel
 from dse.irl.checkpoint_files import check_container, check_tensors
 from dse.irl.export_check import (
@@ -62,6 +66,8 @@ MODEL_OF_METHOD = {
     "direct-search": "linear",
 }
 SUFFIX_OF_MODEL = {"linear": ".json", "situation": ".json", "mixture": ".json", "encoder": ".pt"}
+# The runtimes an encoder is exported for (`dse export --format`) and their file suffixes.
+ENCODER_FORMATS = {"torchscript": ".pt", "aoti": ".pt2"}
 
 
 @dataclass(frozen=True)
@@ -71,8 +77,13 @@ class ExportConfig:
     verify_cycles: int = 32  # consecutive training-buffer cycles run through the written file
     rtol: float = 1e-5  # relative tolerance of that check against the model's own weights
     threads: int = 1  # torch intra-op threads
+    format: str = "torchscript"  # an encoder's runtime: torchscript (.pt) or aoti (.pt2)
 
     def __post_init__(self) -> None:
+        if self.format not in ENCODER_FORMATS:
+            raise ValueError(
+                f"ExportConfig.format must be one of {sorted(ENCODER_FORMATS)}, got {self.format!r}"
+            )
         if isinstance(self.verify_cycles, bool) or self.verify_cycles < 1:
             raise ValueError(
                 f"ExportConfig.verify_cycles must be a positive integer, got {self.verify_cycles}"
@@ -177,8 +188,10 @@ def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p} does not exist")
-    module = None
-    if p.suffix == ".pt":
+    module: Any = None
+    if p.suffix == ".pt2":
+        module, meta = export_aoti.load_package(p)
+    elif p.suffix == ".pt":
         check_container(p, "TorchScript reward model")  # torch.jit.load checks no CRC
         try:
             module, meta = _jit_load(p)
@@ -300,9 +313,14 @@ def _encoder_metadata(model: PIDIRL, trained_policies: int) -> dict[str, Any]:
     }
 
 
-def default_output(run_dir: str | Path, method: str) -> Path:
-    """``RUN_DIR/reward_model.pt`` (encoders) or ``RUN_DIR/reward_model.json``."""
-    return Path(run_dir) / ("reward_model" + SUFFIX_OF_MODEL[MODEL_OF_METHOD[method]])
+def model_suffix(model: str, fmt: str = "torchscript") -> str:
+    """The file suffix of a model kind: ``.json``, or the encoder format's (``.pt`` / ``.pt2``)."""
+    return ENCODER_FORMATS[fmt] if model == "encoder" else SUFFIX_OF_MODEL[model]
+
+
+def default_output(run_dir: str | Path, method: str, fmt: str = "torchscript") -> Path:
+    """``RUN_DIR/reward_model.pt`` / ``.pt2`` (encoders) or ``RUN_DIR/reward_model.json``."""
+    return Path(run_dir) / ("reward_model" + model_suffix(MODEL_OF_METHOD[method], fmt))
 
 
 def export_run(
@@ -317,12 +335,16 @@ def export_run(
     model, saved = load_model(run)
     model.eval()
     meta = model_metadata(model, saved, run)
-    path = Path(out) if out is not None else default_output(run, str(saved["method"]))
-    want = SUFFIX_OF_MODEL[meta["model"]]
+    path = (
+        Path(out) if out is not None else default_output(run, str(saved["method"]), config.format)
+    )
+    want = model_suffix(meta["model"], config.format)
     if path.suffix != want:
+        kind = {".pt": "TorchScript", ".pt2": "AOTInductor", ".json": "JSON"}[want]
         raise ValueError(
-            f"export: a {meta['method']} model is written as {want} "
-            f"({'TorchScript' if want == '.pt' else 'JSON'}), got --out {path}"
+            f"export: a {meta['method']} model is written as {want} ({kind}"
+            f"{', --format ' + config.format if meta['model'] == 'encoder' else ''}), "
+            f"got --out {path}"
         )
     threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
@@ -337,10 +359,14 @@ def export_run(
             data = synthetic_data(model, config.verify_cycles, policies)
         path.parent.mkdir(parents=True, exist_ok=True)
         # Published only once the file read back from FILE.tmp reproduces the model.
-        with atomic_path(path) as tmp:
+        with atomic_path(path, suffix=want) as tmp:
             if isinstance(model, PIDIRL):
                 enc = meta["encoder"]
-                save_scripted(script_encoder(model, enc["input"]["policies"]), tmp, meta)
+                if config.format == "aoti":
+                    wrapper = ExportedEncoder(model, enc["input"]["policies"]).eval()
+                    export_aoti.compile_package(wrapper, _example_inputs(data, enc), tmp, meta)
+                else:
+                    save_scripted(script_encoder(model, enc["input"]["policies"]), tmp, meta)
             else:
                 tmp.write_text(json.dumps(meta, indent=1) + "\n")
             module, back = load_exported_tmp(tmp, want)
@@ -361,8 +387,22 @@ def export_run(
     return {**result, "config": config}
 
 
+def _example_inputs(data: Any, enc: dict[str, Any]) -> tuple[torch.Tensor, ...]:
+    """One policy set of the encoder's input width (``subset``: what the C++ runtime hands it)
+    for tracing: the first verification cycle's features, zero actions, its valid mask."""
+    k, policies = int(enc["subset"]), data.policies
+    sub = np.arange(k) * (policies // k)
+    return (
+        data.features[:1, sub].float().contiguous(),
+        torch.zeros(1, k, 8),
+        data.valid[:1, sub].contiguous(),
+    )
+
+
 def load_exported_tmp(tmp: Path, suffix: str) -> tuple[Any, dict[str, Any]]:
-    """:func:`load_exported` of a file whose name does not end in its final suffix."""
+    """:func:`load_exported` of a file written under a temporary name."""
+    if suffix == ".pt2":
+        return export_aoti.load_package(tmp)
     if suffix == ".pt":
         try:
             return _jit_load(tmp)
@@ -372,6 +412,7 @@ def load_exported_tmp(tmp: Path, suffix: str) -> tuple[Any, dict[str, Any]]:
 
 
 __all__ = [
+    "ENCODER_FORMATS",
     "META_FILE",
     "MODEL_OF_METHOD",
     "REWARD_MODEL_KIND",
@@ -383,6 +424,7 @@ __all__ = [
     "export_run",
     "load_exported",
     "model_metadata",
+    "model_suffix",
     "online_theta",
     "save_scripted",
     "script_encoder",

@@ -36,19 +36,20 @@ _STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')
 _BRACKET = re.compile(r"[\[\]{}]")
 
 
-def temporary_path(path: str | os.PathLike[str]) -> Path:
-    """The temporary sibling ``FILE.tmp`` that :func:`atomic_open` writes before the rename."""
+def temporary_path(path: str | os.PathLike[str], suffix: str = "") -> Path:
+    """The temporary sibling ``FILE.tmp`` that :func:`atomic_open` writes before the rename
+    (``FILE.tmp<suffix>`` for a reader that goes by the suffix)."""
     p = Path(path)
-    return p.with_name(p.name + ".tmp")
+    return p.with_name(p.name + ".tmp" + suffix)
 
 
 @contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yields the temporary sibling ``FILE.tmp`` for a writer that takes a path (``torch.save``,
-    a library's own writer); on a clean exit it is renamed to ``path``, on an exception it is
-    removed and ``path`` is left as it was."""
+def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path]:
+    """Yields the temporary sibling ``FILE.tmp`` (``FILE.tmp<suffix>``) for a writer that takes
+    a path (``torch.save``, a library's own writer); on a clean exit it is renamed to ``path``,
+    on an exception it is removed and ``path`` is left as it was."""
     target = Path(path)
-    tmp = temporary_path(target)
+    tmp = temporary_path(target, suffix)
     try:
         yield tmp
         os.replace(tmp, target)

@@ -1,4 +1,5 @@
-"""dse export (TorchScript encoder, JSON linear / situation / mixture models), parity of the C++
+"""dse export (TorchScript and AOTInductor encoders, JSON linear / situation / mixture models),
+parity of the C++
 loader (dse-infer) with the Python models to 1e-5 relative, corrupted model files refused with a
 message by dse-infer and dse-plan, and the closed-loop evaluation (dse evaluate --closed-loop)
 end to end with dse-plan --reward."""
@@ -6,9 +7,11 @@ end to end with dse-plan --reward."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,7 @@ from dse.eval.closed_loop import human_drives, segment_scenario
 from dse.eval.closed_loop_metrics import Course, drive_samples
 from dse.irl import PIDIRL, load_cycles, load_model, subset_indices
 from dse.irl.export import (
+    ENCODER_FORMATS,
     ExportConfig,
     contiguous_cycles,
     export_run,
@@ -33,6 +37,7 @@ from dse.irl.export import (
     online_theta,
     save_scripted,
 )
+from dse.irl.export_aoti import CHECK_INPUTS_ENV
 from dse.irl.maths import FeatureScale
 from dse.irl.train import TrainConfig, train
 from dse.irl.train_config import build_model
@@ -86,6 +91,12 @@ def course(tmp_path_factory) -> tuple[Path, Path, dict[str, Path]]:
 
 
 STRIDE = "pidirl-stride-k1"  # the encoder of the stride subset rule and kernel 1
+AOTI = ("pidirl@aoti", "pidirl-set@aoti")  # the two encoders as AOTInductor packages (.pt2)
+
+
+def _base(name: str) -> str:
+    """The run of an exported file's name (``pidirl@aoti`` -> ``pidirl``)."""
+    return name.split("@")[0]
 
 
 @pytest.fixture(scope="module")
@@ -107,13 +118,19 @@ def stride_run(course, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def exported(course, stride_run, tmp_path_factory) -> dict[str, Path]:
-    """Every method (and the stride encoder) exported through the command line."""
+    """Every method (and the stride encoder) exported through the command line, and the two
+    encoders as AOTInductor packages (in a folder of their own: the config files are named by
+    the stem)."""
     out = tmp_path_factory.mktemp("models")
     files = {}
     for method, run in {**course[2], STRIDE: stride_run}.items():
         suffix = ".pt" if method.startswith("pidirl") else ".json"
         files[method] = out / f"{method}{suffix}"
         assert main(["export", str(run), "--out", str(files[method])]) == 0
+    for name in AOTI:
+        files[name] = out / "aoti" / f"{_base(name)}.pt2"
+        run = course[2][_base(name)]
+        assert main(["export", str(run), "--out", str(files[name]), "--format", "aoti"]) == 0
     return files
 
 
@@ -121,13 +138,13 @@ def test_export_writes_the_file_contract(course, stride_run, exported) -> None:
     _, buffer, runs = course
     runs = {**runs, STRIDE: stride_run}
     for name, path in exported.items():
-        method = "pidirl" if name == STRIDE else name
-        model, saved = load_model(runs[name])
+        method = "pidirl" if name == STRIDE else _base(name)
+        model, saved = load_model(runs[_base(name)])
         module, meta = load_exported(path)
         assert meta["kind"] == "dse-reward-model" and meta["schema_version"] == 1
         assert meta["method"] == method
         assert meta["feature_names"] == list(dse.FEATURE_NAMES)
-        assert meta["run_id"] == f"{runs[name].name}@epoch{saved['epoch']}"
+        assert meta["run_id"] == f"{runs[_base(name)].name}@epoch{saved['epoch']}"
         assert meta["trained_on"] == {
             "buffer": str(Path(buffer).resolve()),
             "scenarios": ["urban-course"],
@@ -135,8 +152,13 @@ def test_export_writes_the_file_contract(course, stride_run, exported) -> None:
         }
         assert meta["dse_version"] == dse._core.__version__
         assert not path.with_name(path.name + ".tmp").exists()
+        assert not path.with_name(path.name + ".tmp" + path.suffix).exists()
         config = json.loads(path.with_name(path.stem + ".config.json").read_text())
         assert config["command"] == "export" and config["config"]["rtol"] == RTOL
+        fmt = "aoti" if name in AOTI else "torchscript"
+        assert config["config"]["format"] == fmt and path.suffix == ENCODER_FORMATS.get(
+            fmt if meta["model"] == "encoder" else "", ".json"
+        )
         assert config["verified_cycles"] > 1 and config["max_relative_difference"] <= RTOL
         scale = model.feature_scale.double().numpy()
         log_theta = getattr(model, "log_theta", None)
@@ -174,7 +196,7 @@ def _check_encoder_file(name: str, model: Any, module: Any, meta: dict[str, Any]
     index = subset_indices(POLICIES, SUBSET, rule)
     assert model.subset_rule == rule and model.policies == POLICIES
     assert meta["encoder"] == {
-        "architecture": "set" if name == "pidirl-set" else "conv",
+        "architecture": "set" if _base(name) == "pidirl-set" else "conv",
         "subset": SUBSET if rule == "stride" else POLICIES,
         "subset_rule": "stride",  # the C++ gather: every P/subset-th policy
         "history": model.history,
@@ -189,8 +211,21 @@ def _check_encoder_file(name: str, model: Any, module: Any, meta: dict[str, Any]
     expected = model.theta_raw(model(f[:, sub], a[:, sub], v[:, sub]))
     n = meta["encoder"]["subset"]
     stride = torch.arange(n) * (POLICIES // n)  # what EncoderReward hands the module
+    # AOTInductor's fused float32 reductions sum in another order: up to 1.5e-5 relative on
+    # these inputs at 4x the feature scale (theta up to 1e10); dse-infer's parity on recorded
+    # cycles holds to RTOL (test_dse_infer_equals_the_python_model).
+    tol = {"rtol": 5e-5, "atol": 0.0} if name in AOTI else {}
     with torch.no_grad():
-        torch.testing.assert_close(module(f[:, stride], a[:, stride], v[:, stride]), expected)
+        torch.testing.assert_close(
+            module(f[:, stride], a[:, stride], v[:, stride]), expected, **tol
+        )
+    if name in AOTI:  # the compiled kernels check their input shapes (AOTI_RUNTIME_CHECK_INPUTS)
+        assert os.environ.get(CHECK_INPUTS_ENV) == "1"
+        with pytest.raises(RuntimeError, match="unmatched dim value at 2, expected: 15, but got"):
+            module(f[..., :14].contiguous(), a, v)
+        with pytest.raises(RuntimeError, match=f"unmatched dim value at 1, expected: {n}, but"):
+            module(f[:, :16].contiguous(), a[:, :16].contiguous(), v[:, :16].contiguous())
+        return
     with pytest.raises(torch.jit.Error, match=r"features must have shape \(B, K, 15\)"):
         module(f[..., :14], a, v)
     if rule != "stride":
@@ -262,10 +297,10 @@ def _cycles_json(cycles, actions: np.ndarray, path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("method", [*METHODS, STRIDE])
+@pytest.mark.parametrize("method", [*METHODS, STRIDE, *AOTI])
 def test_dse_infer_equals_the_python_model(course, stride_run, exported, method, tmp_path) -> None:
     _, buffer, runs = course
-    model, _ = load_model({**runs, STRIDE: stride_run}[method])
+    model, _ = load_model({**runs, STRIDE: stride_run}[_base(method)])
     cycles = _parity_cycles(buffer, model)
     actions = np.zeros((len(cycles), POLICIES, 8), np.float32)
     if cycles.enc_actions is not None and isinstance(model, PIDIRL):
@@ -292,8 +327,10 @@ def test_dse_infer_equals_the_python_model(course, stride_run, exported, method,
     assert proc.returncode == 0, proc.stderr
     result = json.loads(out.read_text())
     assert result["failures"] == 0 and result["status"] == ["ok"] * len(cycles)
+    if meta["model"] == "encoder":
+        assert result["info"]["runtime"] == ("aoti" if method in AOTI else "torchscript")
     np.testing.assert_allclose(np.asarray(result["theta"]), expected, rtol=RTOL)
-    if method in ("pidirl", "pidirl-set", "pilirl", STRIDE):
+    if _base(method) in ("pidirl", "pidirl-set", "pilirl", STRIDE):
         assert np.ptp(expected, axis=0).max() > 0  # the weights really change between cycles
 
 
@@ -307,11 +344,18 @@ def _corrupt(exported: dict[str, Path], case: str, tmp: Path) -> tuple[Path, lis
     linear = json.loads(exported["piirl"].read_text())
     if case == "missing":
         return tmp / "nothing.pt", ["nothing.pt"]
-    if case == "truncated":
-        data = exported["pidirl"].read_bytes()
-        path = tmp / "truncated.pt"
+    if case in ("truncated", "aoti_truncated"):
+        src = exported["pidirl@aoti" if case.startswith("aoti") else "pidirl"]
+        data = src.read_bytes()
+        path = tmp / f"{case}{src.suffix}"
         path.write_bytes(data[: len(data) // 2])
-        return path, ["truncated.pt"]
+        return path, [path.name, "truncated"]
+    if case in ("bitflip", "aoti_bitflip"):  # one bit of the weights / the compiled library
+        aoti = case.startswith("aoti")
+        src = exported["pidirl-set@aoti" if aoti else "pidirl-set"]
+        path = tmp / f"{case}{src.suffix}"
+        _flip_bit(src, path, ".so" if aoti else "/data/")
+        return path, [path.name, "CRC-32"]
     if case == "encoder_schema":
         module, meta = load_exported(exported["pidirl-set"])
         path = tmp / "schema.pt"
@@ -341,9 +385,28 @@ def _corrupt(exported: dict[str, Path], case: str, tmp: Path) -> tuple[Path, lis
     return path, [path.name, *words]
 
 
+def _flip_bit(src: Path, dst: Path, member: str) -> None:
+    """``src`` with one bit flipped in the middle of the largest member whose name holds
+    ``member`` (the archives store their members: the bytes are the data)."""
+    with zipfile.ZipFile(src) as archive:
+        info = max(
+            (i for i in archive.infolist() if member in i.filename), key=lambda i: i.file_size
+        )
+        assert info.compress_type == zipfile.ZIP_STORED
+    data = bytearray(src.read_bytes())
+    head = data[info.header_offset : info.header_offset + 30]
+    start = info.header_offset + 30 + int.from_bytes(head[26:28], "little")
+    start += int.from_bytes(head[28:30], "little")
+    data[start + info.file_size // 2] ^= 0x08
+    dst.write_bytes(bytes(data))
+
+
 CORRUPT = (
     "missing",
     "truncated",
+    "aoti_truncated",
+    "bitflip",
+    "aoti_bitflip",
     "schema",
     "encoder_schema",
     "kind",
@@ -379,6 +442,14 @@ def test_corrupt_models_are_refused_with_a_message(course, exported, case, tmp_p
         assert proc.returncode == 2, f"{tool} {case}: status {proc.returncode}: {proc.stderr}"
         for word in words:
             assert word in proc.stderr, f"{tool} {case}: {word!r} not in {proc.stderr!r}"
+
+
+@pytest.mark.parametrize("name", ["pidirl-set", "pidirl-set@aoti"])
+def test_a_damaged_encoder_is_refused_by_python_naming_the_member(exported, name, tmp_path):
+    path = tmp_path / f"damaged{exported[name].suffix}"
+    _flip_bit(exported[name], path, ".so" if name in AOTI else "/data/")
+    with pytest.raises(ValueError, match=rf"{path}.*(CRC|damaged)"):
+        load_exported(path)
 
 
 def test_dse_infer_refuses_bad_cycles(exported, tmp_path) -> None:
