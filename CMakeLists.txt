@@ -85,7 +85,7 @@ target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::n
 target_compile_options(dse_core PRIVATE -Wall -Wextra -Wpedantic)
 # The hot loop is arithmetic-bound: let the compiler vectorise, but keep IEEE semantics (no
 # -ffast-math: NaN checks must keep working).
-target_compile_options(dse_core PUBLIC $<$<CONFIG:Release>:-O3>)
+target_compile_options(dse_core PRIVATE $<$<CONFIG:Release>:-O3>)
 target_compile_definitions(dse_core PUBLIC DSE_VERSION="${PROJECT_VERSION}")
 
 # --- reward model files: JSON models, and TorchScript encoders through libtorch ---
@@ -231,9 +231,21 @@ if(DSE_BUILD_TESTS)
   # One GoogleTest executable per tests/cpp/<x>_test.cpp, mirroring cpp/include/dse/<x>.hpp.
   set(DSE_TEST_ENCODERS ${CMAKE_CURRENT_BINARY_DIR}/test_encoders)
   file(GLOB DSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/*_test.cpp)
+  # The test code itself is built at -O1 against the -O3 libraries (the code under test), and
+  # the headers every test includes (GoogleTest, gmock, Eigen, nlohmann/json) are precompiled
+  # once and shared: together about half the build time of the suite on 2 cores.
+  set(DSE_TEST_PCH_OWNER "")
   foreach(source ${DSE_TEST_SOURCES})
     get_filename_component(name ${source} NAME_WE)
     add_executable(${name} ${source})
+    target_compile_options(${name} PRIVATE $<$<CONFIG:Release>:-O1>)
+    if(DSE_TEST_PCH_OWNER)
+      target_precompile_headers(${name} REUSE_FROM ${DSE_TEST_PCH_OWNER})
+    else()
+      target_precompile_headers(${name} PRIVATE <gtest/gtest.h> <gmock/gmock.h> <Eigen/Core>
+                                <nlohmann/json.hpp> <string> <vector>)
+      set(DSE_TEST_PCH_OWNER ${name})
+    endif()
     target_link_libraries(${name} PRIVATE dse_reward GTest::gtest GTest::gmock GTest::gtest_main)
     # Unit tests of internal headers (cpp/src/*_internal.hpp) include them from the sources.
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src)
