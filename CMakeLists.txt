@@ -83,6 +83,9 @@ endif()
 target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::nlohmann_json
                                       Threads::Threads)
 target_compile_options(dse_core PRIVATE -Wall -Wextra -Wpedantic)
+# Its sources reuse helper names in anonymous namespaces: never one unity translation unit
+# (CMAKE_UNITY_BUILD=ON, which the wheel round-trip test uses for the bindings).
+set_target_properties(dse_core PROPERTIES UNITY_BUILD OFF)
 # The hot loop is arithmetic-bound: let the compiler vectorise, but keep IEEE semantics (no
 # -ffast-math: NaN checks must keep working).
 target_compile_options(dse_core PRIVATE $<$<CONFIG:Release>:-O3>)

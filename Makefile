@@ -50,7 +50,7 @@ ctest: install
 
 # pytest runs against the installed package (python/dse is not on sys.path).
 pytest: install
-	cd tests && ../$(PY) -m pytest -c ../pyproject.toml --rootdir=.. -q python
+	cd tests && ../$(PY) -m pytest -c ../pyproject.toml --rootdir=.. -q -n $(JOBS) --dist loadfile python
 
 # CI runs this: the linters first (cheap), then both suites.
 test: lint ctest pytest

@@ -11,6 +11,19 @@ import dse
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
+# The longest files first (the wheel round trip builds the package twice, the real pipeline
+# imports, trains and evaluates): `make pytest` runs whole files on one pytest-xdist worker per
+# core (--dist loadfile), and these then start at once instead of ending the run alone.
+FIRST = ("package/test_wheel.py", "apps/test_real.py", "irl/test_export.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        path = item.path.as_posix()
+        return next((i for i, name in enumerate(FIRST) if path.endswith(name)), len(FIRST))
+
+    items.sort(key=rank)  # stable: the order within a file and among the rest is kept
+
 
 @pytest.fixture
 def data_dir() -> Path:
