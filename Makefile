@@ -58,8 +58,13 @@ test: lint ctest pytest
 # ASan + UBSan (issue 14): the whole C++ build in build/sanitize, its ctest suite, then the
 # pytest binding tests (tests/python/core) against the sanitized extension, loaded into the
 # venv's Python with libasan preloaded (leak checks off there: CPython keeps its objects alive).
+# alloc_dealloc_mismatch=0: an AOTInductor package's own kernels library (compiled by inductor,
+# without sanitizers) frees a libstdc++ temporary buffer of std::stable_partition with free()
+# that ASan saw allocated by operator new; the report is inside that library, not in dse.
 SAN_BUILD := build/sanitize
-SAN_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1 \
+# tests/sanitize/lsan.supp: leaks inside libtorch (its AOTInductor runner on a throwing run).
+SAN_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1:alloc_dealloc_mismatch=0 \
+  LSAN_OPTIONS=suppressions=$(abspath tests/sanitize/lsan.supp) \
   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 sanitize: $(VENV)/.stamp
 	cmake -S . -B $(SAN_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DDSE_SANITIZE=ON \
