@@ -11,9 +11,10 @@
 * ``piirl`` -> JSON ``"model": "linear"``, ``piirl-situation`` -> ``"situation"``, ``pilirl`` ->
   ``"mixture"`` (raw ``theta_c`` and ``psi``).
 
-Every export is checked before it is put in place: the file is written to ``FILE.tmp``
-(``FILE.tmp.pt2``), read back (``torch.jit.load`` / ``aoti_load_package`` / ``json``) and run on
-cycles of the training buffer with the online semantics of docs/reward-models.md
+Every export is checked before it is put in place: the file is written to ``FILE.tmp`` plus
+its suffix (``m.pt2.tmp.pt2``), read back (``torch.jit.load`` / ``aoti_load_package`` /
+``json``) and run on cycles of the training buffer with the online semantics of
+docs/reward-models.md
 (:func:`online_theta`); the result must equal the model's own online weights to ``rtol``. Only
 then is it renamed to ``FILE`` (``os.replace``). The resolved export configuration goes to
 ``<stem>.config.json`` beside ``FILE``.
