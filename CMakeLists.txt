@@ -62,6 +62,7 @@ add_library(dse_core STATIC
   cpp/src/predictor.cpp
   cpp/src/footprint.cpp
   cpp/src/feature_maps.cpp
+  cpp/src/map_prefetcher.cpp
   cpp/src/vehicle_model.cpp
   cpp/src/policy_tree.cpp
   cpp/src/thread_pool.cpp

@@ -45,6 +45,8 @@ void init_planner(py::module_& m) {
       .def_readwrite("num_threads", &PlannerParams::num_threads)
       .def_readwrite("deadline_ms", &PlannerParams::deadline_ms, "0 = no deadline")
       .def_readwrite("prediction", &PlannerParams::prediction)
+      .def_readwrite("prefetch_maps", &PlannerParams::prefetch_maps,
+                     "build the next feature-map window ahead, on a background thread")
       .def("validate", &PlannerParams::validate)
       .def("__repr__", [](const PlannerParams& p) {
         return "PlannerParams(policies=" + std::to_string(p.tree.num_policies()) +
@@ -120,6 +122,8 @@ void init_planner(py::module_& m) {
       .def_readonly("route_s_m", &PolicySet::route_s_m)
       .def_readonly("lateral_m", &PolicySet::lateral_m)
       .def_readonly("map_rebuilt", &PolicySet::map_rebuilt)
+      .def_readonly("map_prefetched", &PolicySet::map_prefetched,
+                    "the new window was built ahead on the prefetch thread")
       .def_readonly("timing", &PolicySet::timing)
       .def_property_readonly("num_policies",
                              [](const PolicySet& s) { return static_cast<int>(s.valid.size()); })
@@ -194,5 +198,9 @@ void init_planner(py::module_& m) {
            "The planner's rasters; the returned view is kept valid by the planner "
            "(reference_internal keeps the planner alive) and changes when it replans.")
       .def("reset", &Planner::reset, "Drops the route hint and the map window.")
+      .def("wait_for_prefetch", &Planner::wait_for_prefetch,
+           py::call_guard<py::gil_scoped_release>(),
+           "Blocks until the map prefetch thread is idle; results never depend on it.")
+      .def_property_readonly("prefetched_windows", &Planner::prefetched_windows)
       .def("set_road_users", &Planner::set_road_users, py::arg("users"));
 }

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -11,6 +12,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <thread>
 
 #include "dse/check.hpp"
 #include "dse/closed_loop.hpp"
@@ -74,6 +76,7 @@ int main(int argc, char** argv) {
   int cycles = 100, policies = 16384, threads = 2, inference_threads = 1;
   uint64_t seed = 0;
   double deadline_ms = 0.0, horizon_s = 5.0, dt_s = 0.1, start_time_s = 0.0;
+  bool no_prefetch = false, realtime = false;
   app.add_option("scenario", scenario_path, "scenario JSON (docs/scenario-format.md)")->required();
   app.add_option("--theta", theta_path,
                  "JSON with 15 weights ([..] or {\"name\": w}); default: the built-in tuning");
@@ -96,6 +99,10 @@ int main(int argc, char** argv) {
   app.add_option("--deadline-ms", deadline_ms, "anytime budget per cycle (0 = none)");
   app.add_option("--horizon", horizon_s, "planning horizon, s");
   app.add_option("--dt", dt_s, "integration step, s");
+  app.add_flag("--no-map-prefetch", no_prefetch,
+               "build every feature-map window inside the cycle that needs it (same results)");
+  app.add_flag("--realtime", realtime,
+               "run the cycles at the 10 Hz wall-clock rate of the vehicle, not back to back");
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -111,6 +118,7 @@ int main(int argc, char** argv) {
     params.tree.dt_s = dt_s;
     params.num_threads = threads;
     params.deadline_ms = deadline_ms;
+    params.prefetch_maps = !no_prefetch;
     dse::Planner planner(scenario, params);
     dse::ClosedLoopParams loop;
     loop.cycles = cycles;
@@ -161,6 +169,8 @@ int main(int argc, char** argv) {
         {"seed", seed},
         {"threads", threads},
         {"deadline_ms", deadline_ms},
+        {"map_prefetch", params.prefetch_maps},
+        {"realtime", realtime},
         {"reward",
          {{"path", reward_path.empty() ? "" : std::filesystem::absolute(reward_path).string()},
           {"model", info.model},
@@ -177,7 +187,8 @@ int main(int argc, char** argv) {
 
     std::ofstream csv(out_dir + "/trajectory.csv");
     csv << "cycle,t,x,y,yaw,v,a,steer,status,optimal_index,value,num_valid,fallback_brake,"
-           "map_rebuilt,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms,situation,"
+           "map_rebuilt,map_prefetched,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms,"
+           "situation,"
            "reward_status,inference_ms";
     for (const auto& name : dse::feature_names()) csv << ",theta_" << name;
     csv << "\n";
@@ -185,15 +196,22 @@ int main(int argc, char** argv) {
     int last_percent = -1;
     // A live bar on a terminal; a line per 10 % in logs.
     const bool tty = isatty(fileno(stderr));
+    // --realtime: cycle k starts no earlier than k cycle periods after the first, as on the
+    // vehicle (the time between cycles is the prefetch thread's).
+    const auto loop_start = std::chrono::steady_clock::now();
     auto on_cycle = [&](const dse::CycleRecord& r) {
+      if (realtime) {
+        std::this_thread::sleep_until(loop_start + std::chrono::microseconds(std::llround(
+                                                       1e6 * loop.cycle_s * (r.cycle + 1))));
+      }
       const auto& s = r.state;
       csv << r.cycle << ',' << r.time_s << ',' << s.x << ',' << s.y << ',' << s.yaw << ',' << s.v
           << ',' << s.a << ',' << s.steer << ',' << dse::to_string(r.status) << ','
           << r.optimal_index << ',' << r.value << ',' << r.num_valid << ',' << int(r.fallback_brake)
-          << ',' << int(r.map_rebuilt) << ',' << r.route_s_m << ',' << r.lateral_m << ','
-          << r.timing.map_ms << ',' << r.timing.rollout_ms << ',' << r.timing.select_ms << ','
-          << r.timing.total_ms << ',' << r.situation << ',' << dse::to_string(r.reward_status)
-          << ',' << r.inference_ms;
+          << ',' << int(r.map_rebuilt) << ',' << int(r.map_prefetched) << ',' << r.route_s_m << ','
+          << r.lateral_m << ',' << r.timing.map_ms << ',' << r.timing.rollout_ms << ','
+          << r.timing.select_ms << ',' << r.timing.total_ms << ',' << r.situation << ','
+          << dse::to_string(r.reward_status) << ',' << r.inference_ms;
       for (double w : r.theta) csv << ',' << w;
       csv << '\n';
       if (r.reward_status != dse::RewardStatus::kOk && reward.failures() <= 5) {
@@ -214,11 +232,12 @@ int main(int argc, char** argv) {
     std::cerr << "\n";
 
     std::vector<double> total, map, inference;
-    int ok = 0, fallback = 0;
+    int ok = 0, fallback = 0, prefetched = 0;
     for (const auto& r : log) {
       total.push_back(r.timing.total_ms);
       inference.push_back(r.inference_ms);
       if (r.map_rebuilt) map.push_back(r.timing.map_ms);
+      prefetched += r.map_prefetched;
       ok += r.status == dse::PlanStatus::kOk;
       fallback += r.fallback_brake;
     }
@@ -235,6 +254,7 @@ int main(int argc, char** argv) {
                     {"cycle_ms_median", percentile(total, 0.5)},
                     {"cycle_ms_p99", percentile(total, 0.99)},
                     {"map_builds", map.size()},
+                    {"map_prefetched", prefetched},
                     {"map_build_ms_median", percentile(map, 0.5)},
                     {"inference_ms_median", percentile(inference, 0.5)},
                     {"inference_ms_p99", percentile(inference, 0.99)},

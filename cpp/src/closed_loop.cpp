@@ -86,6 +86,7 @@ std::vector<CycleRecord> drive_closed_loop(
     rec.optimal_index = set.optimal_index;
     rec.num_valid = set.num_valid;
     rec.map_rebuilt = set.map_rebuilt;
+    rec.map_prefetched = set.map_prefetched;
     rec.route_s_m = set.route_s_m;
     rec.lateral_m = set.lateral_m;
     rec.timing = set.timing;

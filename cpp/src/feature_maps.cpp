@@ -62,11 +62,9 @@ bool FeatureMaps::needs_rebuild(double x, double y, double yaw, double s_ego) co
   return p.cx != centre_x_ || p.cy != centre_y_ || p.s_lo != route_lo_;
 }
 
-void FeatureMaps::build(const RoadModel& road, const Route& route, double x, double y, double yaw,
-                        double s_ego) {
+void FeatureMaps::build(const RoadModel& road, const Route& route, const Placement& place) {
   const auto start = std::chrono::steady_clock::now();
   const double res = params_.resolution_m;
-  const Placement place = placement(x, y, yaw, s_ego);
   centre_x_ = place.cx;
   centre_y_ = place.cy;
   route_lo_ = place.s_lo;

@@ -9,6 +9,7 @@
 #include "dse/check.hpp"
 #include "dse/footprint.hpp"
 #include "features_internal.hpp"
+#include "map_prefetcher.hpp"
 
 namespace dse {
 
@@ -125,13 +126,66 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
   fc.user_checked.reserve(kReservedUserObstacles);
   fc.predictor = &predictor_;
   ctx_->center_offset = static_cast<float>(params_.vehicle.center_offset_m());
+  if (params_.prefetch_maps) {
+    plan_states_.assign(static_cast<size_t>(N + 1) * kStateDim, 0.0f);
+    prefetch_ = std::make_unique<internal::MapPrefetcher>(scenario_.road, route_, params_.maps);
+  }
 }
 
 Planner::~Planner() = default;
 
 void Planner::reset() {
   s_hint_ = -1.0;
+  if (prefetch_) prefetch_->clear();
   maps_ = FeatureMaps(params_.maps);
+}
+
+void Planner::wait_for_prefetch() {
+  if (prefetch_) prefetch_->wait_idle();
+}
+
+int Planner::prefetched_windows() const { return prefetch_ ? prefetch_->builds() : 0; }
+
+void Planner::request_prefetch(const FrenetPoint& fp) {
+  if (!prefetch_) return;
+  // The next window is the first placement that differs from the current one along where the
+  // ego is going: the chosen policy's path (what the vehicle executes next), then, past its
+  // horizon or without a chosen policy, the route ahead at the current lateral offset. A wrong
+  // guess costs only the thread's time: the cycle that needs another window builds it itself.
+  const FeatureMaps::Placement now = maps_.built_placement();
+  const double c = params_.vehicle.center_offset_m();
+  const Polyline& line = route_.centerline();
+  double s = fp.s;
+  if (result_.optimal_index >= 0) {
+    tree_.policy_states(result_.optimal_index, result_.state, plan_states_.data());
+    for (int k = 1; k <= tree_.num_steps(); ++k) {
+      const float* st = plan_states_.data() + static_cast<size_t>(k) * kStateDim;
+      const double x = st[0], y = st[1], yaw = st[2];
+      if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(yaw)) break;  // never built
+      const Point2 centre(x + c * std::cos(yaw), y + c * std::sin(yaw));
+      s = line.project(centre, s - 5.0, s + 10.0).s;  // a step moves a few metres at most
+      const FeatureMaps::Placement next = maps_.placement(x, y, yaw, s);
+      if (next != now) {
+        prefetch_->request(next);
+        return;
+      }
+    }
+  }
+  const double g = params_.maps.recentre_distance_m;
+  const double step = std::min(0.5, 0.05 * g);
+  const double s_end = std::min(line.length(), s + 3.0 * g);
+  for (s += step; s <= s_end; s += step) {
+    const double h = line.heading_at(s);
+    const double ch = std::cos(h), sh = std::sin(h);
+    const Point2 p = line.point_at(s);
+    const double x = p.x() - fp.d * sh - c * ch;
+    const double y = p.y() + fp.d * ch - c * sh;
+    const FeatureMaps::Placement next = maps_.placement(x, y, h, s);
+    if (next != now) {
+      prefetch_->request(next);
+      return;
+    }
+  }
 }
 
 bool Planner::check_inputs(const VehicleState& state,
@@ -159,6 +213,7 @@ const PolicySet& Planner::plan(const VehicleState& state,
   r.state = state;
   r.time_s = time_s;
   r.map_rebuilt = false;
+  r.map_prefetched = false;
   r.num_valid = r.num_evaluated = 0;
   r.optimal_index = -1;
   if (!std::isfinite(time_s)) {
@@ -191,9 +246,14 @@ const PolicySet& Planner::plan(const VehicleState& state,
   }
   s_hint_ = fp.s;
   if (maps_.needs_rebuild(state.x, state.y, state.yaw, fp.s)) {
-    maps_.build(scenario_.road, route_, state.x, state.y, state.yaw, fp.s);
+    const auto map_start = Clock::now();
+    const FeatureMaps::Placement want = maps_.placement(state.x, state.y, state.yaw, fp.s);
+    using Take = internal::MapPrefetcher::Take;
+    const Take how = prefetch_ ? prefetch_->take(want, &maps_) : Take::kMissed;
+    if (how == Take::kMissed) maps_.build(scenario_.road, route_, want);
     r.map_rebuilt = true;
-    r.timing.map_ms = maps_.build_ms();
+    r.map_prefetched = how != Take::kMissed;
+    r.timing.map_ms = ms_since(map_start);
   }
   Carry root;
   if (!maps_.sample(centre.x(), centre.y(), root.ch)) {
@@ -238,6 +298,7 @@ const PolicySet& Planner::plan(const VehicleState& state,
   const auto select_start = Clock::now();
   select();
   r.timing.select_ms = ms_since(select_start);
+  request_prefetch(fp);
   r.timing.total_ms = ms_since(start);
   return r;
 }

@@ -501,12 +501,18 @@ class Planner:
         Re-values the last cycle's set under other weights.
         """
     def set_road_users(self, users: list[RoadUser]) -> None: ...
+    def wait_for_prefetch(self) -> None:
+        """
+        Blocks until the map prefetch thread is idle; results never depend on it.
+        """
     @property
     def num_policies(self) -> int: ...
     @property
     def num_steps(self) -> int: ...
     @property
     def params(self) -> PlannerParams: ...
+    @property
+    def prefetched_windows(self) -> int: ...
     @property
     def route(self) -> Route: ...
 
@@ -531,6 +537,13 @@ class PlannerParams:
         """
     @deadline_ms.setter
     def deadline_ms(self, arg0: float) -> None: ...
+    @property
+    def prefetch_maps(self) -> bool:
+        """
+        build the next feature-map window ahead, on a background thread
+        """
+    @prefetch_maps.setter
+    def prefetch_maps(self, arg0: bool) -> None: ...
 
 class PolicySet:
     """
@@ -554,6 +567,11 @@ class PolicySet:
         """
     @property
     def lateral_m(self) -> float: ...
+    @property
+    def map_prefetched(self) -> bool:
+        """
+        the new window was built ahead on the prefetch thread
+        """
     @property
     def map_rebuilt(self) -> bool: ...
     @property

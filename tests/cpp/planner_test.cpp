@@ -4,13 +4,17 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <limits>
 #include <new>
 #include <random>
+#include <thread>
 
 #include "alloc_counter.hpp"
+#include "dse/closed_loop.hpp"
 #include "test_scenarios.hpp"
 
 namespace dse {
@@ -395,8 +399,89 @@ TEST(Planner, ACycleThatReusesTheWindowDoesNotAllocate) {
   EXPECT_EQ(n, 0);
 }
 
-// A cycle that rebuilds the window allocates inside OpenCV (documented in planner.hpp and
-// feature_maps.hpp); the cycles between rebuilds are the ones tested above to allocate nothing.
+// A cycle that rasterises a window allocates inside OpenCV (documented in planner.hpp and
+// feature_maps.hpp); one that takes the window built ahead on the prefetch thread does not.
+TEST(Planner, ACycleThatTakesThePrefetchedWindowDoesNotAllocate) {
+  const Scenario sc = busy_road();
+  Planner planner(sc, small_params(1024, 2));
+  const Eigen::VectorXd theta = test::theta_default();
+  ASSERT_EQ(planner.plan(sc.ego, theta, 0.0).status, PlanStatus::kOk);
+  bool took = false;
+  for (int k = 1; k <= 40 && !took; ++k) {
+    planner.wait_for_prefetch();
+    const long n = test::allocations_of(
+        [&] { planner.plan(test::state_at(10.0 + k, 0.0, 10.0), theta, 0.1 * k); });
+    ASSERT_EQ(planner.last().status, PlanStatus::kOk) << "x = " << 10 + k;
+    if (!planner.last().map_rebuilt) continue;
+    ASSERT_TRUE(planner.last().map_prefetched) << "x = " << 10 + k;
+    EXPECT_EQ(n, 0) << "x = " << 10 + k;
+    took = true;
+  }
+  EXPECT_TRUE(took) << "no cycle moved to a new window in 40 m";
+  EXPECT_GE(planner.prefetched_windows(), 1);
+}
+
+// FNV-1a over every feature, validity bit, invalid reason and value of a set, and its choice.
+uint64_t fingerprint(const PolicySet& set) {
+  uint64_t h = 1469598103934665603ull;
+  auto mix = [&h](const void* data, size_t bytes) {
+    const auto* b = static_cast<const unsigned char*>(data);
+    for (size_t i = 0; i < bytes; ++i) h = (h ^ b[i]) * 1099511628211ull;
+  };
+  mix(set.features.data(), sizeof(float) * set.features.size());
+  mix(set.valid.data(), set.valid.size());
+  mix(set.invalid_reason.data(), set.invalid_reason.size());
+  mix(set.value.data(), sizeof(float) * set.value.size());
+  mix(&set.optimal_index, sizeof(set.optimal_index));
+  return h;
+}
+
+enum class PrefetchTiming { kOff, kWait, kRace, kJitter };
+
+struct Drive {
+  std::vector<uint64_t> sets;
+  int rebuilt{0}, prefetched{0};
+};
+
+// A closed-loop drive through the curve, one fingerprint per cycle. kWait lets every prefetch
+// finish between cycles, kRace plans back to back, kJitter sleeps 0-12 ms between cycles, so the
+// next cycle finds the window ready, half built or not yet started.
+Drive drive_through_the_curve(PrefetchTiming timing) {
+  const Scenario sc = Scenario::load(test::data_path("curve.json"));
+  PlannerParams params = small_params(1024, 2);
+  params.prefetch_maps = timing != PrefetchTiming::kOff;
+  Planner planner(sc, params);
+  ClosedLoopParams loop;
+  loop.cycles = 120;
+  std::mt19937 rng(7);
+  Drive d;
+  drive_closed_loop(planner, sc.ego, test::theta_default(), loop, [&](const CycleRecord& r) {
+    d.sets.push_back(fingerprint(planner.last()));
+    d.rebuilt += r.map_rebuilt;
+    d.prefetched += r.map_prefetched;
+    if (timing == PrefetchTiming::kWait) planner.wait_for_prefetch();
+    if (timing == PrefetchTiming::kJitter) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 13));
+    }
+  });
+  return d;
+}
+
+TEST(Planner, PrefetchedWindowsGiveBitIdenticalDrivesWhateverTheTiming) {
+  const Drive off = drive_through_the_curve(PrefetchTiming::kOff);
+  ASSERT_GE(off.rebuilt, 5) << "the drive must cross several windows";
+  EXPECT_EQ(off.prefetched, 0);
+  const Drive wait = drive_through_the_curve(PrefetchTiming::kWait);
+  EXPECT_EQ(wait.sets, off.sets);
+  EXPECT_EQ(wait.rebuilt, off.rebuilt);
+  // Every window after the first was guessed and ready: the route ahead predicts the drive.
+  EXPECT_GE(wait.prefetched, (off.rebuilt - 1) * 8 / 10) << off.rebuilt << " rebuilds";
+  for (PrefetchTiming t : {PrefetchTiming::kRace, PrefetchTiming::kJitter}) {
+    const Drive d = drive_through_the_curve(t);
+    EXPECT_EQ(d.sets, off.sets) << "timing " << static_cast<int>(t);
+    EXPECT_EQ(d.rebuilt, off.rebuilt);
+  }
+}
 
 TEST(Planner, AnyValidInputPlansWithoutError) {
   const Scenario sc = straight();

@@ -30,6 +30,7 @@ struct CycleRecord {
   int num_valid{0};
   bool fallback_brake{false};  ///< no valid policy to execute: braked instead
   bool map_rebuilt{false};
+  bool map_prefetched{false};  ///< the new window came from the prefetch thread
   double route_s_m{0.0};
   double lateral_m{0.0};
   PlanTiming timing;

@@ -55,7 +55,23 @@ class FeatureMaps {
   double origin_y() const { return y0_; }
   bool built() const { return built_; }
   double build_ms() const { return build_ms_; }
+  /// Rasterisations into these rasters (a planner with prefetch_maps swaps two sets of them).
   int builds() const { return builds_; }
+
+  /// Where a window lies: its snapped centre and the snapped start of its route range. The
+  /// rasters are a function of the placement, the road and the route alone, so two windows built
+  /// at equal placements are bit-identical (what lets a window be built ahead, on another thread).
+  struct Placement {
+    double cx{0.0}, cy{0.0}, s_lo{0.0};
+    bool operator==(const Placement& o) const { return cx == o.cx && cy == o.cy && s_lo == o.s_lo; }
+    bool operator!=(const Placement& o) const { return !(*this == o); }
+  };
+  /// The placement of the window for an ego at (x, y, yaw) with route arc length s_ego: the
+  /// centre look_ahead_m ahead of the ego and the route range from s_ego - route_behind_m, both
+  /// snapped to the recentre_distance_m grid.
+  Placement placement(double x, double y, double yaw, double s_ego) const;
+  /// The placement of the built window (meaningless before the first build).
+  Placement built_placement() const { return {centre_x_, centre_y_, route_lo_}; }
 
   /// True if the window for an ego at (x, y, yaw) with route arc length s_ego differs from the
   /// built one (its snapped centre or snapped route range changed).
@@ -63,7 +79,11 @@ class FeatureMaps {
   /// Rasterises the road and the route part from snap(s_ego - behind) to that + behind + ahead
   /// around the snapped wanted centre (look_ahead_m ahead of the ego). Records build_ms().
   void build(const RoadModel& road, const Route& route, double x, double y, double yaw,
-             double s_ego);
+             double s_ego) {
+    build(road, route, placement(x, y, yaw, s_ego));
+  }
+  /// Rasterises the window at `place`. Records build_ms().
+  void build(const RoadModel& road, const Route& route, const Placement& place);
 
   /// Bilinear sample of all channels at (x, y); false (out untouched) outside the window.
   inline bool sample(double x, double y, float* out) const {
@@ -117,10 +137,6 @@ class FeatureMaps {
   double x0_{0.0}, y0_{0.0};
   double centre_x_{0.0}, centre_y_{0.0};
   double route_lo_{0.0};
-  struct Placement {
-    double cx, cy, s_lo;
-  };
-  Placement placement(double x, double y, double yaw, double s_ego) const;
   bool built_{false};
   double build_ms_{0.0};
   int builds_{0};

@@ -1,8 +1,9 @@
 // One planning cycle: sample the policy tree, roll it out, integrate the 15 PI features, mark
 // invalid policies, value them with -theta . f and pick the optimal one. Deterministic for a
 // seed (whatever the thread count), threaded, anytime under a deadline, allocation-free per cycle
-// once constructed (except the cycles that rebuild the feature-map window: OpenCV allocates
-// there), and it never throws on bad input: it reports a status.
+// once constructed (except a cycle that rasterises a feature-map window itself, OpenCV allocates
+// there: with prefetch_maps only when the window built ahead was not the one it needed), and it
+// never throws on bad input: it reports a status.
 #pragma once
 
 #include <Eigen/Core>
@@ -22,6 +23,10 @@
 
 namespace dse {
 
+namespace internal {
+class MapPrefetcher;
+}
+
 struct PlannerParams {
   PolicyTreeParams tree;
   VehicleParams vehicle;
@@ -30,6 +35,11 @@ struct PlannerParams {
   int num_threads{2};       ///< Threads of the cycle, the caller's included; in [1, 64].
   double deadline_ms{0.0};  ///< Anytime budget per cycle; 0 = none, else positive.
   PredictionMode prediction{PredictionMode::kConstantVelocity};
+  /// Build the next feature-map window on a background thread at the end of each cycle, at the
+  /// placement the ego reaches next along the route, so that the cycle that needs it swaps it in
+  /// instead of rasterising (PolicySet::map_prefetched). The features are identical either way
+  /// (a window is a function of its placement); only where the time goes changes.
+  bool prefetch_maps{true};
   /// Throws std::invalid_argument "<Params>: <field> must ..., got <value>".
   void validate() const;
 };
@@ -47,7 +57,9 @@ const char* to_string(PlanStatus status);
 /// Wall time of the cycle's parts, ms. Sampling, rollout and feature integration are one fused
 /// pass over the tree (that is what makes shared prefixes cheap), so they share `rollout_ms`.
 struct PlanTiming {
-  double map_ms{0.0};      ///< feature map rebuild (0 when the window was reused)
+  /// The cycle's time on the feature-map window: its rebuild, or the wait for / swap-in of the
+  /// prefetched one (0 when the window was reused).
+  double map_ms{0.0};
   double rollout_ms{0.0};  ///< sampling + rollout + features + values
   double select_ms{0.0};   ///< argmax over valid policies
   double total_ms{0.0};
@@ -66,10 +78,11 @@ struct PolicySet {
   int num_valid{0};
   int num_evaluated{0};
   double time_s{0.0};
-  VehicleState state;     ///< the root state
-  double route_s_m{0.0};  ///< route arc length of the root (vehicle centre)
-  double lateral_m{0.0};  ///< signed offset of the root from the route centreline
-  bool map_rebuilt{false};
+  VehicleState state;          ///< the root state
+  double route_s_m{0.0};       ///< route arc length of the root (vehicle centre)
+  double lateral_m{0.0};       ///< signed offset of the root from the route centreline
+  bool map_rebuilt{false};     ///< the cycle moved to a new feature-map window
+  bool map_prefetched{false};  ///< ... built ahead on the prefetch thread (prefetch_maps)
   PlanTiming timing;
 };
 
@@ -101,6 +114,11 @@ class Planner {
 
   /// Drops the route arc-length hint and the feature map, as after a teleport.
   void reset();
+  /// Blocks until the map prefetch thread is idle (no-op without prefetch_maps). Results never
+  /// depend on it; a test or a benchmark uses it to fix where the build time goes.
+  void wait_for_prefetch();
+  /// Windows built ahead on the prefetch thread so far (0 without prefetch_maps).
+  int prefetched_windows() const;
   /// Replaces the other road users (e.g. a playback's recorded traffic).
   void set_road_users(std::vector<RoadUser> users) { scenario_.road_users = std::move(users); }
 
@@ -118,6 +136,9 @@ class Planner {
   void descend(int level, int node, const Carry& parent, Carry* carries);
   void evaluate_unit(int unit);
   void select();
+  /// Asks the prefetch thread for the first window placement that differs from the current
+  /// window's along the chosen policy's path, then the route ahead of the root's point `fp`.
+  void request_prefetch(const FrenetPoint& fp);
 
   Scenario scenario_;
   PlannerParams params_;
@@ -131,6 +152,9 @@ class Planner {
   PolicySet result_;
   Eigen::VectorXd theta_;
   double s_hint_{-1.0};
+  std::vector<float> plan_states_;  // the chosen policy's states, for the prefetch's guess
+  // Last: its thread reads scenario_.road and route_, so it stops before they are destroyed.
+  std::unique_ptr<internal::MapPrefetcher> prefetch_;
 };
 
 }  // namespace dse

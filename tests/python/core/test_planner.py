@@ -193,3 +193,29 @@ def test_closed_loop_rejects_nan_start(straight, small_params, theta):
     planner = dse.Planner(straight, small_params)
     with pytest.raises(ValueError, match=r"state\.x must be finite"):
         dse.drive_closed_loop(planner, [np.nan, 0, 0, 1], theta)
+
+
+def test_the_prefetched_window_gives_the_same_sets(straight, theta):
+    """A planner that takes its windows from the prefetch thread plans exactly the sets of one
+    that rasterises them itself, along a drive that crosses several windows."""
+    planners = {}
+    for prefetch in (True, False):
+        params = dse.PlannerParams()
+        params.tree.branching = dse.PolicyTreeParams.branching_for(256)
+        params.prefetch_maps = prefetch
+        planners[prefetch] = dse.Planner(straight, params)
+    assert dse.PlannerParams().prefetch_maps, "on by default"
+    prefetched = rebuilt = 0
+    for k in range(60):
+        state = dse.VehicleState(x=5.0 + 0.8 * k, v=8.0)
+        sets = {p: planner.plan(state, theta, 0.1 * k) for p, planner in planners.items()}
+        np.testing.assert_array_equal(sets[True].features, sets[False].features)
+        np.testing.assert_array_equal(sets[True].valid, sets[False].valid)
+        assert sets[True].map_rebuilt == sets[False].map_rebuilt
+        assert not sets[False].map_prefetched
+        prefetched += sets[True].map_prefetched
+        rebuilt += sets[True].map_rebuilt
+        planners[True].wait_for_prefetch()
+    assert rebuilt >= 4 and prefetched == rebuilt - 1, (rebuilt, prefetched)
+    assert planners[True].prefetched_windows >= prefetched
+    assert planners[False].prefetched_windows == 0
