@@ -250,7 +250,14 @@ if(DSE_BUILD_TESTS)
                                 <nlohmann/json.hpp> <string> <vector>)
       set(DSE_TEST_PCH_OWNER ${name})
     endif()
-    target_link_libraries(${name} PRIVATE dse_reward GTest::gtest GTest::gmock GTest::gtest_main)
+    # Only the tests of the reward loader and the encoder files link dse_reward (and so load
+    # libtorch, about 0.5 s per test process); the rest start in milliseconds.
+    if(name MATCHES "^(reward_model|zip_archive|dse_plan)_test$")
+      target_link_libraries(${name} PRIVATE dse_reward)
+    else()
+      target_link_libraries(${name} PRIVATE dse_core)
+    endif()
+    target_link_libraries(${name} PRIVATE GTest::gtest GTest::gmock GTest::gtest_main)
     # Unit tests of internal headers (cpp/src/*_internal.hpp) include them from the sources.
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src)
     target_compile_definitions(${name} PRIVATE
