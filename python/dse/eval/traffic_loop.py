@@ -498,8 +498,14 @@ def _draw(
     results: list[dict[str, Any]], out: Path, config: TrafficLoopConfig, pictures: TrafficPictures
 ) -> list[str]:
     """Per online situation, the drive with the most human samples of it, every method drawn
-    (in worker processes; ``pictures`` must be a module-level function)."""
+    (in worker processes; ``pictures`` must be a module-level function). A picture whose drive
+    result, title and drawing code are those it was drawn from (``paths_<situation>.source``) is
+    kept, so a resumed run does not draw it again."""
     jobs: list[tuple[Any, ...]] = []
+    kept: list[str] = []
+    stamps: list[tuple[Path, str]] = []
+    code = _drawing_code_digest(pictures)
+    order: list[str] = []
     for label, name in SITUATIONS.items():
         counts = [int(np.sum(np.asarray(r["labels"]) == label)) for r in results]
         if not counts or max(counts) == 0:
@@ -513,14 +519,39 @@ def _draw(
         stem = slug(name.replace("/", "-"))
         gif = out / f"drive_{stem}.gif" if config.animations else None
         title = f"{name}: {r['name']} ({max(counts)} of {len(r['labels'])} samples)"
+        png = out / f"paths_{stem}.png"
+        files = [png] + ([gif] if gif is not None else [])
+        order += [f.name for f in files]
+        key = json.dumps([r, title, [f.name for f in files], code], sort_keys=True, default=str)
+        digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+        stamp = out / f"paths_{stem}.source"
+        if all(f.exists() for f in files) and stamp.exists() and stamp.read_text() == digest:
+            kept += [f.name for f in files]
+            continue
+        stamp.unlink(missing_ok=True)  # drawn again below; a killed draw leaves no stale stamp
+        stamps.append((stamp, digest))
         scenario = read_scenario(r["scenario"])
-        jobs.append(
-            (pictures, scenario, human, drives, collisions, out / f"paths_{stem}.png", gif, title)
-        )
-    if not jobs:
-        return []
-    with _pool(config.workers, len(jobs)) as pool:
-        return [name for files in pool.map(_draw_one, jobs) for name in files]
+        jobs.append((pictures, scenario, human, drives, collisions, png, gif, title))
+    drawn: list[str] = []
+    if jobs:
+        with _pool(config.workers, len(jobs)) as pool:
+            drawn = [name for files in pool.map(_draw_one, jobs) for name in files]
+    for stamp, digest in stamps:
+        stamp.write_text(digest)
+    written = set(kept + drawn)
+    return [n for n in order if n in written] + [n for n in drawn if n not in order]
+
+
+def _drawing_code_digest(pictures: TrafficPictures) -> dict[str, str]:
+    """Digests of the drawing code: the module of ``pictures`` and every loaded ``dse.viz``
+    module (a changed plot is drawn again on resume)."""
+    names = sorted(
+        n
+        for n in sys.modules
+        if n == getattr(pictures, "__module__", "") or n.startswith("dse.viz")
+    )
+    files = {n: getattr(sys.modules[n], "__file__", None) for n in names}
+    return {n: _digest(Path(f)) for n, f in files.items() if f}
 
 
 def evaluate_traffic(

@@ -295,11 +295,21 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     _check_closed_loop(out, summary, report)
     results = sorted((out / "closed_loop" / "drives").glob("*/result.json"))
     stamps = [p.stat().st_mtime_ns for p in results]
-    # A second run reuses every finished stage, the closed loop's drives too.
+    gifs = sorted((out / "closed_loop").glob("drive_*.gif"))
+    assert len(gifs) >= 2
+    others = [p for g in gifs[1:] for p in (g, g.with_name(f"paths_{g.stem[6:]}.png"))]
+    drawn = [p.stat().st_mtime_ns for p in [gifs[0], *others]]
+    gifs[0].unlink()
+    # A second run reuses every finished stage, the closed loop's drives and pictures too; the
+    # deleted picture is drawn again.
     assert main([*args, "--config", str(config)]) == 0
     again = json.loads((out / "real_summary.json").read_text())
     assert again["buffer"]["cycles"] == 0
     assert [p.stat().st_mtime_ns for p in results] == stamps
+    assert gifs[0].exists() and gifs[0].stat().st_mtime_ns > drawn[0]
+    assert [p.stat().st_mtime_ns for p in others] == drawn[1:]
+    plots = json.loads((out / "closed_loop" / "summary.json").read_text())["plots"]
+    assert {p.name for p in [gifs[0], *others]} <= set(plots)
     # Bad input to the stage is refused by name.
     with pytest.raises(ValueError, match=r"nothing is neither a run folder nor a folder of runs"):
         evaluate_traffic([out / "import"], [tmp_path / "nothing"], tmp_path / "cl")
