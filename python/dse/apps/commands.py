@@ -17,6 +17,7 @@ from dse.eval.baselines import DirectSearchCache
 from dse.eval.closed_loop import ClosedLoopConfig
 from dse.eval.open_loop import EvaluateConfig, evaluate_run
 from dse.eval.traffic_loop import TrafficLoopConfig
+from dse.irl import distributed
 from dse.irl.direct_search import DirectSearchConfig, train_direct_search
 from dse.irl.export import ExportConfig, export_run
 from dse.irl.registry import DIRECT_SEARCH
@@ -96,10 +97,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     base = saved_config(args.out) if args.resume else {}
     overrides = {**base, **{k: v for k, v in given.items() if v is not None}}
     config = load_config(TrainConfig, args.config, **overrides)
+    # Under torchrun: one process of a data-parallel group (dse.irl.distributed).
+    group = distributed.init_from_env()
     result = train(args.buffer, config, args.out, resume=args.resume)
-    kept = {k: result.selection.get(k) for k in ("epoch", "selected_by", "best_value")}
-    brief = {"run": str(result.run_dir), "kept": kept, "last": result.metrics[-1]}
-    print(json.dumps(brief, indent=2))
+    if group.writes:
+        kept = {k: result.selection.get(k) for k in ("epoch", "selected_by", "best_value")}
+        brief: dict[str, object] = {
+            "run": str(result.run_dir),
+            "kept": kept,
+            "last": result.metrics[-1],
+        }
+        if group.world > 1:
+            brief["processes"] = group.world
+        print(json.dumps(brief, indent=2))
     return 0
 
 

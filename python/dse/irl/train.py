@@ -39,6 +39,7 @@ from tqdm import tqdm
 
 from dse import _core
 from dse.data.buffer import Buffer
+from dse.irl import distributed
 from dse.irl.base import RewardModel
 from dse.irl.checkpoint_files import (
     CHECKPOINT_KIND,
@@ -152,6 +153,7 @@ def run_epoch(
     cycles in an order shuffled by ``seed``. Returns (the epoch's extra metrics, mean loss)."""
 
     model.train()
+    g = distributed.group()
     extra = model.begin_epoch(data)
     targets = data.target_indices
     gen = torch.Generator().manual_seed(seed)
@@ -161,12 +163,22 @@ def run_epoch(
     for lo in tqdm(starts, desc=desc, unit="batch", leave=False, disable=not progress):
         idx = perm[lo : lo + batch_size]
         optimizer.zero_grad(set_to_none=True)
-        loss = model.batch_loss(data, idx)
-        if not torch.isfinite(loss):
-            raise ValueError(f"train(): non-finite loss {float(loss.detach())}; lower the lr")
+        # Under torchrun each process takes its share of the batch (distributed.py): its mean
+        # weighted by that share, summed over the processes, is the batch's mean.
+        mine = distributed.shard(idx, g)
+        if len(mine) == len(idx):
+            loss = model.batch_loss(data, idx)
+        elif len(mine) > 0:
+            loss = model.batch_loss(data, mine) * (len(mine) / len(idx))
+        else:
+            loss = sum((p.sum() * 0.0 for p in model.parameters()), torch.zeros(()))
         loss.backward()
+        loss = distributed.reduce_sum(loss.detach(), g)
+        if not torch.isfinite(loss):
+            raise ValueError(f"train(): non-finite loss {float(loss)}; lower the lr")
+        distributed.reduce_gradients(model, g)
         optimizer.step()
-        total += float(loss.detach())
+        total += float(loss)
         batches += 1
     return extra, total / max(batches, 1)
 
@@ -428,11 +440,12 @@ def _train_epochs(
         range(state.epoch + 1, config.epochs + 1),
         desc=f"train {config.method}",
         unit="epoch",
-        disable=not config.progress,
+        disable=not (config.progress and distributed.group().writes),
         initial=state.epoch,
         total=config.epochs,
     )
     stopped_at = None
+    g = distributed.group()
     for epoch in bar:
         if state.best is not None and should_stop(state.best, epoch - 1, config.patience):
             stopped_at = epoch - 1
@@ -447,17 +460,18 @@ def _train_epochs(
             data.train,
             config.batch_size,
             config.seed * 100_003 + epoch,
-            progress=config.progress,
+            progress=config.progress and g.writes,
             desc=f"epoch {epoch}",
         )
         seconds = time.perf_counter() - t0
         extra = {"train_loss": loss, "lr": optimizer.param_groups[0]["lr"], **extra}
         row = metrics_row(state.model, data.named(), epoch, seconds, extra, kw["started"])
-        log_row(row, state.rows, out, kw["writer"])
+        _log(row, state.rows, out, kw["writer"], g)
         state.epoch = epoch
         if state.best is not None:
             state.best.update(row, state.model)
-        _save_checkpoint(optimizer, config, state, kw["buffer"], out)
+        if g.writes:
+            _save_checkpoint(optimizer, config, state, kw["buffer"], out)
         shown = ("train_ed", "val_ed", config.select)
         bar.set_postfix({k: f"{row[k]:.3f}" for k in shown if k in row}, refresh=False)
     bar.close()
@@ -486,26 +500,31 @@ def train(
     started = time.perf_counter()
     config = config.resolved()
     out = Path(run_dir)
+    g = distributed.group()
     existing = _existing_checkpoints(out, resume)
+    distributed.barrier(g)  # every process has looked before rank 0 writes into `out`
     torch.set_num_threads(config.threads)
     data = _load_split_data(Buffer(buffer), config)
     if existing:
         state = _resume(existing, config, buffer, out)
     else:
         state = _initial_state(config, data)
-    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
-    _write_run_config(config, out, buffer, state.model, data)
+    distributed.broadcast_parameters(state.model, g)
+    writer = None
+    if g.writes:
+        (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+        _write_run_config(config, out, buffer, state.model, data)
+        writer = _tensorboard(out, config.tensorboard)
     optimizer = make_optimizer(
         state.model, float(config.lr or 0.0), config.weight_decay, decoupled=config.deep
     )
     if state.optimizer_state is not None:
         optimizer.load_state_dict(state.optimizer_state)
-    writer = _tensorboard(out, config.tensorboard)
 
     if not state.rows:
         extra = {"train_loss": math.nan}
         row = metrics_row(state.model, data.named(), 0, 0.0, extra, started)
-        log_row(row, state.rows, out, writer)
+        _log(row, state.rows, out, writer, g)
         if state.best is not None:
             state.best.update(row, state.model)
     stopped_at = _train_epochs(
@@ -520,9 +539,25 @@ def train(
     if config.refit:
         model, selection["refit"] = _refit(buffer, config, out, selection["epoch"], model)
     model.eval()
-    save_model(model, config, out / "model.pt", buffer, selection=selection)
-    atomic_write_json(out / "selection.json", selection, indent=2)
+    if g.writes:
+        save_model(model, config, out / "model.pt", buffer, selection=selection)
+        atomic_write_json(out / "selection.json", selection, indent=2)
+    distributed.barrier(g)  # no process returns before the model is on disk
     return TrainResult(out, model, state.rows, selection)
+
+
+def _log(
+    row: dict[str, float],
+    rows: list[dict[str, float]],
+    out: Path,
+    writer: Any,
+    g: distributed.Group,
+) -> None:
+    """``log_row`` on the writing process; the others only keep the row."""
+    if g.writes:
+        log_row(row, rows, out, writer)
+    else:
+        rows.append(row)
 
 
 def _refit(
@@ -535,10 +570,14 @@ def _refit(
     run = out / "refit"
     if epochs < 1:
         return selected, None
-    if run.exists() and saved_config(run).get("epochs") != epochs:
+    g = distributed.group()
+    if g.writes and run.exists() and saved_config(run).get("epochs") != epochs:
         shutil.rmtree(run)  # a refit of another length (the selection moved on a resume)
+    distributed.barrier(g)
+    resume = run.exists()
+    distributed.barrier(g)  # every process has looked before the refit writes into `run`
     whole = dataclasses.replace(config, validation=0.0, epochs=epochs, patience=0, refit=False)
-    result = train(buffer, whole, run, resume=run.exists())
+    result = train(buffer, whole, run, resume=resume)
     return result.model, {
         "run": str(run),
         "epochs": epochs,

@@ -4,7 +4,10 @@ bad input (empty buffer or split, no valid demonstration, NaN features, other sc
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -172,6 +175,43 @@ def test_resumed_training_equals_an_uninterrupted_run(buffer: Path, tmp_path: Pa
         assert a["epoch"] == b["epoch"]
         np.testing.assert_allclose(a["train_loss"], b["train_loss"], rtol=1e-6)
         np.testing.assert_allclose(a["test_ed"], b["test_ed"], rtol=1e-6)
+
+
+def test_two_processes_train_the_model_of_one_with_the_same_global_batch(
+    buffer: Path, tmp_path: Path
+) -> None:
+    """A 2-process gloo group (torchrun) trains the model a single process trains on the same
+    global batch, and a run of the group stopped after one epoch resumes in it to that model."""
+    common = ["train", str(buffer), "--method", "pidirl", "--batch-size", "12", "--no-progress"]
+    common += ["--threads", "1", "--validation", "0", "--out"]
+    assert main([*common, str(tmp_path / "one"), "--epochs", "2"]) == 0
+    two = [*common, str(tmp_path / "two")]
+    script = tmp_path / "two_runs.py"  # one launch (process start-up is most of its time)
+    script.write_text(
+        "from dse.apps.cli import main\n"
+        f"assert main({[*two, '--epochs', '1']!r}) == 0\n"
+        f"assert main({[*two, '--epochs', '2', '--resume']!r}) == 0\n"
+    )
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([*cmd, str(script)], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert proc.stdout.count('"processes": 2') == 2, "rank 0 reports each run, alone"
+    one = load_model(tmp_path / "one")[0].state_dict()
+    got = load_model(tmp_path / "two")[0].state_dict()
+    assert one.keys() == got.keys()
+    for k in one:
+        # Adam divides each step by the gradient's running RMS, which turns the float noise of
+        # a differently ordered sum into up to ~1e-3 of the lr-sized steps; a group that did not
+        # sum its gradients (each process stepping on half a batch) is 2e-2 away.
+        torch.testing.assert_close(got[k], one[k], rtol=0.0, atol=2e-3, msg=k)
+    rows = {n: json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("one", "two")}
+    assert [r["epoch"] for r in rows["one"]] == [r["epoch"] for r in rows["two"]] == [0, 1, 2]
+    for a, b in zip(rows["one"], rows["two"], strict=True):
+        # The loss is the batch mean however the batch is split (a sum would double it).
+        np.testing.assert_allclose(b["train_loss"], a["train_loss"], rtol=1e-4)
+        np.testing.assert_allclose(b["train_ed"], a["train_ed"], rtol=1e-4)
+    assert rows["one"][2]["train_loss"] != rows["one"][1]["train_loss"]
 
 
 def test_expert_metrics_are_zero_for_the_expert_choice(buffer: Path) -> None:
