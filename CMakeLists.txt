@@ -147,6 +147,20 @@ if(DSE_WITH_TORCH)
   endif()
   set(DSE_TORCH_RPATH "$ORIGIN/${DSE_SCRIPTS_TO_PLATLIB}/torch/lib")
 endif()
+# The encoder files of the reward-model tests (TorchScript and AOTInductor), written by the
+# Python (and torch) that builds us. The test executables do not wait for this long
+# single-threaded step (an AOTInductor compile): they compile beside it, and ctest runs after
+# the whole build.
+set(DSE_TEST_ENCODERS ${CMAKE_CURRENT_BINARY_DIR}/test_encoders)
+if(DSE_BUILD_TESTS AND DSE_WITH_TORCH)
+  add_custom_command(
+    OUTPUT ${DSE_TEST_ENCODERS}/good.pt
+    COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/make_test_encoders.py
+            ${DSE_TEST_ENCODERS}
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/make_test_encoders.py
+    COMMENT "Test encoders (TorchScript, AOTInductor)")
+  add_custom_target(dse_test_encoders ALL DEPENDS ${DSE_TEST_ENCODERS}/good.pt)
+endif()
 # zlib: the CRC-32 check of every member of an encoder archive before libtorch reads it.
 find_package(ZLIB REQUIRED)
 add_library(dse_reward STATIC cpp/src/reward_loader.cpp cpp/src/zip_archive.cpp)
@@ -233,7 +247,6 @@ if(DSE_BUILD_TESTS)
   find_package(GTest REQUIRED)
   include(GoogleTest)
   # One GoogleTest executable per tests/cpp/<x>_test.cpp, mirroring cpp/include/dse/<x>.hpp.
-  set(DSE_TEST_ENCODERS ${CMAKE_CURRENT_BINARY_DIR}/test_encoders)
   file(GLOB DSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/*_test.cpp)
   # The test code itself is built at -O1 against the -O3 libraries (the code under test), and
   # the headers every test includes (GoogleTest, gmock, Eigen, nlohmann/json) are precompiled
@@ -278,17 +291,4 @@ if(DSE_BUILD_TESTS)
             -DGENERATOR=${CMAKE_GENERATOR}
             -P ${CMAKE_CURRENT_SOURCE_DIR}/tests/cmake_consumer/run.cmake)
   set_tests_properties(cmake_consumer PROPERTIES TIMEOUT 300)
-  # TorchScript archives for the reward-model tests, written by the Python (and torch) that
-  # builds us.
-  if(DSE_WITH_TORCH)
-    add_custom_command(
-      OUTPUT ${DSE_TEST_ENCODERS}/good.pt
-      COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/make_test_encoders.py
-              ${DSE_TEST_ENCODERS}
-      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/make_test_encoders.py
-      COMMENT "TorchScript test encoders")
-    add_custom_target(dse_test_encoders ALL DEPENDS ${DSE_TEST_ENCODERS}/good.pt)
-    add_dependencies(reward_model_test dse_test_encoders)
-    add_dependencies(dse_plan_test dse_test_encoders)
-  endif()
 endif()

@@ -45,15 +45,23 @@ install: $(VENV)/.stamp
 	CMAKE_BUILD_PARALLEL_LEVEL=$(JOBS) $(PIP) install -q --no-build-isolation --no-deps \
 	  -C cmake.define.DSE_BUILD_TESTS=ON -C cmake.define.DSE_WITH_TORCH=ON -C build-dir=$(BUILD) .
 
-ctest: install
-	ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
-
+CTEST = ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 # pytest runs against the installed package (python/dse is not on sys.path).
-pytest: install
-	cd tests && ../$(PY) -m pytest -c ../pyproject.toml --rootdir=.. -q -n $(JOBS) --dist loadfile python
+PYTEST = cd tests && ../$(PY) -m pytest -c ../pyproject.toml --rootdir=.. -q -n $(JOBS) \
+  --dist loadfile python
 
-# CI runs this: the linters first (cheap), then both suites.
-test: lint ctest pytest
+ctest: install
+	$(CTEST)
+
+pytest: install
+	$(PYTEST)
+
+# CI runs this: the linters beside the build (they need only the venv; each one's output is
+# printed whole when it ends), then both suites.
+test: $(VENV)/.stamp
+	$(MAKE) --no-print-directory -j 2 -O lint install
+	$(CTEST)
+	$(PYTEST)
 
 # ASan + UBSan (issue 14): the whole C++ build in build/sanitize, its ctest suite, then the
 # pytest binding tests (tests/python/core) against the sanitized extension, loaded into the

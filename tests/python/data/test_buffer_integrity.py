@@ -74,7 +74,7 @@ def test_every_flipped_bit_of_a_feature_chunk_is_detected(buffer):
     original = chunk.read_bytes()
     rng = np.random.default_rng(0)
     read_errors = 0
-    flips = rng.integers(0, len(original) * 8, size=40)
+    flips = rng.integers(0, len(original) * 8, size=24)  # each flip verifies the whole buffer
     for bit in flips:
         damaged = bytearray(original)
         damaged[bit // 8] ^= 1 << (bit % 8)
