@@ -154,10 +154,19 @@ def write_metrics(run_dir: Path, rows: list[dict[str, float]]) -> None:
     atomic_write_json(run_dir / "metrics.json", rows, indent=1)
 
 
-def log_row(row: dict[str, float], rows: list[dict[str, float]], out: Path, writer: Any) -> None:
+def log_row(
+    row: dict[str, float],
+    rows: list[dict[str, float]],
+    out: Path,
+    writer: Any,
+    writes: bool = True,
+) -> None:
     """Appends ``row`` to ``rows``, rewrites the metrics files and logs the finite values to
-    tensorboard (``writer``; None: off)."""
+    tensorboard (``writer``; None: off). ``writes`` off (a process of a training group other
+    than the writing one): only appends."""
     rows.append(row)
+    if not writes:
+        return
     write_metrics(out, rows)
     if writer is not None:
         for k, v in row.items():

@@ -51,6 +51,7 @@ from dse.irl.checkpoint_files import (
     set_aside,
 )
 from dse.irl.data import CycleData, action_scale, load_cycles
+from dse.irl.epochs import fit, make_optimizer, run_epoch
 from dse.irl.maths import FeatureScale
 from dse.irl.pidirl import PIDIRL
 from dse.irl.selection import (
@@ -138,75 +139,6 @@ def checkpoints(run_dir: Path) -> list[Path]:
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """A checkpoint's payload (container, schema and tensors checked: ``load_payload``)."""
     return load_payload(path, CHECKPOINT_KIND)
-
-
-def run_epoch(
-    model: RewardModel,
-    optimizer: torch.optim.Optimizer,
-    data: CycleData,
-    batch_size: int,
-    seed: int,
-    progress: bool = False,
-    desc: str = "epoch",
-) -> tuple[dict[str, float], float]:
-    """One epoch: ``model.begin_epoch`` (PILIRL's E-step), then mini-batch steps over the target
-    cycles in an order shuffled by ``seed``. Returns (the epoch's extra metrics, mean loss)."""
-
-    model.train()
-    g = distributed.group()
-    extra = model.begin_epoch(data)
-    targets = data.target_indices
-    gen = torch.Generator().manual_seed(seed)
-    perm = targets[torch.randperm(len(targets), generator=gen)]
-    total, batches = 0.0, 0
-    starts = range(0, len(perm), batch_size)
-    for lo in tqdm(starts, desc=desc, unit="batch", leave=False, disable=not progress):
-        idx = perm[lo : lo + batch_size]
-        optimizer.zero_grad(set_to_none=True)
-        # Under torchrun each process takes its share of the batch (distributed.py): its mean
-        # weighted by that share, summed over the processes, is the batch's mean.
-        mine = distributed.shard(idx, g)
-        if len(mine) == len(idx):
-            loss = model.batch_loss(data, idx)
-        elif len(mine) > 0:
-            loss = model.batch_loss(data, mine) * (len(mine) / len(idx))
-        else:
-            loss = sum((p.sum() * 0.0 for p in model.parameters()), torch.zeros(()))
-        loss.backward()
-        loss = distributed.reduce_sum(loss.detach(), g)
-        if not torch.isfinite(loss):
-            raise ValueError(f"train(): non-finite loss {float(loss)}; lower the lr")
-        distributed.reduce_gradients(model, g)
-        optimizer.step()
-        total += float(loss)
-        batches += 1
-    return extra, total / max(batches, 1)
-
-
-def make_optimizer(
-    model: RewardModel, lr: float, weight_decay: float = 0.0, decoupled: bool = False
-) -> torch.optim.Optimizer:
-    """Adam over the model's parameters, ``weight_decay`` as an L2 term of the gradient (a
-    Gaussian prior on log theta for the linear methods), or AdamW with ``decoupled`` (the
-    decay of network weights apart from the adaptive step, as networks want it); the fused
-    kernel (the same update, one kernel for all parameter tensors instead of several per
-    tensor: profiled 20 % faster PIDIRL steps)."""
-    cls = torch.optim.AdamW if decoupled else torch.optim.Adam
-    return cls(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
-
-
-def fit(
-    model: RewardModel,
-    data: CycleData,
-    epochs: int,
-    lr: float,
-    batch_size: int = 32,
-    seed: int = 0,
-) -> list[float]:
-    """Trains ``model`` in memory on ``data`` (no files): Adam, ``epochs`` shuffled passes.
-    Returns the mean training loss of every epoch."""
-    optimizer = make_optimizer(model, lr)
-    return [run_epoch(model, optimizer, data, batch_size, seed + e)[1] for e in range(epochs)]
 
 
 @dataclass
@@ -310,31 +242,26 @@ def _check_resumable(
 @dataclass
 class _State:
     """Where a run stands: the model, the optimiser state to restore (None: fresh), the last
-    finished epoch, the metric rows so far and the best epoch so far (None: no selection)."""
+    finished epoch, the metric rows so far, the best epoch so far (None: no selection) and the
+    damaged checkpoints a resume skipped."""
 
     model: RewardModel
     optimizer_state: Any
     epoch: int
     rows: list[dict[str, float]]
     best: Best | None
+    damaged: list[tuple[Path, str]] = dataclasses.field(default_factory=list)  # (file, why)
 
 
 def _resume(existing: list[Path], config: TrainConfig, buffer: str | Path, out: Path) -> _State:
     """The state saved in the newest intact checkpoint of ``existing`` (oldest first; checked
     against ``config`` and ``buffer``). Newer damaged ones (DamagedFileError: truncated, a CRC
-    mismatch, a tensor not finite or beyond the limit) are set aside (``.damaged``) with a
-    warning naming them and the checkpoint used; ValueError when none is intact."""
+    mismatch, a tensor not finite or beyond the limit) are listed in ``_State.damaged``, with
+    the checkpoint used, for :func:`_set_aside_damaged`; ValueError when none is intact."""
     what = f"train(): cannot resume {out}"
     checkpoint, payload, damaged = newest_intact(existing, load_checkpoint, what)
     _check_resumable(payload, config, buffer, out)
     model = _model_from_payload(payload, checkpoint)
-    for path, err in damaged:
-        aside = set_aside(path)
-        print(
-            f"dse train: warning: {err}; resuming from {checkpoint} instead (the damaged file is "
-            f"kept as {aside})",
-            file=sys.stderr,
-        )
     best = payload.get("best")
     return _State(
         model,
@@ -342,7 +269,21 @@ def _resume(existing: list[Path], config: TrainConfig, buffer: str | Path, out: 
         int(payload["epoch"]),
         list(payload["metrics"]),
         Best.from_payload(best) if best is not None else None,
+        [(path, f"{err}; resuming from {checkpoint} instead") for path, err in damaged],
     )
+
+
+def _set_aside_damaged(state: _State, g: distributed.Group) -> None:
+    """Renames the damaged checkpoints the resume skipped (``.damaged``), on the writing
+    process once every process has read the checkpoints (a barrier), with a warning each."""
+    distributed.barrier(g)
+    if not g.writes:
+        return
+    for path, why in state.damaged:
+        print(
+            f"dse train: warning: {why} (the damaged file is kept as {set_aside(path)})",
+            file=sys.stderr,
+        )
 
 
 def _initial_state(config: TrainConfig, data: _Splits) -> _State:
@@ -466,7 +407,7 @@ def _train_epochs(
         seconds = time.perf_counter() - t0
         extra = {"train_loss": loss, "lr": optimizer.param_groups[0]["lr"], **extra}
         row = metrics_row(state.model, data.named(), epoch, seconds, extra, kw["started"])
-        _log(row, state.rows, out, kw["writer"], g)
+        log_row(row, state.rows, out, kw["writer"], g.writes)
         state.epoch = epoch
         if state.best is not None:
             state.best.update(row, state.model)
@@ -505,10 +446,8 @@ def train(
     distributed.barrier(g)  # every process has looked before rank 0 writes into `out`
     torch.set_num_threads(config.threads)
     data = _load_split_data(Buffer(buffer), config)
-    if existing:
-        state = _resume(existing, config, buffer, out)
-    else:
-        state = _initial_state(config, data)
+    state = _resume(existing, config, buffer, out) if existing else _initial_state(config, data)
+    _set_aside_damaged(state, g)
     distributed.broadcast_parameters(state.model, g)
     writer = None
     if g.writes:
@@ -524,7 +463,7 @@ def train(
     if not state.rows:
         extra = {"train_loss": math.nan}
         row = metrics_row(state.model, data.named(), 0, 0.0, extra, started)
-        _log(row, state.rows, out, writer, g)
+        log_row(row, state.rows, out, writer, g.writes)
         if state.best is not None:
             state.best.update(row, state.model)
     stopped_at = _train_epochs(
@@ -544,20 +483,6 @@ def train(
         atomic_write_json(out / "selection.json", selection, indent=2)
     distributed.barrier(g)  # no process returns before the model is on disk
     return TrainResult(out, model, state.rows, selection)
-
-
-def _log(
-    row: dict[str, float],
-    rows: list[dict[str, float]],
-    out: Path,
-    writer: Any,
-    g: distributed.Group,
-) -> None:
-    """``log_row`` on the writing process; the others only keep the row."""
-    if g.writes:
-        log_row(row, rows, out, writer)
-    else:
-        rows.append(row)
 
 
 def _refit(

@@ -181,15 +181,21 @@ def test_two_processes_train_the_model_of_one_with_the_same_global_batch(
     buffer: Path, tmp_path: Path
 ) -> None:
     """A 2-process gloo group (torchrun) trains the model a single process trains on the same
-    global batch, and a run of the group stopped after one epoch resumes in it to that model."""
+    global batch, and a run of the group stopped after one epoch resumes in it to that model,
+    past a damaged newer checkpoint that one process sets aside once both have read it."""
     common = ["train", str(buffer), "--method", "pidirl", "--batch-size", "12", "--no-progress"]
     common += ["--threads", "1", "--validation", "0", "--out"]
     assert main([*common, str(tmp_path / "one"), "--epochs", "2"]) == 0
     two = [*common, str(tmp_path / "two")]
+    damaged = tmp_path / "two" / "checkpoints" / "epoch_0002.pt"
     script = tmp_path / "two_runs.py"  # one launch (process start-up is most of its time)
     script.write_text(
         "from dse.apps.cli import main\n"
         f"assert main({[*two, '--epochs', '1']!r}) == 0\n"
+        "import torch.distributed as dist\n"
+        "if dist.get_rank() == 0:\n"
+        f"    open({str(damaged)!r}, 'wb').write(b'PK not a checkpoint')\n"
+        "dist.barrier()\n"
         f"assert main({[*two, '--epochs', '2', '--resume']!r}) == 0\n"
     )
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
@@ -197,6 +203,10 @@ def test_two_processes_train_the_model_of_one_with_the_same_global_batch(
     proc = subprocess.run([*cmd, str(script)], capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert proc.stdout.count('"processes": 2') == 2, "rank 0 reports each run, alone"
+    assert proc.stderr.count("the damaged file is kept as") == 1, proc.stderr[-4000:]
+    aside = damaged.with_name("epoch_0002.pt.damaged")  # epoch_0002.pt is the resumed run's
+    assert aside.read_bytes() == b"PK not a checkpoint"
+    assert not damaged.with_name("epoch_0002.pt.damaged.1").exists()
     one = load_model(tmp_path / "one")[0].state_dict()
     got = load_model(tmp_path / "two")[0].state_dict()
     assert one.keys() == got.keys()

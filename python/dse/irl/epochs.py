@@ -1,0 +1,82 @@
+"""One training epoch of any reward model (mini-batch Adam over the target cycles, shared
+across the processes of a data-parallel group), the optimiser, and an in-memory fit."""
+
+from __future__ import annotations
+
+import torch
+from tqdm import tqdm
+
+from dse.irl import distributed
+from dse.irl.base import RewardModel
+from dse.irl.data import CycleData
+
+__all__ = ["fit", "make_optimizer", "run_epoch"]
+
+
+def run_epoch(
+    model: RewardModel,
+    optimizer: torch.optim.Optimizer,
+    data: CycleData,
+    batch_size: int,
+    seed: int,
+    progress: bool = False,
+    desc: str = "epoch",
+) -> tuple[dict[str, float], float]:
+    """One epoch: ``model.begin_epoch`` (PILIRL's E-step), then mini-batch steps over the target
+    cycles in an order shuffled by ``seed``. Returns (the epoch's extra metrics, mean loss)."""
+
+    model.train()
+    g = distributed.group()
+    extra = model.begin_epoch(data)
+    targets = data.target_indices
+    gen = torch.Generator().manual_seed(seed)
+    perm = targets[torch.randperm(len(targets), generator=gen)]
+    total, batches = 0.0, 0
+    starts = range(0, len(perm), batch_size)
+    for lo in tqdm(starts, desc=desc, unit="batch", leave=False, disable=not progress):
+        idx = perm[lo : lo + batch_size]
+        optimizer.zero_grad(set_to_none=True)
+        # Under torchrun each process takes its share of the batch (distributed.py): its mean
+        # weighted by that share, summed over the processes, is the batch's mean.
+        mine = distributed.shard(idx, g)
+        if len(mine) == len(idx):
+            loss = model.batch_loss(data, idx)
+        elif len(mine) > 0:
+            loss = model.batch_loss(data, mine) * (len(mine) / len(idx))
+        else:
+            loss = sum((p.sum() * 0.0 for p in model.parameters()), torch.zeros(()))
+        loss.backward()
+        loss = distributed.reduce_sum(loss.detach(), g)
+        if not torch.isfinite(loss):
+            raise ValueError(f"train(): non-finite loss {float(loss)}; lower the lr")
+        distributed.reduce_gradients(model, g)
+        optimizer.step()
+        total += float(loss)
+        batches += 1
+    return extra, total / max(batches, 1)
+
+
+def make_optimizer(
+    model: RewardModel, lr: float, weight_decay: float = 0.0, decoupled: bool = False
+) -> torch.optim.Optimizer:
+    """Adam over the model's parameters, ``weight_decay`` as an L2 term of the gradient (a
+    Gaussian prior on log theta for the linear methods), or AdamW with ``decoupled`` (the
+    decay of network weights apart from the adaptive step, as networks want it); the fused
+    kernel (the same update, one kernel for all parameter tensors instead of several per
+    tensor: profiled 20 % faster PIDIRL steps)."""
+    cls = torch.optim.AdamW if decoupled else torch.optim.Adam
+    return cls(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
+
+
+def fit(
+    model: RewardModel,
+    data: CycleData,
+    epochs: int,
+    lr: float,
+    batch_size: int = 32,
+    seed: int = 0,
+) -> list[float]:
+    """Trains ``model`` in memory on ``data`` (no files): Adam, ``epochs`` shuffled passes.
+    Returns the mean training loss of every epoch."""
+    optimizer = make_optimizer(model, lr)
+    return [run_epoch(model, optimizer, data, batch_size, seed + e)[1] for e in range(epochs)]
