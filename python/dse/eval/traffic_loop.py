@@ -36,13 +36,10 @@ import copy
 import hashlib
 import json
 import math
-import multiprocessing
-import os
 import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -51,13 +48,14 @@ import numpy as np
 from tqdm import tqdm
 
 from dse import _core
-from dse.data.buffer import SITUATIONS, SPLITS, Buffer
+from dse.data.buffer import SPLITS, Buffer
 from dse.data.odometry import Odometry, steering_from_odometry
 from dse.data.scenario import ScenarioDoc, read_scenario, route_centerline, write_scenario
 from dse.data.trajectory import Drive, planner_drive
 from dse.eval import closed_loop_metrics, collisions, traffic_metrics
 from dse.eval.closed_loop_metrics import Course
 from dse.eval.traffic_metrics import score_drive
+from dse.eval.traffic_pictures import TrafficPictures, draw_pictures
 from dse.eval.traffic_summary import TRAFFIC_COLUMNS, summarise, write_table
 from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, export_run
 from dse.irl.registry import BASELINE, HUMAN, named_runs
@@ -68,8 +66,9 @@ from dse.util import polyline as pl
 from dse.util.config import to_jsonable, write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
-from dse.util.io import atomic_write_json, read_json
+from dse.util.io import atomic_write_json, file_digest, read_json
 from dse.util.series import robust_slope
+from dse.util.workers import spawn_pool
 
 __all__ = [
     "TRAFFIC_COLUMNS",
@@ -326,10 +325,6 @@ def _run_job(job: _Job) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------
 
 
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-
-
 def _weights_digest(run: Path) -> str:
     """A digest of a run's model: its method and weights (not the file's bytes, which change
     when a finished run is resumed and saved again)."""
@@ -346,12 +341,6 @@ def _export_one(job: tuple[str, str, str]) -> None:
     run, target, source = job
     export_run(Path(run), Path(target), ExportConfig())
     Path(target + ".source").write_text(source)
-
-
-def _pool(workers: int, jobs: int) -> ProcessPoolExecutor:
-    """Worker processes (spawned: the parent may hold torch's threads)."""
-    n = min(workers or os.cpu_count() or 1, max(1, jobs))
-    return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
 
 
 def _export(
@@ -373,7 +362,7 @@ def _export(
         models[name] = target
         digests[name] = source
     if todo:
-        with _pool(config.workers, len(todo)) as pool:
+        with spawn_pool(config.workers, len(todo)) as pool:
             list(pool.map(_export_one, todo))
     return models, digests
 
@@ -436,7 +425,7 @@ def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, An
         unit="drive",
         disable=not config.progress,
     )
-    with _pool(config.workers, len(todo)) as pool:
+    with spawn_pool(config.workers, len(todo)) as pool:
         for job, result in zip(todo, pool.map(_run_job, todo), strict=True):
             atomic_write_json(Path(job.out) / "result.json", to_jsonable(result))
             bar.update()
@@ -453,10 +442,10 @@ def _fingerprint(
         "playback": asdict(playback),
         "models": digests,
         # The planner's code: the extension and dse-plan themselves.
-        "core": _digest(Path(_core.__file__)),
-        "dse_plan": _digest(Path(config.dse_plan or dse_plan_executable())),
+        "core": file_digest(Path(_core.__file__)),
+        "dse_plan": file_digest(Path(config.dse_plan or dse_plan_executable())),
         # The Python that starts and scores a drive.
-        "python": {m.__name__: _digest(Path(str(m.__file__))) for m in _RESULT_MODULES},
+        "python": {m.__name__: file_digest(Path(str(m.__file__))) for m in _RESULT_MODULES},
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -474,84 +463,6 @@ def _reset_if_changed(out: Path, fingerprint: str) -> None:
 # ------------------------------------------------------------------------------------------
 # Aggregation and outputs
 # ------------------------------------------------------------------------------------------
-
-#: Draws one drive: (scenario doc, human, drives by method, collision start times by method,
-#: picture path, animation path or None, title) -> the file names written.
-TrafficPictures = Any
-
-
-def _stored_drive(d: dict[str, list[float]]) -> Drive:
-    arr = {k: np.asarray(v, float) for k, v in d.items()}
-    zeros = np.zeros_like(arr["t"])
-    return Drive(
-        t=arr["t"], x=arr["x"], y=arr["y"], yaw=arr["yaw"], v=arr["v"], a=zeros, steer=zeros
-    )
-
-
-def _draw_one(job: tuple[Any, ...]) -> list[str]:
-    """One drive's pictures in a worker: ``job`` = (pictures, its arguments...)."""
-    pictures, *args = job
-    return list(pictures(*args))
-
-
-def _draw(
-    results: list[dict[str, Any]], out: Path, config: TrafficLoopConfig, pictures: TrafficPictures
-) -> list[str]:
-    """Per online situation, the drive with the most human samples of it, every method drawn
-    (in worker processes; ``pictures`` must be a module-level function). A picture whose drive
-    result, title and drawing code are those it was drawn from (``paths_<situation>.source``) is
-    kept, so a resumed run does not draw it again."""
-    jobs: list[tuple[Any, ...]] = []
-    kept: list[str] = []
-    stamps: list[tuple[Path, str]] = []
-    code = _drawing_code_digest(pictures)
-    order: list[str] = []
-    for label, name in SITUATIONS.items():
-        counts = [int(np.sum(np.asarray(r["labels"]) == label)) for r in results]
-        if not counts or max(counts) == 0:
-            continue
-        r = results[int(np.argmax(counts))]
-        drives = {m: _stored_drive(d) for m, d in r["drives"].items()}
-        human = drives.pop(HUMAN)
-        collisions = {
-            m: [c["time_s"] for c in s["collisions"]] for m, s in r["scores"].items() if m != HUMAN
-        }
-        stem = slug(name.replace("/", "-"))
-        gif = out / f"drive_{stem}.gif" if config.animations else None
-        title = f"{name}: {r['name']} ({max(counts)} of {len(r['labels'])} samples)"
-        png = out / f"paths_{stem}.png"
-        files = [png] + ([gif] if gif is not None else [])
-        order += [f.name for f in files]
-        key = json.dumps([r, title, [f.name for f in files], code], sort_keys=True, default=str)
-        digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-        stamp = out / f"paths_{stem}.source"
-        if all(f.exists() for f in files) and stamp.exists() and stamp.read_text() == digest:
-            kept += [f.name for f in files]
-            continue
-        stamp.unlink(missing_ok=True)  # drawn again below; a killed draw leaves no stale stamp
-        stamps.append((stamp, digest))
-        scenario = read_scenario(r["scenario"])
-        jobs.append((pictures, scenario, human, drives, collisions, png, gif, title))
-    drawn: list[str] = []
-    if jobs:
-        with _pool(config.workers, len(jobs)) as pool:
-            drawn = [name for files in pool.map(_draw_one, jobs) for name in files]
-    for stamp, digest in stamps:
-        stamp.write_text(digest)
-    written = set(kept + drawn)
-    return [n for n in order if n in written] + [n for n in drawn if n not in order]
-
-
-def _drawing_code_digest(pictures: TrafficPictures) -> dict[str, str]:
-    """Digests of the drawing code: the module of ``pictures`` and every loaded ``dse.viz``
-    module (a changed plot is drawn again on resume)."""
-    names = sorted(
-        n
-        for n in sys.modules
-        if n == getattr(pictures, "__module__", "") or n.startswith("dse.viz")
-    )
-    files = {n: getattr(sys.modules[n], "__file__", None) for n in names}
-    return {n: _digest(Path(f)) for n, f in files.items() if f}
 
 
 def evaluate_traffic(
@@ -599,6 +510,6 @@ def evaluate_traffic(
     summary["buffer"] = str(buffer)
     write_table(results, methods, out / "closed_loop.csv")
     if config.plots and pictures is not None:
-        summary["plots"] = _draw(results, out, config, pictures)
+        summary["plots"] = draw_pictures(results, out, config.animations, config.workers, pictures)
     atomic_write_json(out / "summary.json", to_jsonable(summary))
     return summary

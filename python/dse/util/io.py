@@ -7,6 +7,7 @@ And the one JSON file reader (:func:`read_json`), the twin of the C++ ``read_jso
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -22,6 +23,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "decode_utf8",
+    "file_digest",
     "parse_json_text",
     "read_json",
     "temporary_path",
@@ -148,3 +150,9 @@ def parse_json_text(data: bytes | str, where: str) -> Any:
         return json.loads(text, object_pairs_hook=unique)
     except json.JSONDecodeError as e:
         raise ValueError(f"{where}: malformed JSON: {e}") from None
+
+
+def file_digest(path: Path) -> str:
+    """The first 16 hex digits of the SHA-256 of the file ``path``'s bytes (a stamp of what a
+    cached output was made from)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
