@@ -185,6 +185,13 @@ def _add_train(sub: SubParsers) -> None:
         "(default 0.2; 0: fit all, keep the last epoch)",
     )
     trn.add_argument(
+        "--test-split",
+        choices=["test", "train", "none"],
+        default=None,
+        help="split evaluated every epoch for the curves only, never for selection (default "
+        "test; none: a buffer without a test split)",
+    )
+    trn.add_argument(
         "--select",
         choices=["val_nll", "val_optimal_distance", "val_ed"],  # SELECT_METRICS
         default=None,

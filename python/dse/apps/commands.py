@@ -6,6 +6,7 @@ status. Every command that writes outputs also writes its resolved configuration
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -96,7 +97,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     # A resumed run starts from its own resolved config; options given now override it.
     base = saved_config(args.out) if args.resume else {}
     overrides = {**base, **{k: v for k, v in given.items() if v is not None}}
+    # No test split: --test-split none, or a resumed run that had none (an override of None
+    # means "not given", so it is set after loading).
+    no_test = args.test_split == "none" or (
+        args.test_split is None and "test_split" in base and base["test_split"] is None
+    )
+    if args.test_split not in (None, "none"):
+        overrides["test_split"] = args.test_split
     config = load_config(TrainConfig, args.config, **overrides)
+    if no_test:
+        config = dataclasses.replace(config, test_split=None)
     # Under torchrun: one process of a data-parallel group (dse.irl.distributed).
     group = distributed.init_from_env()
     result = train(args.buffer, config, args.out, resume=args.resume)

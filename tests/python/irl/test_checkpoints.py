@@ -5,6 +5,7 @@ checkpoint to the intact one before it, keeping the damaged file."""
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import struct
@@ -170,6 +171,19 @@ def test_the_cli_resume_of_a_1e30_checkpoint_warns_and_uses_the_one_before(
     final = load_checkpoint(cut / "checkpoints" / "epoch_0003.pt")
     assert float(final["state_dict"]["log_theta"].abs().max()) < 100
     assert 0 < final["metrics"][-1]["train_loss"] < 100  # not the issue's 3.6e10
+
+
+def test_the_cli_trains_and_resumes_without_a_test_split(buffer: Path, tmp_path: Path) -> None:
+    """--test-split none (a buffer of one's own may have no test split): no test metrics, and
+    the resumed run keeps the choice without being told again."""
+    out = tmp_path / "no_test"
+    args = ["train", str(buffer), "--out", str(out), "--validation", "0", "--no-progress"]
+    assert main([*args, "--epochs", "1", "--test-split", "none"]) == 0
+    assert main([*args, "--epochs", "2", "--resume"]) == 0
+    rows = json.loads((out / "metrics.json").read_text())
+    assert [r["epoch"] for r in rows] == [0, 1, 2]
+    assert all("train_ed" in r and not any(k.startswith("test_") for k in r) for r in rows)
+    assert json.loads((out / "config.json").read_text())["config"]["test_split"] is None
 
 
 # --- what load refuses -----------------------------------------------------------------------
