@@ -1,14 +1,22 @@
 """Training throughput: cycles per second of one training epoch for every method, and of the
-online evaluation pass that follows each epoch (ED / NLL over the split).
+online evaluation pass that follows each epoch (ED / NLL over the split); with --processes, whole
+``dse train`` runs as data-parallel groups of 1 and 2 processes (torchrun, gloo), their median
+epoch time, train cycles/s and each process's peak resident memory beside the in-memory size of
+the split it loads.
 
 Usage: python benchmarks/train_throughput.py [--buffer DIR] [--methods piirl,pidirl] [--threads 1]
-Without --buffer it builds a small buffer first (the default course, 60 s of calm driving at 256
-policies, into a temporary folder; the build time is not part of the figures). Not a test.
+                                             [--processes 1 2] [--epochs 3] [--seconds 60]
+Without --buffer it builds a small buffer first (the default course, --seconds of calm driving at
+256 policies, into a temporary folder; the build time is not part of the figures). Not a test.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -21,7 +29,7 @@ from dse.irl.registry import METHODS
 from dse.irl.train import TrainConfig, build_model, make_optimizer, run_epoch
 
 
-def small_buffer(root: Path) -> Path:
+def small_buffer(root: Path, seconds: float = 60.0) -> Path:
     from dse.data.scenario import write_scenario
     from dse.sim.course import default_course
     from dse.sim.driver import DriverStyle, drive
@@ -30,7 +38,7 @@ def small_buffer(root: Path) -> Path:
     scenario = default_course()
     path = root / "course.json"
     write_scenario(scenario, path)
-    drives = [drive(scenario, DriverStyle.calm(), seed=0, max_time_s=60.0)]
+    drives = [drive(scenario, DriverStyle.calm(), seed=0, max_time_s=seconds)]
     out = root / "buffer"
     build_buffer(path, scenario, drives, out, PlaybackConfig(policies=256), workers=1)
     return out
@@ -60,15 +68,78 @@ def measure(buffer: Path, method: str, threads: int, batch_size: int) -> dict[st
     }
 
 
+# Runs a command and prints the peak resident memory (KiB) of its largest descendant process.
+_PEAK_RSS = (
+    "import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]).returncode; "
+    "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r)"
+)
+
+
+def split_bytes(buffer: Path, method: str) -> int:
+    """Bytes of the train split's tensors as ``dse train`` holds them in memory."""
+    config = TrainConfig(method=method, progress=False).resolved()
+    data = load_cycles(buffer, "train", subset=config.subset if config.deep else None)
+    tensors = [getattr(data, f) for f in data.__dataclass_fields__]
+    return sum(t.numel() * t.element_size() for t in tensors if isinstance(t, torch.Tensor))
+
+
+def measure_group(
+    buffer: Path, method: str, processes: int, threads: int, epochs: int, out: Path
+) -> dict[str, float]:
+    """One ``dse train`` run as a torchrun group of ``processes`` (every train cycle fitted, no
+    test split): the median epoch's training seconds, train cycles/s and the peak RSS of one
+    process."""
+    run = out / f"{method}_{processes}"
+    launch = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
+    launch += ["--nproc-per-node", str(processes), "-m", "dse", "train", str(buffer)]
+    launch += ["--method", method, "--epochs", str(epochs), "--threads", str(threads)]
+    launch += ["--validation", "0", "--test-split", "none", "--no-progress", "--out", str(run)]
+    proc = subprocess.run(
+        [sys.executable, "-c", _PEAK_RSS, *launch], capture_output=True, text=True
+    )
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(launch)} failed:\n{proc.stderr[-6000:]}")
+    rows = json.loads((run / "metrics.json").read_text())[1:]
+    cycles = int(json.loads((run / "config.json").read_text())["train_cycles"])
+    epoch_s = statistics.median(r["seconds"] for r in rows)
+    return {
+        "epoch_s": epoch_s,
+        "cycles_per_s": cycles / epoch_s,
+        "peak_rss_mb": int(proc.stdout.split()[-1]) / 1024,
+    }
+
+
+def groups(buffer: Path, methods: list[str], processes: list[int], threads: int, epochs: int):
+    print(f"\ndata-parallel groups: {threads} thread(s) per process, {epochs} epochs each")
+    print(
+        f"{'method':<16} {'procs':>5} {'s/epoch':>8} {'cycles/s':>9} {'vs 1':>5} "
+        f"{'peak RSS MB/proc':>17} {'split MB':>9}"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        for method in methods:
+            size = split_bytes(buffer, method) / 2**20
+            base = None
+            for n in processes:
+                r = measure_group(buffer, method, n, threads, epochs, Path(tmp))
+                base = base or r["cycles_per_s"]
+                print(
+                    f"{method:<16} {n:>5} {r['epoch_s']:>8.2f} {r['cycles_per_s']:>9.0f} "
+                    f"{r['cycles_per_s'] / base:>5.2f} {r['peak_rss_mb']:>17.0f} {size:>9.1f}"
+                )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--buffer", type=Path, default=None)
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--processes", type=int, nargs="*", default=[], help="e.g. 1 2")
+    parser.add_argument("--epochs", type=int, default=3, help="epochs of each group run")
+    parser.add_argument("--seconds", type=float, default=60.0, help="driving of the built buffer")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        buffer = args.buffer or small_buffer(Path(tmp))
+        buffer = args.buffer or small_buffer(Path(tmp), args.seconds)
         print(f"buffer {buffer}, {args.threads} thread(s), batch {args.batch_size}")
         print(f"{'method':<16} {'train cycles/s':>15} {'eval cycles/s':>14} {'s/epoch':>8}")
         for method in args.methods.split(","):
@@ -77,6 +148,8 @@ def main() -> None:
                 f"{method:<16} {r['train_cycles_per_s']:>15.0f} {r['eval_cycles_per_s']:>14.0f} "
                 f"{r['epoch_s']:>8.2f}   ({r['targets']} train cycles x {r['policies']} policies)"
             )
+        if args.processes:
+            groups(Path(buffer), args.methods.split(","), args.processes, args.threads, args.epochs)
 
 
 if __name__ == "__main__":
