@@ -9,6 +9,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from dse.util.workers import TaskFailedError
+
 #: The ``dse`` command's sub-command table.
 SubParsers = argparse._SubParsersAction
 
@@ -19,6 +21,21 @@ __all__ = [
     "build_parser",
     "main",
 ]
+
+
+def _executor_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--executor",
+        choices=["local", "ray"],  # dse.util.workers.EXECUTORS
+        default=None,
+        help="where the units of work run: local processes (default) or Ray tasks (the ray "
+        "extra); the results are the same",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        help="the Ray cluster to join (default: start a local Ray with --workers CPUs)",
+    )
 
 
 def _add_demo(sub: SubParsers) -> None:
@@ -76,6 +93,7 @@ def _add_buffer(sub: SubParsers) -> None:
     )
     build.add_argument("--out", type=Path, required=True, help="buffer directory")
     build.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    _executor_arguments(build)
     build.add_argument("--policies", type=int, default=4096)
     build.add_argument("--seed", type=int, default=0)
     build.add_argument("--horizon-s", type=float, default=None, help="planning horizon (5 s)")
@@ -300,6 +318,7 @@ def _add_real(sub: SubParsers) -> None:
     real.add_argument("--epochs", type=int, default=None, help="per method (8)")
     real.add_argument("--methods", nargs="+", default=None, help="default: all five")
     real.add_argument("--workers", type=int, default=None, help="buffer processes (0: all cores)")
+    _executor_arguments(real)
     real.add_argument(
         "--closed-loop-drives",
         type=int,
@@ -383,6 +402,7 @@ EXTRA_OF_MODULE = {
     "plotly": "train",
     "commonroad": "commonroad",
     "shapely": "commonroad",
+    "ray": "ray",
 }
 DISTRIBUTION = "driving-style-encoder"
 
@@ -410,6 +430,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, KeyError) as err:
         print(f"dse {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except TaskFailedError as err:  # a unit of work failed on every try (its name, its error)
+        print(f"dse {args.command}: error: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

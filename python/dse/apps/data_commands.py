@@ -26,6 +26,7 @@ from dse.sim.labels import label_drive
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
 from dse.sim.playback import PlaybackConfig, build_buffer
 from dse.util.config import load_config, write_config
+from dse.util.workers import Executor
 from dse.viz.buffer_cycle import plot_buffer_cycle
 from dse.viz.course import plot_course
 
@@ -125,6 +126,7 @@ def cmd_buffer_build(args: argparse.Namespace) -> int:
         config,
         workers=args.workers,
         drive_names=[str(p) for p in args.drives],
+        executor=executor_from_args(args),
     )
     for warning in summary["warnings"]:
         print(f"dse buffer: warning: {warning}", file=sys.stderr)
@@ -148,6 +150,11 @@ def cmd_buffer_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def executor_from_args(args: argparse.Namespace) -> Executor:
+    """The engine of ``--executor`` / ``--ray-address`` (local processes by default)."""
+    return Executor(getattr(args, "executor", None) or "local", getattr(args, "ray_address", None))
+
+
 def _buffer_build_imported(args: argparse.Namespace, config: PlaybackConfig) -> int:
     selection = SelectionConfig(
         min_track_s=args.min_track_s if args.min_track_s is not None else config.min_future_s,
@@ -163,6 +170,7 @@ def _buffer_build_imported(args: argparse.Namespace, config: PlaybackConfig) -> 
         selection,
         workers=args.workers,
         report=lambda message: tqdm.write(message, file=sys.stderr),
+        executor=executor_from_args(args),
     )
     write_config(
         config,

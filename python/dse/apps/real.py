@@ -51,6 +51,7 @@ from dse.report.real import write_real_report
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
 from dse.sim.playback import PlaybackConfig
 from dse.util.config import load_config, to_jsonable, write_config
+from dse.util.workers import Executor
 
 __all__ = [
     "DEFAULT_DATA",
@@ -95,6 +96,9 @@ class RealConfig:
     methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
     workers: int = 0  #: Buffer build processes; 0: all cores.
+    #: Where the buffer build's shards run: "local" processes or "ray" tasks (the same buffer).
+    executor: str = "local"
+    ray_address: str = ""  #: The Ray cluster to join; "": start a local Ray.
     threads: int = 2  #: torch threads for training and evaluation.
     pictures: int = 4  #: Real test cycles drawn in the report.
     #: Closed loop among recorded traffic (dse.eval.traffic_loop) over at most this many
@@ -132,6 +136,7 @@ class RealConfig:
             raise ValueError(
                 f"RealConfig.subset must be <= policies ({self.policies}), got {self.subset}"
             )
+        self.build_executor()  # refuses a bad executor / address
         bad = [m for m in self.methods if m not in TRAINABLE]
         if bad or not self.methods:
             raise ValueError(f"RealConfig.methods must be among {list(TRAINABLE)}, got {bad}")
@@ -140,6 +145,13 @@ class RealConfig:
                 "RealConfig.predictor must be 'constant_velocity' or 'oracle', "
                 f"got {self.predictor!r}"
             )
+
+    def build_executor(self) -> Executor:
+        """The engine of the buffer build (``executor``, ``ray_address``)."""
+        try:
+            return Executor(self.executor, self.ray_address or None)
+        except ValueError as err:
+            raise ValueError(f"RealConfig: {err}") from None
 
     def source_paths(self) -> list[Path]:
         """The folders (or files) to import; raises FileNotFoundError naming a missing one."""
@@ -208,6 +220,7 @@ def _build(config: RealConfig) -> dict[str, Any]:
         workers=config.workers or None,
         progress=config.progress,
         report=lambda message: tqdm.write(message, file=sys.stderr),
+        executor=config.build_executor(),
     )
     write_config(
         playback,
@@ -374,6 +387,8 @@ def config_from_args(args: Any) -> RealConfig:
         "epochs": getattr(args, "epochs", None),
         "methods": tuple(args.methods) if getattr(args, "methods", None) is not None else None,
         "workers": getattr(args, "workers", None),
+        "executor": getattr(args, "executor", None),
+        "ray_address": getattr(args, "ray_address", None),
         "closed_loop_drives": getattr(args, "closed_loop_drives", None),
         "progress": False if getattr(args, "no_progress", False) else None,
     }

@@ -27,6 +27,7 @@ from dse.sim.playback import (
     playback_manifest,
     run_jobs,
 )
+from dse.util.workers import Executor
 
 __all__ = [
     "DriveSource",
@@ -246,8 +247,10 @@ def build_multi_buffer(
     workers: int | None = None,
     progress: bool = True,
     report: Any = None,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
-    """Plays back many drives, each in its own scenario, into ONE buffer at ``out``.
+    """Plays back many drives, each in its own scenario, into ONE buffer at ``out`` (on
+    ``workers`` processes of ``executor``, default: local).
 
     Drive ids are unique across scenarios (their order in the sorted ``sources`` after the
     selection); segment ids are ``drive_id * SEGMENT_ID_STRIDE + the scenario's segment id``,
@@ -287,7 +290,8 @@ def build_multi_buffer(
         ),
         defaults={"playback": PLAYBACK_ADDED_FIELDS},
     )
-    result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
+    names = [f"{drives_table[u.drive_id]['name']} ({u.name})" for u in units]
+    result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress, executor, names)
     manifest = seal(out)
     return {
         **result,

@@ -13,7 +13,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import multiprocessing as mp
 import os
 import subprocess
 import time
@@ -35,6 +34,7 @@ from dse.sim.playback_checks import (
     filter_check,
     no_units_message,
 )
+from dse.util.workers import Executor
 
 __all__ = [
     "DEMONSTRATIONS",
@@ -193,6 +193,11 @@ class Unit:
     situation: int
     split: str
     samples: tuple[int, ...]
+
+    @property
+    def name(self) -> str:
+        """How a failure names the unit (its shard's drive and segment)."""
+        return f"drive {self.drive_id} segment {self.segment_id}"
 
 
 def plan_units(
@@ -481,27 +486,27 @@ def playback_manifest(config: PlaybackConfig, **extra: Any) -> dict[str, Any]:
 
 
 def run_jobs(
-    jobs: Sequence[tuple[Any, ...]], sizes: Sequence[int], workers: int, progress: bool
+    jobs: Sequence[tuple[Any, ...]],
+    sizes: Sequence[int],
+    workers: int,
+    progress: bool,
+    executor: Executor | None = None,
+    names: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """Runs ``run_unit`` jobs ``(k, *args)`` in ``workers`` processes; ``sizes[k]``: the cycles
-    of job k (for the progress bar). Returns the summed counts and the throughput."""
+    """Runs ``run_unit`` jobs ``(k, *args)`` on ``workers`` processes of ``executor`` (default:
+    local); ``sizes[k]``: the cycles of job k (for the progress bar), ``names[k]`` its name in
+    a failure. Returns the summed counts and the throughput."""
 
+    executor = executor or Executor()
+    names = names or [f"unit {k}" for k in range(len(jobs))]
     totals = {"cycles": 0, "skipped": 0, "filtered": 0}
     start = time.perf_counter()
     bar = tqdm(total=sum(sizes), unit="cycle", desc="buffer build", disable=not progress)
-    if workers == 1:
-        results: Any = (_run_unit_star(j) for j in jobs)
-        for k, r in results:
-            for key in totals:
-                totals[key] += r[key]
-            bar.update(sizes[k])
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers) as pool:
-            for k, r in pool.imap_unordered(_run_unit_star, jobs):
-                for key in totals:
-                    totals[key] += r[key]
-                bar.update(sizes[k])
+    results = executor.imap_unordered(_run_unit_star, jobs, workers, names, "buffer build")
+    for k, r in results:
+        for key in totals:
+            totals[key] += r[key]
+        bar.update(sizes[k])
     bar.close()
     elapsed = time.perf_counter() - start
     return {
@@ -510,6 +515,7 @@ def run_jobs(
         "seconds": elapsed,
         "cycles_per_s": totals["cycles"] / elapsed if elapsed > 0 else 0.0,
         "workers": workers,
+        **executor.describe(),
     }
 
 
@@ -523,9 +529,11 @@ def build_buffer(
     progress: bool = True,
     theta_star: dict[int, np.ndarray] | None = None,
     drive_names: Sequence[str] | None = None,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Plays back all drives into the buffer at ``out`` with ``workers`` processes (default: all
-    cores). Idempotent: complete shards are skipped, partial ones resumed.
+    cores) of ``executor`` (default: local; the same buffer on any). Idempotent: complete
+    shards are skipped, partial ones resumed.
 
     ValueError (see :func:`plan_units`; ``drive_names`` name the drives, e.g. their files) for
     bad segment / situation labels, for drives none of whose samples lies in a scenario segment
@@ -576,7 +584,8 @@ def build_buffer(
         (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads, None, truth)
         for k, u in enumerate(units)
     ]
-    result = run_jobs(jobs, [len(u.samples) for u in units], workers, progress)
+    sizes, names = [len(u.samples) for u in units], [u.name for u in units]
+    result = run_jobs(jobs, sizes, workers, progress, executor, names)
     manifest = seal(out)
     return {
         **result,

@@ -1,6 +1,6 @@
 """Layer 0, helpers every layer uses: run configuration (TOML, resolved config files), atomic
 file writes, the JSON file reader, number formatting, numpy polyline geometry, where the
-executables are.
+executables are, and where the parallel stages run their units of work (local processes or Ray).
 """
 
 from dse.util.config import (
@@ -22,6 +22,7 @@ from dse.util.io import (
     atomic_path,
     atomic_write_json,
     atomic_write_text,
+    file_digest,
     parse_json_text,
     read_json,
     temporary_path,
@@ -38,10 +39,19 @@ from dse.util.polyline import (
     project_window,
     wrap_angle,
 )
+from dse.util.workers import (
+    EXECUTORS,
+    Executor,
+    TaskFailedError,
+    spawn_pool,
+)
 
 __all__ = [
+    "EXECUTORS",
     "JOIN_TOLERANCE_M",
     "MAX_JSON_DEPTH",
+    "Executor",
+    "TaskFailedError",
     "arc_length",
     "as_points",
     "atomic_open",
@@ -52,6 +62,7 @@ __all__ = [
     "chain",
     "curvature",
     "dse_plan_executable",
+    "file_digest",
     "fmt",
     "headings",
     "interpolate",
@@ -61,6 +72,7 @@ __all__ = [
     "project_many",
     "project_window",
     "read_json",
+    "spawn_pool",
     "temporary_path",
     "to_jsonable",
     "wrap_angle",

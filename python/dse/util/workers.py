@@ -1,12 +1,27 @@
-"""Worker processes of the package's parallel stages."""
+"""Where the package's parallel stages run their units of work (a shard of a buffer build, a
+drive of the closed loop): worker processes on this machine, or the tasks of a Ray cluster.
+
+:class:`Executor` maps a module-level function over jobs and yields each result as it
+finishes, whichever engine runs them; the results are the same (each unit writes its own files
+and returns its counts). With Ray (``pip install 'driving-style-encoder[ray]'``) a failed task
+is retried ``retries`` times (a crashed worker and an exception alike) and then reported by the
+name of its unit, never dropped; a unit already finished by a killed run is skipped by the stage
+itself (its sealed files), as with the local executor.
+"""
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["spawn_pool"]
+__all__ = ["EXECUTORS", "Executor", "TaskFailedError", "spawn_pool"]
+
+#: The engines an :class:`Executor` can use.
+EXECUTORS = ("local", "ray")
 
 
 def spawn_pool(workers: int, jobs: int) -> ProcessPoolExecutor:
@@ -14,3 +29,92 @@ def spawn_pool(workers: int, jobs: int) -> ProcessPoolExecutor:
     not forked: the parent may hold torch's threads."""
     n = min(workers or os.cpu_count() or 1, max(1, jobs))
     return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
+
+
+class TaskFailedError(RuntimeError):
+    """A unit of work failed on every try (its name, the tries and the last error)."""
+
+
+@dataclass(frozen=True)
+class Executor:
+    """``kind`` "local" (worker processes of this machine) or "ray"; ``address``: the Ray
+    cluster to join (None: start a local Ray with ``workers`` CPUs, or join the one this
+    process already started); ``retries``: further tries of a failed Ray task."""
+
+    kind: str = "local"
+    address: str | None = None
+    retries: int = 2
+
+    def __post_init__(self) -> None:
+        if self.kind not in EXECUTORS:
+            raise ValueError(f"Executor.kind must be one of {list(EXECUTORS)}, got {self.kind!r}")
+        if self.address is not None and self.kind != "ray":
+            raise ValueError("Executor.address (--ray-address) needs kind 'ray' (--executor ray)")
+        if self.retries < 0:
+            raise ValueError(f"Executor.retries must be >= 0, got {self.retries}")
+
+    def describe(self) -> dict[str, Any]:
+        """What a run's resolved configuration records about its executor."""
+        return {"executor": self.kind, "ray_address": self.address}
+
+    def imap_unordered(
+        self,
+        fn: Callable[[Any], Any],
+        jobs: Sequence[Any],
+        workers: int,
+        names: Sequence[str],
+        what: str,
+    ) -> Iterator[Any]:
+        """``fn(job)`` of every job (``fn`` a module-level function), each result as its job
+        finishes, on at most ``workers`` processes (0: one per CPU; local: 1 runs in this
+        process). ``names[k]`` names job k and ``what`` the stage in a
+        :class:`TaskFailedError`."""
+        if len(names) != len(jobs):
+            raise ValueError(f"{what}: {len(jobs)} jobs but {len(names)} names")
+        if self.kind == "ray":
+            yield from self._ray(fn, jobs, workers, names, what)
+        elif workers == 1:
+            yield from (fn(j) for j in jobs)
+        else:
+            with multiprocessing.get_context("spawn").Pool(workers or None) as pool:
+                yield from pool.imap_unordered(fn, jobs)
+
+    def _ray(
+        self,
+        fn: Callable[[Any], Any],
+        jobs: Sequence[Any],
+        workers: int,
+        names: Sequence[str],
+        what: str,
+    ) -> Iterator[Any]:
+        import ray  # the ray extra (ModuleNotFoundError: the CLI names it)
+
+        if not ray.is_initialized():
+            cpus = None if self.address else (workers or os.cpu_count() or 1)
+            ray.init(
+                address=self.address,
+                num_cpus=cpus,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+            )
+        task = ray.remote(num_cpus=1, max_retries=self.retries, retry_exceptions=True)(fn)
+        pending = {task.remote(j): k for k, j in enumerate(jobs)}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            k = pending.pop(done[0])
+            try:
+                result = ray.get(done[0])
+            except ray.exceptions.RayError as err:
+                for ref in pending:
+                    ray.cancel(ref)
+                raise TaskFailedError(
+                    f"{what}: {names[k]} failed on all {self.retries + 1} tries: {_last_line(err)}"
+                ) from err
+            yield result
+
+
+def _last_line(err: BaseException) -> str:
+    """The last non-empty line of an error (a Ray task error carries the remote traceback)."""
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(err).__name__

@@ -47,7 +47,7 @@ def test_cmake_dir_names_the_installed_package() -> None:
 def test_data_commands_import_neither_torch_nor_commonroad() -> None:
     code = (
         "import sys, dse.apps.data_commands; "
-        "extras = ('torch', 'commonroad', 'cma'); "
+        "extras = ('torch', 'commonroad', 'cma', 'ray'); "
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in extras); "
         "print(bad); sys.exit(1 if bad else 0)"
     )
@@ -60,6 +60,7 @@ def test_data_commands_import_neither_torch_nor_commonroad() -> None:
     [
         (["train", "b", "--out", "o"], "torch", "train"),
         (["import", "commonroad", "f.xml", "--out", "o"], "commonroad", "commonroad"),
+        (["buffer", "build", "s.json", "--out", "o", "--executor", "ray"], "ray", "ray"),
     ],
 )
 def test_missing_extra_is_named_with_its_install_command(
