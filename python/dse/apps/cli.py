@@ -341,6 +341,7 @@ def _add_closed_loop(sub: SubParsers) -> None:
     cl.add_argument("--split", choices=["train", "test"], default=None, help="(test)")
     cl.add_argument("--max-drives", type=int, default=None, help="cap, round-robin (100; 0: all)")
     cl.add_argument("--workers", type=int, default=None, help="processes (0: all cores)")
+    _executor_arguments(cl)
     cl.add_argument("--no-animations", action="store_true", help="pictures without GIFs")
     cl.add_argument("--no-progress", action="store_true", help="no progress bars")
     cl.set_defaults(func="cmd_closed_loop")

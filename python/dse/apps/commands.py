@@ -202,6 +202,8 @@ def cmd_closed_loop(args: argparse.Namespace) -> int:
         split=args.split,
         max_drives=args.max_drives,
         workers=args.workers,
+        executor=args.executor,
+        ray_address=args.ray_address,
         animations=False if args.no_animations else None,
         progress=False if args.no_progress else None,
     )

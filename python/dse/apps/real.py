@@ -96,7 +96,8 @@ class RealConfig:
     methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
     workers: int = 0  #: Buffer build processes; 0: all cores.
-    #: Where the buffer build's shards run: "local" processes or "ray" tasks (the same buffer).
+    #: Where the buffer build's shards and the closed loop's drives run: "local" processes or
+    #: "ray" tasks (the same results).
     executor: str = "local"
     ray_address: str = ""  #: The Ray cluster to join; "": start a local Ray.
     threads: int = 2  #: torch threads for training and evaluation.
@@ -148,10 +149,7 @@ class RealConfig:
 
     def build_executor(self) -> Executor:
         """The engine of the buffer build (``executor``, ``ray_address``)."""
-        try:
-            return Executor(self.executor, self.ray_address or None)
-        except ValueError as err:
-            raise ValueError(f"RealConfig: {err}") from None
+        return Executor.of(self.executor, self.ray_address, "RealConfig")
 
     def source_paths(self) -> list[Path]:
         """The folders (or files) to import; raises FileNotFoundError naming a missing one."""
@@ -298,6 +296,8 @@ def _closed_loop(config: RealConfig) -> dict[str, Any]:
         workers=config.workers,
         seed=config.seed,
         progress=config.progress,
+        executor=config.executor,
+        ray_address=config.ray_address,
     )
     summary = run_traffic([out / "import"], [out / "runs"], out / CLOSED_LOOP_DIR, traffic)
     keys = (

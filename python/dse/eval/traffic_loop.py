@@ -36,6 +36,7 @@ import copy
 import hashlib
 import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -68,7 +69,7 @@ from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
 from dse.util.io import atomic_write_json, file_digest, read_json
 from dse.util.series import robust_slope
-from dse.util.workers import spawn_pool
+from dse.util.workers import Executor, spawn_pool
 
 __all__ = [
     "TRAFFIC_COLUMNS",
@@ -107,6 +108,10 @@ class TrafficLoopConfig:
     plots: bool = True
     progress: bool = True
     dse_plan: Path | None = None  #: default: the dse-plan installed beside this interpreter
+    #: Where the drives run: "local" processes or "ray" tasks (dse.util.workers; the same
+    #: results); ray_address "": start a local Ray.
+    executor: str = "local"
+    ray_address: str = ""
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -124,6 +129,7 @@ class TrafficLoopConfig:
             )
         if self.dse_plan is not None and not isinstance(self.dse_plan, Path):
             object.__setattr__(self, "dse_plan", Path(self.dse_plan))
+        Executor.of(self.executor, self.ray_address, "TrafficLoopConfig")
 
 
 # ------------------------------------------------------------------------------------------
@@ -415,8 +421,13 @@ def _jobs(
     return jobs
 
 
+def _run_indexed(item: tuple[int, _Job]) -> tuple[int, dict[str, Any]]:
+    return item[0], _run_job(item[1])
+
+
 def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, Any]]:
-    """Runs the jobs whose result is not on disk yet (resume), in worker processes."""
+    """Runs the jobs whose result is not on disk yet (resume), on the configured executor (a
+    result is written as its drive finishes)."""
     todo = [j for j in jobs if not (Path(j.out) / "result.json").exists()]
     bar = tqdm(
         total=len(jobs),
@@ -425,10 +436,13 @@ def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, An
         unit="drive",
         disable=not config.progress,
     )
-    with spawn_pool(config.workers, len(todo)) as pool:
-        for job, result in zip(todo, pool.map(_run_job, todo), strict=True):
-            atomic_write_json(Path(job.out) / "result.json", to_jsonable(result))
-            bar.update()
+    executor = Executor.of(config.executor, config.ray_address, "TrafficLoopConfig")
+    names = [j.name for j in todo]
+    workers = min(config.workers or os.cpu_count() or 1, max(1, len(todo)))
+    indexed = list(enumerate(todo))
+    for k, result in executor.imap_unordered(_run_indexed, indexed, workers, names, "closed loop"):
+        atomic_write_json(Path(todo[k].out) / "result.json", to_jsonable(result))
+        bar.update()
     bar.close()
     return [json.loads((Path(j.out) / "result.json").read_text()) for j in jobs]
 

@@ -53,6 +53,15 @@ class Executor:
         if self.retries < 0:
             raise ValueError(f"Executor.retries must be >= 0, got {self.retries}")
 
+    @classmethod
+    def of(cls, kind: str, address: str, where: str) -> Executor:
+        """The executor of a configuration's ``executor`` / ``ray_address`` fields (address "":
+        none); a bad value is a ValueError beginning ``where``."""
+        try:
+            return cls(kind, address or None)
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
+
     def describe(self) -> dict[str, Any]:
         """What a run's resolved configuration records about its executor."""
         return {"executor": self.kind, "ray_address": self.address}
@@ -71,6 +80,8 @@ class Executor:
         :class:`TaskFailedError`."""
         if len(names) != len(jobs):
             raise ValueError(f"{what}: {len(jobs)} jobs but {len(names)} names")
+        if not jobs:
+            return  # nothing to start (a resume with every unit done)
         if self.kind == "ray":
             yield from self._ray(fn, jobs, workers, names, what)
         elif workers == 1:

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import importlib.util
 import json
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -300,12 +302,23 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     others = [p for g in gifs[1:] for p in (g, g.with_name(f"paths_{g.stem[6:]}.png"))]
     drawn = [p.stat().st_mtime_ns for p in [gifs[0], *others]]
     gifs[0].unlink()
+    lost = results[0]  # as after a run killed before this drive finished
+    before = json.loads(lost.read_text())
+    lost.unlink()
     # A second run reuses every finished stage, the closed loop's drives and pictures too; the
-    # deleted picture is drawn again.
-    assert main([*args, "--config", str(config)]) == 0
+    # deleted picture is drawn again and the lost drive driven again, by Ray tasks where the ray
+    # extra is installed, to the same result.
+    rerun = [sys.executable, "-m", "dse", *args, "--config", str(config)]
+    if importlib.util.find_spec("ray") is not None:
+        rerun += ["--executor", "ray"]
+    done = subprocess.run(rerun, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
     again = json.loads((out / "real_summary.json").read_text())
     assert again["buffer"]["cycles"] == 0
-    assert [p.stat().st_mtime_ns for p in results] == stamps
+    assert json.loads(lost.read_text()) == before
+    resolved = json.loads((out / "closed_loop" / "config.json").read_text())["config"]
+    assert resolved["executor"] == ("ray" if "--executor" in rerun else "local")
+    assert [p.stat().st_mtime_ns for p in results[1:]] == stamps[1:]
     assert gifs[0].exists() and gifs[0].stat().st_mtime_ns > drawn[0]
     assert [p.stat().st_mtime_ns for p in others] == drawn[1:]
     plots = json.loads((out / "closed_loop" / "summary.json").read_text())["plots"]
