@@ -11,6 +11,7 @@ itself (its sealed files), as with the local executor.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -75,9 +76,9 @@ class Executor:
         what: str,
     ) -> Iterator[Any]:
         """``fn(job)`` of every job (``fn`` a module-level function), each result as its job
-        finishes, on at most ``workers`` processes (0: one per CPU; local: 1 runs in this
-        process). ``names[k]`` names job k and ``what`` the stage in a
-        :class:`TaskFailedError`."""
+        finishes, on at most ``workers`` processes (local; 0: one per CPU, 1: in this process)
+        or tasks in flight (Ray; 0: as many as the cluster runs). ``names[k]`` names job k and
+        ``what`` the stage in a :class:`TaskFailedError`."""
         if len(names) != len(jobs):
             raise ValueError(f"{what}: {len(jobs)} jobs but {len(names)} names")
         if not jobs:
@@ -110,10 +111,18 @@ class Executor:
                 configure_logging=False,
             )
         task = ray.remote(num_cpus=1, max_retries=self.retries, retry_exceptions=True)(fn)
-        pending = {task.remote(j): k for k, j in enumerate(jobs)}
+        # At most ``workers`` tasks in flight (0: all), as with the local processes: a unit may
+        # run several planner threads sized for that many workers.
+        limit = workers or len(jobs)
+        queue = iter(enumerate(jobs))
+        pending: dict[Any, int] = {}
+        for k, j in itertools.islice(queue, limit):
+            pending[task.remote(j)] = k
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             k = pending.pop(done[0])
+            for k_next, j in itertools.islice(queue, 1):
+                pending[task.remote(j)] = k_next
             try:
                 result = ray.get(done[0])
             except ray.exceptions.RayError as err:
