@@ -10,6 +10,7 @@ Usage: python benchmarks/buffer_throughput.py [--seconds 60] [--policies 4096] [
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -35,6 +36,7 @@ def main() -> None:
     if "ray" in args.executor:
         import ray
 
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         t0 = time.perf_counter()
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
         print(f"local Ray of 2 CPUs started in {time.perf_counter() - t0:.1f} s")

@@ -102,6 +102,8 @@ class Executor:
         import ray  # the ray extra (ModuleNotFoundError: the CLI names it)
 
         if not ray.is_initialized():
+            # No usage statistics sent to Ray's servers unless the user asked for them.
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             cpus = None if self.address else (workers or os.cpu_count() or 1)
             ray.init(
                 address=self.address,

@@ -5,6 +5,7 @@ retried and then reported by name; bad settings are refused."""
 from __future__ import annotations
 
 import gc
+import os
 import subprocess
 import sys
 import warnings
@@ -48,6 +49,7 @@ def course(tmp_path_factory):
 @pytest.fixture(scope="module")
 def local_ray():
     """This process's local Ray (2 CPUs), shut down after the module."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     # The test's own task functions travel by value (the workers cannot import this module).
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
