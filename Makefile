@@ -48,7 +48,7 @@ install: $(VENV)/.stamp
 CTEST = ctest --test-dir $(BUILD) --output-on-failure -j $(JOBS)
 # pytest runs against the installed package (python/dse is not on sys.path).
 PYTEST = cd tests && ../$(PY) -m pytest -c ../pyproject.toml --rootdir=.. -q -n $(JOBS) \
-  --dist loadfile python
+  --dist loadfile --durations=15 python
 
 ctest: install
 	$(CTEST)

@@ -75,13 +75,14 @@ def test_a_ray_build_and_its_resume_are_the_local_build(course, local_ray, tmp_p
     path, scenario, drives, csvs = course
     local = tmp_path / "local"
     build_buffer(path, scenario, drives, local, CONFIG, workers=2, progress=False)
-    # The command line, as a user runs it (its own local Ray).
+    # The command line, as a user runs it, joining this test's Ray as a cluster (--ray-address).
     out = tmp_path / "ray"
     cmd = [sys.executable, "-m", "dse", "buffer", "build", str(path), "--drives", *map(str, csvs)]
     cmd += ["--out", str(out), "--policies", "64", "--workers", "2", "--executor", "ray"]
+    cmd += ["--ray-address", ray.get_runtime_context().gcs_address]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert '"executor": "ray"' in done.stdout
+    assert '"executor": "ray"' in done.stdout and '"ray_address": "' in done.stdout
     _same(local, out)
     # A shard lost (as after a killed run) is rebuilt by Ray tasks into the same buffer.
     lost = sorted((out / "shards").glob("*.zarr"))[-1]
