@@ -83,22 +83,13 @@ class Executor:
             raise ValueError(f"{what}: {len(jobs)} jobs but {len(names)} names")
         if not jobs:
             return  # nothing to start (a resume with every unit done)
-        if self.kind == "ray":
-            yield from self._ray(fn, jobs, workers, names, what)
-        elif workers == 1:
+        if self.kind == "local" and workers == 1:
             yield from (fn(j) for j in jobs)
-        else:
+            return
+        if self.kind == "local":
             with multiprocessing.get_context("spawn").Pool(workers or None) as pool:
                 yield from pool.imap_unordered(fn, jobs)
-
-    def _ray(
-        self,
-        fn: Callable[[Any], Any],
-        jobs: Sequence[Any],
-        workers: int,
-        names: Sequence[str],
-        what: str,
-    ) -> Iterator[Any]:
+            return
         import ray  # the ray extra (ModuleNotFoundError: the CLI names it)
 
         if not ray.is_initialized():
