@@ -1,0 +1,197 @@
+"""Leave-one-location-out on a buffer of imported NGSIM drives (issue 12): train on two of
+Lankershim, Peachtree and US-101, test on the third, whatever the buffer's own file split.
+
+Per fold: the drives of the two training locations are the fitted cycles but for a validation
+fifth of their recording files (seeded draw); the kept epoch of each learned method is the one
+with the lowest mean d(zeta, pi*) over the validation files' moving cycles (epoch 0 included),
+never the held-out location. Baselines on the same held-out cycles: the buffer's theta0 and the
+direct-search theta fitted on the fitted cycles. The models are trained in memory with the
+training loop of ``dse train`` (:func:`dse.irl.epochs.run_epoch`, the methods' default learning
+rates, Adam / AdamW for the encoders), nothing is written but the results.
+
+Usage: python benchmarks/leave_one_location_out.py BUFFER [--methods piirl pidirl-set]
+           [--seeds 0 1] [--epochs 8] [--out runs/lolo]
+Not a test. Writes OUT/lolo.{json,md,png} and the resolved configuration OUT/config.json;
+prints the table of moving cycles per situation, with counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dse.data.buffer import SITUATIONS, Buffer
+from dse.eval.baselines import standing_cycles
+from dse.irl.base import RewardModel, score_cycles
+from dse.irl.data import CycleData, action_scale, load_cycles
+from dse.irl.direct_search import DirectSearchConfig, direct_search, theta0_of
+from dse.irl.epochs import make_optimizer, run_epoch
+from dse.irl.maths import FeatureScale
+from dse.irl.train_config import TrainConfig, build_model
+from dse.util.config import write_config
+
+#: The NGSIM location of a recording file, by its name (CommonRoad benchmark ids).
+LOCATIONS = {"USA_Lanker": "lankershim", "USA_Peach": "peachtree", "USA_US101": "us101"}
+VALIDATION_SHARE = 0.2
+
+
+def location_of(group: str) -> str:
+    """The location of a buffer drive group ``folder/file`` (ValueError for another one)."""
+    name = group.rsplit("/", 1)[-1]
+    for prefix, location in LOCATIONS.items():
+        if name.startswith(prefix):
+            return location
+    raise ValueError(
+        f"leave_one_location_out: drive group {group!r} is from none of the NGSIM locations "
+        f"{sorted(LOCATIONS.values())} (file names starting {sorted(LOCATIONS)})"
+    )
+
+
+def _cycle_groups(buf: Buffer) -> tuple[np.ndarray, np.ndarray]:
+    """The location and the recording file (n,) of every buffered cycle."""
+    by_drive = {sc["drive_id"]: sc["group"] for sc in buf.manifest["scenarios"]}
+    groups = np.array([by_drive[int(d)] for d in buf.index["drive_id"]])
+    return np.array([location_of(g) for g in groups]), groups
+
+
+def _scores(theta: torch.Tensor, data: CycleData, moving: torch.Tensor) -> dict[str, Any]:
+    """Mean d(zeta, pi*) over the moving cycles, pooled and per situation, with counts."""
+    theta = theta.expand(len(data), -1) if theta.ndim == 1 else theta
+    d = score_cycles(theta, data)["optimal_distance"]
+    row: dict[str, Any] = {"all moving": (float(d[moving].mean()), int(moving.sum()))}
+    for s, name in sorted(SITUATIONS.items()):
+        sel = moving & (data.situation == s)
+        if sel.any():
+            row[f"{s} {name}"] = (float(d[sel].mean()), int(sel.sum()))
+    return row
+
+
+def _fit(
+    config: TrainConfig, fit: CycleData, val: CycleData, moving_val: torch.Tensor
+) -> tuple[RewardModel, int]:
+    """The model of ``config`` at its best validation epoch, and that epoch."""
+    c = config.resolved()
+    scale = FeatureScale.from_features(fit.features, fit.valid)
+    model = build_model(c, scale, action_scale(fit) if c.deep else None, fit.policies)
+    optimizer = make_optimizer(model, float(c.lr or 0.0), decoupled=c.deep)
+    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+    for epoch in range(c.epochs + 1):
+        if epoch:
+            run_epoch(model, optimizer, fit, c.batch_size, c.seed * 100_003 + epoch)
+        model.eval()
+        value = _scores(model.score(val)["theta_raw"], val, moving_val)["all moving"][0]
+        if best is None or value < best[0]:
+            state = {k: v.clone() for k, v in model.state_dict().items()}
+            best = (value, epoch, state)
+    assert best is not None
+    model.load_state_dict(best[2])
+    return model, best[1]
+
+
+def fold(
+    buf: Buffer, held_out: str, methods: list[str], seeds: list[int], epochs: int
+) -> dict[str, Any]:
+    """One fold: every column's scores on the moving cycles of ``held_out``."""
+    location, group = _cycle_groups(buf)
+    pos = np.arange(len(location))
+    train_pos, test_pos = pos[location != held_out], pos[location == held_out]
+    files = np.unique(group[train_pos])
+    rng = np.random.default_rng(0)
+    val_files = rng.choice(files, max(1, round(VALIDATION_SHARE * len(files))), replace=False)
+    is_val = np.isin(group[train_pos], val_files)
+    kw: dict[str, Any] = {"subset": 256, "subset_rule": "stride"}
+    fit = load_cycles(buf, "fit", positions=train_pos[~is_val], **kw)
+    val = load_cycles(buf, "val", positions=train_pos[is_val], **kw)
+    test = load_cycles(buf, "test", positions=test_pos, **kw)
+    moving = {
+        name: ~torch.from_numpy(standing_cycles(buf, d.position.numpy())) & d.target
+        for name, d in (("val", val), ("test", test))
+    }
+    out: dict[str, Any] = {"cycles": {"fit": len(fit), "val": len(val), "test": len(test)}}
+    out["theta0"] = _scores(torch.from_numpy(theta0_of(buf)).float(), test, moving["test"])
+    ds, _ = direct_search(fit, theta0_of(buf), DirectSearchConfig(progress=False))
+    out["direct-search"] = _scores(torch.tensor(ds.theta), test, moving["test"])
+    for method in methods:
+        for seed in seeds:
+            config = TrainConfig(method=method, epochs=epochs, seed=seed, progress=False)
+            model, epoch = _fit(config, fit, val, moving["val"])
+            scores = _scores(model.score(test)["theta_raw"], test, moving["test"])
+            out[f"{method} seed {seed}"] = {**scores, "epoch": epoch}
+    return out
+
+
+def _markdown(results: dict[str, dict[str, Any]]) -> str:
+    columns = [k for k in next(iter(results.values())) if k != "cycles"]
+    lines = [
+        "| held out | moving cycles | count | " + " | ".join(columns) + " |",
+        "|" + "---|" * (len(columns) + 3),
+    ]
+    for held_out, res in results.items():
+        for group, (_, count) in res["theta0"].items():
+            cells = [f"{res[c][group][0]:.3f}" if group in res[c] else "-" for c in columns]
+            lines.append(f"| {held_out} | {group} | {count} | " + " | ".join(cells) + " |")
+    epochs = {h: {c: r[c]["epoch"] for c in columns if "epoch" in r[c]} for h, r in results.items()}
+    return "\n".join(lines) + f"\n\nKept epochs (validation files): {json.dumps(epochs)}\n"
+
+
+def _plot(results: dict[str, dict[str, Any]], path: Path) -> None:
+    columns = [k for k in next(iter(results.values())) if k != "cycles"]
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    width = 0.8 / len(columns)
+    x = np.arange(len(results))
+    for i, c in enumerate(columns):
+        ax.bar(x + i * width, [r[c]["all moving"][0] for r in results.values()], width, label=c)
+    labels = [f"{h}\n({r['theta0']['all moving'][1]} moving)" for h, r in results.items()]
+    ax.set_xticks(x + 0.4 - width / 2, labels)
+    ax.set_ylabel("mean d(ζ, π*) (m), moving cycles")
+    ax.set_title("Leave one location out: trained on the other two locations")
+    ax.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.15))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("buffer", type=Path)
+    parser.add_argument("--methods", nargs="+", default=["piirl", "pidirl-set"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("runs/lolo"))
+    args = parser.parse_args()
+    for method in args.methods:
+        dataclasses.replace(TrainConfig(), method=method)  # refuses an unknown method by name
+    torch.set_num_threads(args.threads)
+    write_config(vars(args), args.out)
+    buf = Buffer(args.buffer)
+    results: dict[str, dict[str, Any]] = {}
+    for held_out in tqdm(sorted(set(LOCATIONS.values())), desc="folds", unit="fold"):
+        start = time.perf_counter()
+        results[held_out] = fold(buf, held_out, args.methods, args.seeds, args.epochs)
+        results[held_out]["seconds"] = round(time.perf_counter() - start, 1)
+    table = _markdown(
+        {h: {k: v for k, v in r.items() if k != "seconds"} for h, r in results.items()}
+    )
+    (args.out / "lolo.md").write_text(table)
+    (args.out / "lolo.json").write_text(json.dumps(results, indent=1))
+    _plot({h: {k: v for k, v in r.items() if k != "seconds"} for h, r in results.items()},
+          args.out / "lolo.png")  # fmt: skip
+    print(table)
+    print(f"wrote {args.out}/lolo.{{md,json,png}} and config.json")
+
+
+if __name__ == "__main__":
+    main()
