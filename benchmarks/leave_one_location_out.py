@@ -27,7 +27,6 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -41,6 +40,7 @@ from dse.irl.epochs import make_optimizer, run_epoch
 from dse.irl.maths import FeatureScale
 from dse.irl.train_config import TrainConfig, build_model
 from dse.util.config import write_config
+from dse.viz import plot_grouped_bars
 
 #: The NGSIM location of a recording file, by its name (CommonRoad benchmark ids).
 LOCATIONS = {"USA_Lanker": "lankershim", "USA_Peach": "peachtree", "USA_US101": "us101"}
@@ -148,19 +148,11 @@ def _markdown(results: dict[str, dict[str, Any]]) -> str:
 
 def _plot(results: dict[str, dict[str, Any]], path: Path) -> None:
     columns = [k for k in next(iter(results.values())) if k != "cycles"]
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    width = 0.8 / len(columns)
-    x = np.arange(len(results))
-    for i, c in enumerate(columns):
-        ax.bar(x + i * width, [r[c]["all moving"][0] for r in results.values()], width, label=c)
+    values = {c: [r[c]["all moving"][0] for r in results.values()] for c in columns}
     labels = [f"{h}\n({r['theta0']['all moving'][1]} moving)" for h, r in results.items()]
-    ax.set_xticks(x + 0.4 - width / 2, labels)
-    ax.set_ylabel("mean d(ζ, π*) (m), moving cycles")
-    ax.set_title("Leave one location out: trained on the other two locations")
-    ax.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.15))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    title = "Leave one location out: trained on the other two locations"
+    plot_grouped_bars(values, labels, path, "mean d(ζ, π*) (m), moving cycles", title,
+                      legend_below=3)  # fmt: skip
 
 
 def main() -> None:

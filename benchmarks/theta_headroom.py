@@ -31,7 +31,6 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -42,6 +41,7 @@ from dse.irl import maths
 from dse.irl.data import CycleData, load_cycles
 from dse.irl.direct_search import load_direct_search
 from dse.util.config import write_config
+from dse.viz import plot_grouped_bars
 
 CHUNK = 32  # cycles per pass: CHUNK x candidates x P logits in memory
 
@@ -146,19 +146,10 @@ def _plot(rows: list[dict[str, Any]], spreads: list[float], path: Path) -> None:
     moving = [r for r in rows if r["group"].endswith("moving")]
     keys = ["fixed", *[f"oracle_{s:g}" for s in spreads], *[f"past_{s:g}" for s in spreads]]
     keys.append("floor")
-    fig, ax = plt.subplots(figsize=(10, 5.5))
-    width = 0.8 / len(keys)
-    x = np.arange(len(moving))
-    for i, k in enumerate(keys):
-        ax.bar(x + i * width, [r[k] for r in moving], width, label=k.replace("_", ", spread "))
+    values = {k.replace("_", ", spread "): [r[k] for r in moving] for k in keys}
     labels = [r["group"].replace(", ", "\n") + f" ({r['cycles']})" for r in moving]
-    ax.set_xticks(x + 0.4 - width / 2, labels)
-    ax.set_ylabel("mean d(ζ, π*) (m)")
-    ax.set_title("Moving cycles: one fixed θ, a per-cycle oracle θ, θ from the past, the floor")
-    ax.legend(fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.18))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    title = "Moving cycles: one fixed θ, a per-cycle oracle θ, θ from the past, the floor"
+    plot_grouped_bars(values, labels, path, "mean d(ζ, π*) (m)", title, (10.0, 5.5), 4)
 
 
 def main() -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ __all__ = [
     "PAPER_BIN_M",
     "bin_edges",
     "plot_ed_curves",
+    "plot_grouped_bars",
     "plot_histograms",
     "plot_segment_bars",
     "plot_weights_per_cycle",
@@ -107,16 +108,44 @@ def plot_histograms(
     return width
 
 
+def plot_grouped_bars(
+    values: Mapping[str, Sequence[float]],
+    groups: Sequence[str],
+    path: Path,
+    ylabel: str,
+    title: str,
+    figsize: tuple[float, float] = (9.0, 4.5),
+    legend_below: int = 0,
+) -> None:
+    """One bar per series of ``values`` (label -> one value per group, NaN: no bar) in each of
+    the ``groups`` (x tick labels); a method's series in its :data:`METHOD_COLORS` colour.
+    ``legend_below``: the legend in that many columns under the axes (0: inside them)."""
+    fig, ax = plt.subplots(figsize=figsize)
+    w = 0.8 / max(len(values), 1)
+    x = np.arange(len(groups))
+    for k, (name, y) in enumerate(values.items()):
+        ax.bar(x + k * w, list(y), w, label=name, color=METHOD_COLORS.get(name))
+    ax.set_xticks(x + 0.4 - w / 2, list(groups), fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if legend_below:
+        ax.legend(fontsize=8, ncol=legend_below, loc="upper center", bbox_to_anchor=(0.5, -0.18))
+    else:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_segment_bars(evals: dict[str, dict[str, Any]], path: Path) -> None:
     segs = sorted({int(s) for e in evals.values() for s in e["per_segment"]})
-    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(segs)), 3.8))
-    w = 0.8 / len(evals)
-    for k, (name, ev) in enumerate(evals.items()):
-        y = [
+    values = {
+        name: [
             ev["per_segment"].get(str(s), {}).get("optimal_distance", {}).get("mean", np.nan)
             for s in segs
         ]
-        ax.bar(np.arange(len(segs)) + k * w, y, w, label=name, color=METHOD_COLORS.get(name))
+        for name, ev in evals.items()
+    }
     labels = []
     for s in segs:
         sit = next(
@@ -125,13 +154,14 @@ def plot_segment_bars(evals: dict[str, dict[str, Any]], path: Path) -> None:
             if str(s) in e["per_segment"]
         )
         labels.append(f"seg {s}\n(sit. {sit})")
-    ax.set_xticks(np.arange(len(segs)) + 0.4 - w / 2, labels, fontsize=8)
-    ax.set_ylabel("mean d(ζ, π*) (m)")
-    ax.set_title("distance of the optimal policy to the human per test segment")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot_grouped_bars(
+        values,
+        labels,
+        path,
+        "mean d(ζ, π*) (m)",
+        "distance of the optimal policy to the human per test segment",
+        figsize=(max(6, 1.2 * len(segs)), 3.8),
+    )
 
 
 def plot_weights_per_cycle(
