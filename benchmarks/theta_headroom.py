@@ -37,7 +37,6 @@ from tqdm import tqdm
 
 from dse.data.buffer import SITUATIONS, Buffer
 from dse.eval.baselines import standing_cycles
-from dse.irl import maths
 from dse.irl.data import CycleData, load_cycles
 from dse.irl.direct_search import load_direct_search
 from dse.util.config import write_config
@@ -100,19 +99,21 @@ def headroom(
     buf: Buffer, data: CycleData, theta: torch.Tensor, spreads: list[float], m: int, past: int
 ) -> list[dict[str, Any]]:
     """The table rows (see the module docstring)."""
+    if not spreads:
+        raise ValueError("headroom(): give at least one spread")
     standing = standing_cycles(buf, data.position.numpy())
     horizon = float(buf.manifest["playback"]["horizon_s"])
-    logits = maths.masked_logits(torch.zeros(15), data.features, data.valid)
-    floor = torch.where(torch.isfinite(logits), data.distance, torch.inf).min(1).values.numpy()
+    # The closest valid policy, as dse.eval.baselines' floor.
+    floor = torch.where(data.valid, data.distance, torch.inf).min(1).values.numpy()
     gen = torch.Generator().manual_seed(0)
     per_spread = {}
-    fixed = candidate_distances(data, theta[None])[:, 0].numpy()
     for spread in tqdm(spreads, desc="spreads", unit="spread"):
         noise = torch.exp(spread * torch.randn((m, 15), generator=gen))
         dist = candidate_distances(data, torch.cat([theta[None], theta * noise]))
         pick, has_past = past_choice(data, dist, horizon, past)
         chosen = dist[torch.arange(len(data)), torch.from_numpy(pick)].numpy()
         per_spread[spread] = (dist.nan_to_num(np.inf).min(1).values.numpy(), chosen, has_past)
+    fixed = dist[:, 0].numpy()  # candidate 0 is the direct-search theta in every spread
     rows = []
     for name, sel in _groups(data, standing):
         row: dict[str, Any] = {"group": name, "cycles": int(sel.sum())}
