@@ -18,7 +18,6 @@ prints the table of moving cycles per situation, with counts.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -101,10 +100,16 @@ def _fit(
 
 
 def fold(
-    buf: Buffer, held_out: str, methods: list[str], seeds: list[int], epochs: int
+    buf: Buffer,
+    groups: tuple[np.ndarray, np.ndarray],
+    held_out: str,
+    methods: list[str],
+    seeds: list[int],
+    epochs: int,
 ) -> dict[str, Any]:
-    """One fold: every column's scores on the moving cycles of ``held_out``."""
-    location, group = _cycle_groups(buf)
+    """One fold: every column's scores on the moving cycles of ``held_out``; ``groups`` the
+    location and recording file of every cycle (:func:`_cycle_groups`)."""
+    location, group = groups
     pos = np.arange(len(location))
     train_pos, test_pos = pos[location != held_out], pos[location == held_out]
     files = np.unique(group[train_pos])
@@ -165,22 +170,21 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/lolo"))
     args = parser.parse_args()
     for method in args.methods:
-        dataclasses.replace(TrainConfig(), method=method)  # refuses an unknown method by name
+        TrainConfig(method=method)  # refuses an unknown method by name
     torch.set_num_threads(args.threads)
     write_config(vars(args), args.out)
     buf = Buffer(args.buffer)
+    groups = _cycle_groups(buf)
     results: dict[str, dict[str, Any]] = {}
     for held_out in tqdm(sorted(set(LOCATIONS.values())), desc="folds", unit="fold"):
         start = time.perf_counter()
-        results[held_out] = fold(buf, held_out, args.methods, args.seeds, args.epochs)
+        results[held_out] = fold(buf, groups, held_out, args.methods, args.seeds, args.epochs)
         results[held_out]["seconds"] = round(time.perf_counter() - start, 1)
-    table = _markdown(
-        {h: {k: v for k, v in r.items() if k != "seconds"} for h, r in results.items()}
-    )
+    scores = {h: {k: v for k, v in r.items() if k != "seconds"} for h, r in results.items()}
+    table = _markdown(scores)
     (args.out / "lolo.md").write_text(table)
     (args.out / "lolo.json").write_text(json.dumps(results, indent=1))
-    _plot({h: {k: v for k, v in r.items() if k != "seconds"} for h, r in results.items()},
-          args.out / "lolo.png")  # fmt: skip
+    _plot(scores, args.out / "lolo.png")
     print(table)
     print(f"wrote {args.out}/lolo.{{md,json,png}} and config.json")
 

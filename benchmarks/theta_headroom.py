@@ -38,7 +38,7 @@ from tqdm import tqdm
 from dse.data.buffer import SITUATIONS, Buffer
 from dse.eval.baselines import standing_cycles
 from dse.irl.data import CycleData, load_cycles
-from dse.irl.direct_search import load_direct_search
+from dse.irl.direct_search import load_direct_search, optimal_distances
 from dse.util.config import write_config
 from dse.viz import plot_grouped_bars
 
@@ -48,13 +48,10 @@ CHUNK = 32  # cycles per pass: CHUNK x candidates x P logits in memory
 def candidate_distances(data: CycleData, thetas: torch.Tensor) -> torch.Tensor:
     """d(zeta, pi*) (n, M) of every cycle under each of the candidate thetas (M, 15); NaN at
     cycles without a demonstration."""
+    every = torch.arange(len(data))
     out = torch.empty(len(data), len(thetas))
     for lo in tqdm(range(0, len(data), CHUNK), desc="candidates", unit="chunk", leave=False):
-        hi = min(lo + CHUNK, len(data))
-        f, v = data.features[lo:hi], data.valid[lo:hi]
-        logits = -torch.einsum("bpf,mf->bmp", f, thetas)
-        best = logits.masked_fill(~v[:, None], float("-inf")).argmax(-1)  # (b, M)
-        out[lo:hi] = data.distance[lo:hi].gather(1, best)
+        out[lo : lo + CHUNK] = optimal_distances(thetas, data, every[lo : lo + CHUNK], CHUNK)
     out[~data.target] = float("nan")
     return out
 

@@ -62,6 +62,7 @@ __all__ = [
     "fit_direct_search",
     "load_direct_search",
     "mean_optimal_distance",
+    "optimal_distances",
     "theta0_of",
     "train_direct_search",
 ]
@@ -184,10 +185,33 @@ def theta0_of(buffer: Buffer) -> np.ndarray:
 
 
 @torch.no_grad()
+def optimal_distances(
+    theta: torch.Tensor, data: CycleData, idx: torch.Tensor | None = None, chunk: int = 256
+) -> torch.Tensor:
+    """d(zeta, pi*) (len(idx), L) of each cycle ``idx`` of ``data`` (default: its target
+    cycles) under each of ``theta`` (L, 15) raw weights; ``pi*`` the argmax of ``-theta . f``
+    over the valid policies (a cycle without a demonstration gets its buffered zero distances'
+    value: mask it with ``data.target``). Chunked over cycles: one ``(c * P, 15) @ (15, L)``
+    product per chunk."""
+    if theta.ndim != 2 or theta.shape[1] != NUM_FEATURES:
+        raise ValueError(f"optimal_distances(): theta must be (L, 15), got {tuple(theta.shape)}")
+    idx = data.target_indices if idx is None else idx
+    th = theta.to(torch.float32).T.contiguous()  # (15, L)
+    out = torch.empty(len(idx), theta.shape[0])
+    for lo in range(0, len(idx), chunk):
+        rows = idx[lo : lo + chunk]
+        f, v, d = data.features[rows], data.valid[rows], data.distance[rows]
+        c, p = v.shape
+        logits = -(f.reshape(c * p, NUM_FEATURES) @ th).reshape(c, p, -1)
+        logits = logits.masked_fill(~v.unsqueeze(-1), float("-inf"))
+        best = logits.argmax(1)  # (c, L), maths.optimal_index per candidate
+        out[lo : lo + len(rows)] = d.gather(1, best)
+    return out
+
+
 def mean_optimal_distance(theta: torch.Tensor, data: CycleData, chunk: int = 256) -> torch.Tensor:
     """Mean d(zeta, pi*) (L,) over the target cycles of ``data`` of each of ``theta`` (L, 15)
-    raw weights; ``pi*`` the argmax of ``-theta . f`` over the valid policies. Chunked over
-    cycles: one ``(c * P, 15) @ (15, L)`` product per chunk."""
+    raw weights (:func:`optimal_distances`; summed in float64 chunk by chunk)."""
     if theta.ndim != 2 or theta.shape[1] != NUM_FEATURES:
         raise ValueError(
             f"mean_optimal_distance(): theta must be (L, 15), got {tuple(theta.shape)}"
@@ -195,16 +219,10 @@ def mean_optimal_distance(theta: torch.Tensor, data: CycleData, chunk: int = 256
     targets = data.target_indices
     if len(targets) == 0:
         raise ValueError("mean_optimal_distance(): the data has no target cycle")
-    th = theta.to(torch.float32).T.contiguous()  # (15, L)
+    dist = optimal_distances(theta, data, targets, chunk)
     total = torch.zeros(theta.shape[0], dtype=torch.float64)
     for lo in range(0, len(targets), chunk):
-        idx = targets[lo : lo + chunk]
-        f, v, d = data.features[idx], data.valid[idx], data.distance[idx]
-        c, p = v.shape
-        logits = -(f.reshape(c * p, NUM_FEATURES) @ th).reshape(c, p, -1)
-        logits = logits.masked_fill(~v.unsqueeze(-1), float("-inf"))
-        best = logits.argmax(1)  # (c, L), maths.optimal_index per candidate
-        total += d.gather(1, best).double().sum(0)
+        total += dist[lo : lo + chunk].double().sum(0)
     return total / len(targets)
 
 

@@ -83,10 +83,10 @@ class Executor:
             raise ValueError(f"{what}: {len(jobs)} jobs but {len(names)} names")
         if not jobs:
             return  # nothing to start (a resume with every unit done)
-        if self.kind == "local" and workers == 1:
-            yield from (fn(j) for j in jobs)
-            return
         if self.kind == "local":
+            if workers == 1:
+                yield from (fn(j) for j in jobs)
+                return
             with multiprocessing.get_context("spawn").Pool(workers or None) as pool:
                 yield from pool.imap_unordered(fn, jobs)
             return
