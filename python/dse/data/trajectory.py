@@ -26,7 +26,9 @@ __all__ = [
 class Drive:
     """One drive through a segment, per cycle (n,): time ``t`` (scenario time), rear-axle
     ``x``, ``y``, ``yaw``, speed ``v``, acceleration ``a``, steering ``steer``; ``theta``
-    (n, 15) or None; ``reward_status`` (n,) str or None; ``inference_ms`` (n,) or None."""
+    (n, 15) or None; ``reward_status`` (n,) str or None; ``inference_ms`` (n,) or None;
+    ``fallback_brake`` (n,) bool, the cycles the planner found no valid policy and braked (None
+    for a recorded drive)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -39,6 +41,7 @@ class Drive:
     reward_status: np.ndarray | None = None
     inference_ms: np.ndarray | None = None
     total_ms: np.ndarray | None = None
+    fallback_brake: np.ndarray | None = None
 
     @classmethod
     def from_states(cls, t: np.ndarray, states: np.ndarray, **extra: Any) -> Drive:
@@ -95,4 +98,5 @@ def planner_drive(out: Path, t0: float) -> Drive:
         reward_status=traj.get("reward_status"),
         inference_ms=traj.get("inference_ms"),
         total_ms=traj.get("total_ms"),
+        fallback_brake=traj["fallback_brake"].astype(bool) if "fallback_brake" in traj else None,
     )

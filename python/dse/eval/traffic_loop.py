@@ -239,6 +239,7 @@ def _record_drive(rec: dict[str, Any]) -> Drive:
         theta=np.asarray(rec["theta"]),
         total_ms=np.asarray(rec["total_ms"]),
         inference_ms=np.asarray(rec["inference_ms"]),
+        fallback_brake=np.asarray(rec["fallback_brake"], dtype=bool),
     )
 
 

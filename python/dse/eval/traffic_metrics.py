@@ -27,6 +27,11 @@ numbers. Definitions (the vehicle centre is the rear axle + wheelbase / 2):
   **comfort exceedance**: the share of samples beyond nuPlan's comfort limits
   (``COMFORT_LIMITS``); **minimum time to collision** over the drive (s; NaN when never within
   the horizon).
+* **brake fallbacks**: cycles in which the planner found no valid policy and braked;
+  **stopped_s**: seconds the ego stands while the human drives (>= ``MOVING_MPS``); and
+  **shortfall**, why a drive is not completed (empty when it is), the first that applies of
+  ``SHORTFALLS``: "no valid policy" (a brake fallback), "stopped" (``stopped_s`` >=
+  ``STOPPED_SHORTFALL_S``), "slower" (it drove, behind the human).
 
 Per-sample numbers (displacement, speed error) carry the human's online situation label and
 whether the human moves at that time, so every method is grouped by the same cycles.
@@ -50,14 +55,19 @@ __all__ = [
     "COMPLETION",
     "MOVING_MPS",
     "OFF_ROUTE_M",
+    "SHORTFALLS",
     "DriveScore",
     "score_drive",
+    "shortfall",
 ]
 
 MOVING_MPS = 0.5  #: a cycle is a moving one when the human drives at least this fast
 COMPLETION = 0.9  #: progress ratio of a completed drive
 OFF_ROUTE_M = 3.5  #: centre this far from the route centreline: off the route (a lane width)
 TTC_HORIZON_S = 3.0
+STOPPED_SHORTFALL_S = 1.0  #: standing this long while the human drives: a "stopped" shortfall
+#: Why a drive is not completed, in the order they are tested (:func:`shortfall`).
+SHORTFALLS = ("no valid policy", "stopped", "slower")
 #: nuPlan's comfort limits: longitudinal acceleration range, |lateral acceleration|,
 #: |longitudinal jerk|, |yaw rate| (m/s^2, m/s^3, rad/s).
 COMFORT_LIMITS = {
@@ -94,6 +104,18 @@ def _comfort(drive: Drive, wheelbase: float) -> tuple[float, float]:
     bad[1:] |= np.abs(np.diff(drive.a) / np.maximum(np.diff(drive.t), 1e-9)) > lim["lon_jerk"]
     rms = float(np.sqrt(np.mean(jerk**2))) if len(jerk) else math.nan
     return rms, float(bad.mean()) if len(bad) else math.nan
+
+
+def shortfall(metrics: dict[str, Any]) -> str:
+    """Why a drive with ``metrics`` (``completed``, ``brake_fallbacks``, ``stopped_s``) is not
+    completed: the first of :data:`SHORTFALLS` that applies; "" for a completed one."""
+    if metrics["completed"]:
+        return ""
+    if metrics["brake_fallbacks"] > 0:
+        return SHORTFALLS[0]
+    if metrics["stopped_s"] >= STOPPED_SHORTFALL_S:
+        return SHORTFALLS[1]
+    return SHORTFALLS[2]
 
 
 def score_drive(
@@ -162,7 +184,12 @@ def score_drive(
         "jerk_lon_rms": jerk_rms,
         "comfort_exceedance": comfort,
         "min_ttc_s": float(ttc.min()) if np.isfinite(ttc).any() else math.nan,
+        "brake_fallbacks": int(np.sum(drive.fallback_brake))
+        if drive.fallback_brake is not None
+        else 0,
+        "stopped_s": float(np.sum((drive.v[inside] < STOPPED_MPS) & (hv >= MOVING_MPS)) * dt),
     }
+    metrics["shortfall"] = shortfall(metrics)
     return DriveScore(
         metrics=metrics,
         collisions=collisions,

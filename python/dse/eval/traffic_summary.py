@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from dse.data.buffer import SITUATIONS
+from dse.eval.traffic_metrics import SHORTFALLS
 from dse.irl.registry import BASELINE, DIRECT_SEARCH, HUMAN
 from dse.util.config import to_jsonable
 
@@ -41,6 +42,9 @@ TRAFFIC_COLUMNS = (
     "jerk_lon_rms",
     "comfort_exceedance",
     "min_ttc_s",
+    "brake_fallbacks",
+    "stopped_s",
+    "shortfall",
 )
 
 
@@ -105,6 +109,7 @@ def _method_summary(scores: list[dict[str, Any]]) -> dict[str, Any]:
                     "displacement_m": float(disp[sel].mean()),
                     "speed_rmse_mps": float(np.sqrt(np.mean(err[sel] ** 2))),
                 }
+    out["not_completed"] = {k: sum(m["shortfall"] == k for m in ms) for k in SHORTFALLS}
     out["per_situation"] = table
     return out
 

@@ -79,6 +79,20 @@ def traffic_section(closed_dir: Path, md_dir: Path, level: int = 2) -> list[str]
         L.append(
             f"| {name} | " + " | ".join(cell(m.get(key), digits) for m in methods.values()) + " |"
         )
+    if all("not_completed" in m for m in methods.values()):
+        reasons = next(iter(methods.values()))["not_completed"]
+        L.append(
+            f"| not completed: {' / '.join(reasons)} | "
+            + " | ".join(
+                " / ".join(str(m["not_completed"][k]) for k in reasons) for m in methods.values()
+            )
+            + " |"
+        )
+        L.append(
+            "\nWhy a drive is not completed (the first that applies): the planner found no valid "
+            "policy in some cycle and braked; it stood ≥ 1 s while the human drove; or it drove "
+            "and fell behind the human.\n"
+        )
     t = s.get("targets") or {}
     if t:
         L.append(

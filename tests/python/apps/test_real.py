@@ -364,8 +364,13 @@ def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
         if row["method"] == "human":
             assert float(row["ade_m"]) == 0.0 and row["completed"] == "True"
         assert int(row["samples"]) > 10 and int(row["red_violations"]) == 0
+        # Why a drive fell short, for exactly the drives that did (dse-plan's drives too).
+        assert (row["shortfall"] == "") == (row["completed"] == "True")
+        assert int(row["brake_fallbacks"]) >= 0 and float(row["stopped_s"]) >= 0.0
     for entry in s["methods"].values():
         assert entry["drives"] == 2 and entry["per_situation"]
+        short = round(entry["drives"] * (1.0 - entry["completed_pct"] / 100.0))
+        assert sum(entry["not_completed"].values()) == short
         assert sum(v["samples"] for v in entry["per_situation"].values()) > 0
     assert s["targets"]["best_learned"] in summary["methods"]
     assert summary["closed_loop"]["targets"] == s["targets"]
@@ -388,6 +393,7 @@ def _check_closed_loop(out: Path, summary: dict[str, Any], report: str) -> None:
     assert s["plots"] and all((cl / name).stat().st_size > 1000 for name in s["plots"])
     assert any(name.endswith(".gif") for name in s["plots"])
     assert "Closed loop among recorded traffic" in report
+    assert "| not completed: no valid policy / stopped / slower |" in report
     assert "closed_loop_s" in summary["timings"]
 
 

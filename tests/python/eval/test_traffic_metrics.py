@@ -18,7 +18,7 @@ from dse import _core
 from dse.data.scenario import read_scenario
 from dse.data.trajectory import Drive
 from dse.eval.closed_loop_metrics import Course
-from dse.eval.traffic_metrics import score_drive
+from dse.eval.traffic_metrics import SHORTFALLS, score_drive
 
 DATA = Path(__file__).parents[2] / "data"
 VEHICLE = dse.PlannerParams().vehicle
@@ -135,6 +135,30 @@ def test_displacement_progress_curb_and_red_light() -> None:
     late = _drive(200.0 - C - 2.25 - 8.0 * 24.6, 8.0, 260)
     red = score_drive(course, late, late, np.full(len(late.t), 4), 8.0)
     assert red.metrics["red_violations"] == 1
+
+
+def test_a_drive_short_of_the_human_says_why() -> None:
+    doc, core, course = _straight([])
+    human = _drive(5.0, 10.0, 50)
+    done = _score(doc, core, course, human, human).metrics
+    assert done["completed"] and done["shortfall"] == "" and done["brake_fallbacks"] == 0
+    # Driving behind the human.
+    slow = _score(doc, core, course, human, _drive(5.0, 5.0, 50)).metrics
+    assert slow["shortfall"] == "slower" and slow["stopped_s"] == 0.0
+    # Standing 2 s (20 samples) while the human drives, then driving on.
+    stop = _drive(5.0, 5.0, 50)
+    stop.x[10:30], stop.v[10:30] = stop.x[10], 0.0
+    stop.x[30:] -= stop.x[30] - stop.x[10]
+    stopped = _score(doc, core, course, human, stop).metrics
+    assert stopped["stopped_s"] == pytest.approx(2.0) and stopped["shortfall"] == "stopped"
+    # A brake fallback in any cycle comes first.
+    stop.fallback_brake = np.zeros(50, dtype=bool)
+    stop.fallback_brake[3] = True
+    braked = _score(doc, core, course, human, stop).metrics
+    assert braked["brake_fallbacks"] == 1 and braked["shortfall"] == SHORTFALLS[0]
+    # A drive completed in spite of a fallback has no shortfall.
+    human.fallback_brake = stop.fallback_brake
+    assert _score(doc, core, course, human, human).metrics["shortfall"] == ""
 
 
 def test_bad_input_is_named() -> None:
