@@ -2,10 +2,13 @@
 online evaluation pass that follows each epoch (ED / NLL over the split); with --processes, whole
 ``dse train`` runs as data-parallel groups of 1 and 2 processes (torchrun, gloo), their median
 epoch time, train cycles/s and each process's peak resident memory beside the in-memory size of
-the split it loads.
+the split it loads; with --stream-mb, each group also streams its splits from the buffer in
+windows of at most that many MB (``dse train --stream-mb``, dse.irl.stream), the largest window
+it read beside.
 
 Usage: python benchmarks/train_throughput.py [--buffer DIR] [--methods piirl,pidirl] [--threads 1]
                                              [--processes 1 2] [--epochs 3] [--seconds 60]
+                                             [--stream-mb 64]
 Without --buffer it builds a small buffer first (the default course, --seconds of calm driving at
 256 policies, into a temporary folder; the build time is not part of the figures). Not a test.
 """
@@ -26,6 +29,7 @@ import torch
 from dse.irl.data import action_scale, load_cycles
 from dse.irl.maths import FeatureScale
 from dse.irl.registry import METHODS
+from dse.irl.stream import data_bytes
 from dse.irl.train import TrainConfig, build_model, make_optimizer, run_epoch
 
 
@@ -78,22 +82,28 @@ _PEAK_RSS = (
 def split_bytes(buffer: Path, method: str) -> int:
     """Bytes of the train split's tensors as ``dse train`` holds them in memory."""
     config = TrainConfig(method=method, progress=False).resolved()
-    data = load_cycles(buffer, "train", subset=config.subset if config.deep else None)
-    tensors = [getattr(data, f) for f in data.__dataclass_fields__]
-    return sum(t.numel() * t.element_size() for t in tensors if isinstance(t, torch.Tensor))
+    return data_bytes(load_cycles(buffer, "train", subset=config.subset if config.deep else None))
 
 
 def measure_group(
-    buffer: Path, method: str, processes: int, threads: int, epochs: int, out: Path
+    buffer: Path,
+    method: str,
+    processes: int,
+    threads: int,
+    epochs: int,
+    out: Path,
+    stream_mb: float = 0.0,
 ) -> dict[str, float]:
     """One ``dse train`` run as a torchrun group of ``processes`` (every train cycle fitted, no
-    test split): the median epoch's training seconds, train cycles/s and the peak RSS of one
-    process."""
-    run = out / f"{method}_{processes}"
+    test split; streamed in windows of ``stream_mb`` MB, 0: in memory): the median epoch's
+    training seconds and the median seconds of the evaluation after it, train cycles/s, the
+    peak RSS of one process and the largest window read (MB; 0 in memory)."""
+    run = out / f"{method}_{processes}_{stream_mb:g}"
     launch = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
     launch += ["--nproc-per-node", str(processes), "-m", "dse", "train", str(buffer)]
     launch += ["--method", method, "--epochs", str(epochs), "--threads", str(threads)]
     launch += ["--validation", "0", "--test-split", "none", "--no-progress", "--out", str(run)]
+    launch += ["--stream-mb", str(stream_mb)]
     proc = subprocess.run(
         [sys.executable, "-c", _PEAK_RSS, *launch], capture_output=True, text=True
     )
@@ -102,30 +112,44 @@ def measure_group(
     rows = json.loads((run / "metrics.json").read_text())[1:]
     cycles = int(json.loads((run / "config.json").read_text())["train_cycles"])
     epoch_s = statistics.median(r["seconds"] for r in rows)
+    stream = json.loads((run / "selection.json").read_text())["stream"]
     return {
         "epoch_s": epoch_s,
+        "eval_s": statistics.median(r["eval_seconds"] for r in rows),
         "cycles_per_s": cycles / epoch_s,
         "peak_rss_mb": int(proc.stdout.split()[-1]) / 1024,
+        "window_mb": stream["train"]["peak_bytes"] / 2**20 if stream else 0.0,
     }
 
 
-def groups(buffer: Path, methods: list[str], processes: list[int], threads: int, epochs: int):
+def groups(
+    buffer: Path,
+    methods: list[str],
+    processes: list[int],
+    threads: int,
+    epochs: int,
+    stream_mb: float,
+) -> None:
     print(f"\ndata-parallel groups: {threads} thread(s) per process, {epochs} epochs each")
     print(
-        f"{'method':<16} {'procs':>5} {'s/epoch':>8} {'cycles/s':>9} {'vs 1':>5} "
-        f"{'peak RSS MB/proc':>17} {'split MB':>9}"
+        f"{'method':<16} {'data':>12} {'procs':>5} {'s/epoch':>8} {'eval s':>7} {'cycles/s':>9} "
+        f"{'vs 1':>5} {'peak RSS MB/proc':>17} {'split MB':>9} {'window MB':>10}"
     )
+    modes = [0.0, stream_mb] if stream_mb > 0 else [0.0]
     with tempfile.TemporaryDirectory() as tmp:
         for method in methods:
             size = split_bytes(buffer, method) / 2**20
-            base = None
-            for n in processes:
-                r = measure_group(buffer, method, n, threads, epochs, Path(tmp))
-                base = base or r["cycles_per_s"]
-                print(
-                    f"{method:<16} {n:>5} {r['epoch_s']:>8.2f} {r['cycles_per_s']:>9.0f} "
-                    f"{r['cycles_per_s'] / base:>5.2f} {r['peak_rss_mb']:>17.0f} {size:>9.1f}"
-                )
+            for mode in modes:
+                base = None
+                data = f"stream {mode:g} MB" if mode else "in memory"
+                for n in processes:
+                    r = measure_group(buffer, method, n, threads, epochs, Path(tmp), mode)
+                    base = base or r["cycles_per_s"]
+                    print(
+                        f"{method:<16} {data:>12} {n:>5} {r['epoch_s']:>8.2f} {r['eval_s']:>7.2f} "
+                        f"{r['cycles_per_s']:>9.0f} {r['cycles_per_s'] / base:>5.2f} "
+                        f"{r['peak_rss_mb']:>17.0f} {size:>9.1f} {r['window_mb']:>10.1f}"
+                    )
 
 
 def main() -> None:
@@ -137,6 +161,9 @@ def main() -> None:
     parser.add_argument("--processes", type=int, nargs="*", default=[], help="e.g. 1 2")
     parser.add_argument("--epochs", type=int, default=3, help="epochs of each group run")
     parser.add_argument("--seconds", type=float, default=60.0, help="driving of the built buffer")
+    parser.add_argument(
+        "--stream-mb", type=float, default=0.0, help="groups: also streamed in windows of N MB"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         buffer = args.buffer or small_buffer(Path(tmp), args.seconds)
@@ -149,7 +176,14 @@ def main() -> None:
                 f"{r['epoch_s']:>8.2f}   ({r['targets']} train cycles x {r['policies']} policies)"
             )
         if args.processes:
-            groups(Path(buffer), args.methods.split(","), args.processes, args.threads, args.epochs)
+            groups(
+                Path(buffer),
+                args.methods.split(","),
+                args.processes,
+                args.threads,
+                args.epochs,
+                args.stream_mb,
+            )
 
 
 if __name__ == "__main__":

@@ -229,6 +229,13 @@ def _add_train(sub: SubParsers) -> None:
     trn.add_argument("--seed", type=int, default=None)
     _add_method_options(trn)
     trn.add_argument("--threads", type=int, default=None, help="torch threads")
+    trn.add_argument(
+        "--stream-mb",
+        type=float,
+        default=None,
+        help="stream the splits from the buffer in windows of whole drives of at most this many "
+        "MB (bounded memory); default 0: in memory",
+    )
     trn.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     trn.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -91,6 +91,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "kernel": args.kernel,
         "history": args.history,
         "threads": args.threads,
+        "stream_mb": args.stream_mb,
         "tensorboard": True if args.tensorboard else None,
         "progress": False if args.no_progress else None,
     }

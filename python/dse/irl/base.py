@@ -6,6 +6,7 @@ stored in the model as the buffer ``feature_scale``) and always hands out the pl
 weights ``theta_raw = exp(log theta_norm) / feature_scale``.
 """
 
+from collections.abc import Iterable
 from typing import ClassVar
 
 import torch
@@ -51,10 +52,14 @@ class RewardModel(nn.Module):
         theta = self.theta_raw(self.batch_log_theta(data, idx))
         return maths.nll(theta, data.features[idx], data.valid[idx], data.demo_index[idx]).mean()
 
-    def begin_epoch(self, data: CycleData) -> dict[str, float]:
-        """Called before every training epoch with the training data (PILIRL's E-step); returns
-        extra metrics for the epoch."""
+    def begin_epoch(self, windows: Iterable[CycleData]) -> dict[str, float]:
+        """Called before every training epoch with the training data as its windows in order
+        (one: the split in memory; several: a :class:`dse.irl.stream.CycleStream`'s, each read
+        when iterated): PILIRL's E-step. Returns extra metrics for the epoch."""
         return {}
+
+    def begin_window(self, k: int, data: CycleData) -> None:
+        """Called before the mini-batches of window ``k`` (``data``) of the epoch."""
 
     @torch.no_grad()
     def infer_log_theta(self, data: CycleData, history: int | None = None) -> torch.Tensor:

@@ -287,18 +287,22 @@ class _PolicyArrays:
 
 
 def _demonstration_targets(
-    buf: Buffer, split: str, meta: dict[str, np.ndarray], valid: torch.Tensor
+    buf: Buffer,
+    split: str,
+    meta: dict[str, np.ndarray],
+    valid: torch.Tensor,
+    require_targets: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The demonstration index of every cycle (n,) int64 (0 where there is none) and which
     cycles are targets (n,) bool: an unfiltered demonstration at a valid policy. Raises
-    ValueError when there is none."""
+    ValueError when there is none (unless not ``require_targets``)."""
     n = len(meta["demo_index"])
     demo = meta["demo_index"].astype(np.int64)
     has_demo = (demo >= 0) & ~meta["filtered"].astype(bool)
     demo_safe = np.where(has_demo, demo, 0)
     rows = np.arange(n)
     has_demo &= valid.numpy()[rows, demo_safe]
-    if not has_demo.any():
+    if require_targets and not has_demo.any():
         raise ValueError(
             f"load_cycles(): buffer {buf.root}, split {split!r} has {n} cycles but no valid "
             "demonstration (all filtered: the human is farther than filter_distance_m from every "
@@ -315,6 +319,7 @@ def load_cycles(
     progress: bool = False,
     positions: np.ndarray | None = None,
     subset_rule: str = "stride",
+    require_targets: bool = True,
 ) -> CycleData:
     """Loads a split of a buffer into memory (see :class:`CycleData`).
 
@@ -323,6 +328,8 @@ def load_cycles(
     ``positions``: load these buffer positions instead of a whole split (e.g. the fitted or
     validation cycles of :func:`dse.irl.validation.validation_split`); ``split`` then only
     names them (``CycleData.split``, messages), e.g. "fit" or "val".
+    ``require_targets`` off: a selection without any valid demonstration is no error (a
+    window of a streamed split, :mod:`dse.irl.stream`, which checks the whole split).
     Raises ValueError for an empty buffer or split, a split without any valid demonstration,
     or non-finite features / distances at valid policies (naming the cycle)."""
     buf = buffer if isinstance(buffer, Buffer) else Buffer(buffer)
@@ -351,7 +358,7 @@ def load_cycles(
             per_cycle[k].append(block[k])
     meta = {k: np.concatenate(v) for k, v in per_cycle.items()}
     meta.update({k: buf.index[k][positions] for k in indexed})
-    demo_safe, has_demo = _demonstration_targets(buf, split, meta, arrays.valid)
+    demo_safe, has_demo = _demonstration_targets(buf, split, meta, arrays.valid, require_targets)
     drive = meta["drive_id"].astype(np.int64)
     return CycleData(
         features=arrays.features,
@@ -376,13 +383,34 @@ def load_cycles(
     )
 
 
+def action_sums(
+    data: CycleData, shift: torch.Tensor | None = None
+) -> tuple[int, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sums for :func:`action_scale_from_sums` over the valid policies of the encoder subset:
+    (count, shift (8,), sum of a - shift, sum of (a - shift)^2), float64; ``shift`` (default: the
+    first valid action) keeps the sums' difference well conditioned. Sums of several
+    selections with the same shift add up."""
+    if data.enc_actions is None or data.enc_valid is None:
+        raise ValueError("action_scale(): the data was loaded without the encoder subset")
+    a = data.enc_actions[data.enc_valid].double()
+    if shift is None:
+        shift = a[0] if len(a) else torch.zeros(NUM_ACTIONS, dtype=torch.float64)
+    d = a - shift
+    return len(a), shift, d.sum(0), (d * d).sum(0)
+
+
+def action_scale_from_sums(count: int, s1: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
+    """The (8,) float32 standard deviation (n - 1 in the denominator) from the sums of
+    :func:`action_sums`; 1 where an action never varies or there are fewer than 2 actions."""
+    if count < 2:
+        return torch.ones(NUM_ACTIONS)
+    var = ((s2 - s1 * s1 / count) / (count - 1)).clamp(min=0.0)
+    s = var.sqrt().float()
+    return torch.where(s > 1e-9, s, torch.ones_like(s))
+
+
 def action_scale(data: CycleData) -> torch.Tensor:
     """Per-channel standard deviation of the actions over valid policies of the encoder subset
     (8,) float32 (1 where an action never varies)."""
-    if data.enc_actions is None or data.enc_valid is None:
-        raise ValueError("action_scale(): the data was loaded without the encoder subset")
-    a = data.enc_actions[data.enc_valid]
-    if a.shape[0] < 2:
-        return torch.ones(NUM_ACTIONS)
-    s = a.double().std(0).float()
-    return torch.where(s > 1e-9, s, torch.ones_like(s))
+    count, _, s1, s2 = action_sums(data)
+    return action_scale_from_sums(count, s1, s2)

@@ -3,12 +3,15 @@ across the processes of a data-parallel group), the optimiser, and an in-memory 
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from tqdm import tqdm
 
 from dse.irl import distributed
 from dse.irl.base import RewardModel
 from dse.irl.data import CycleData
+from dse.irl.stream import CycleStream
 
 __all__ = ["fit", "make_optimizer", "run_epoch"]
 
@@ -16,24 +19,59 @@ __all__ = ["fit", "make_optimizer", "run_epoch"]
 def run_epoch(
     model: RewardModel,
     optimizer: torch.optim.Optimizer,
-    data: CycleData,
+    data: CycleData | CycleStream,
     batch_size: int,
     seed: int,
     progress: bool = False,
     desc: str = "epoch",
 ) -> tuple[dict[str, float], float]:
     """One epoch: ``model.begin_epoch`` (PILIRL's E-step), then mini-batch steps over the target
-    cycles in an order shuffled by ``seed``. Returns (the epoch's extra metrics, mean loss)."""
+    cycles in an order shuffled by ``seed``. A :class:`~dse.irl.stream.CycleStream` is read
+    window by window in an order shuffled by ``seed``, its cycles shuffled within each window
+    (one window: the in-memory epoch). Returns (the epoch's extra metrics, mean loss)."""
 
     model.train()
     g = distributed.group()
-    extra = model.begin_epoch(data)
+    if isinstance(data, CycleStream):
+        extra = model.begin_epoch(data)
+        order, counts = data.order(seed), data.target_counts
+    else:
+        extra = model.begin_epoch([data])
+        order, counts = [0], [len(data.target_indices)]
+    bar = tqdm(
+        total=sum(-(-c // batch_size) for c in counts),
+        desc=desc,
+        unit="batch",
+        leave=False,
+        disable=not progress,
+    )
+    total, batches = 0.0, 0
+    for k in order:
+        window = data.window(k) if isinstance(data, CycleStream) else data
+        wseed = data.window_seed(seed, k) if isinstance(data, CycleStream) else seed
+        model.begin_window(k, window)
+        t, b = _window_steps(model, optimizer, window, batch_size, wseed, g, bar)
+        total, batches = total + t, batches + b
+    bar.close()
+    return extra, total / max(batches, 1)
+
+
+def _window_steps(
+    model: RewardModel,
+    optimizer: torch.optim.Optimizer,
+    data: CycleData,
+    batch_size: int,
+    seed: int,
+    g: distributed.Group,
+    bar: Any,
+) -> tuple[float, int]:
+    """The mini-batch steps over the target cycles of ``data`` shuffled by ``seed``: (the sum of
+    the batch losses, the number of batches)."""
     targets = data.target_indices
     gen = torch.Generator().manual_seed(seed)
     perm = targets[torch.randperm(len(targets), generator=gen)]
     total, batches = 0.0, 0
-    starts = range(0, len(perm), batch_size)
-    for lo in tqdm(starts, desc=desc, unit="batch", leave=False, disable=not progress):
+    for lo in range(0, len(perm), batch_size):
         idx = perm[lo : lo + batch_size]
         optimizer.zero_grad(set_to_none=True)
         # Under torchrun each process takes its share of the batch (distributed.py): its mean
@@ -53,7 +91,8 @@ def run_epoch(
         optimizer.step()
         total += float(loss)
         batches += 1
-    return extra, total / max(batches, 1)
+        bar.update()
+    return total, batches
 
 
 def make_optimizer(

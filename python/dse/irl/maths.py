@@ -149,6 +149,15 @@ class FeatureScale:
     ) -> FeatureScale:
         """Computes the statistic from ``features`` (n, P, 15) and ``valid`` (n, P), in chunks of
         cycles (features must be finite at valid policies)."""
+        return cls.from_sums(*cls.std_sums(features, valid, chunk))
+
+    @staticmethod
+    def std_sums(
+        features: torch.Tensor, valid: torch.Tensor, chunk: int = 256
+    ) -> tuple[torch.Tensor, int]:
+        """The statistic's sums over ``features`` (n, P, 15) / ``valid`` (n, P): the per-cycle
+        standard deviations summed (15,) float64 and the number of cycles with >= 2 valid
+        policies. Sums of several selections add up (:meth:`from_sums`)."""
         _check(features, valid, "FeatureScale.from_features()")
         total = torch.zeros(NUM_FEATURES, dtype=torch.float64)
         count = 0
@@ -163,6 +172,11 @@ class FeatureScale:
             var = (((f - mean.unsqueeze(1)) ** 2) * m).sum(1) / cnt.clamp(min=1)
             total += var.sqrt()[use].sum(0)
             count += int(use.sum())
+        return total, count
+
+    @classmethod
+    def from_sums(cls, total: torch.Tensor, count: int) -> FeatureScale:
+        """The scale from :meth:`std_sums` (added over selections); ones without a cycle."""
         if count == 0:
             return cls.ones()
         s = (total / count).numpy()

@@ -24,6 +24,7 @@ the latent model's own policy distribution ``sum_c beta_c p(pi | theta_c)``:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -81,6 +82,7 @@ class PILIRL(RewardModel):
         self.register_buffer("psi", torch.full((clusters,), 1.0 / clusters))
         self.register_buffer("psi_by_situation", torch.full((N_SITUATIONS, clusters), 1 / clusters))
         self._beta: torch.Tensor | None = None
+        self._betas: list[torch.Tensor] = []  # the epoch's E-step, per window
 
     def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
         """As torch's; a model saved before ``psi_by_situation`` existed gets ``psi`` in every
@@ -110,6 +112,12 @@ class PILIRL(RewardModel):
     def e_step(self, data: CycleData) -> tuple[torch.Tensor, float]:
         """Responsibilities beta (n, N) of every target cycle (zero rows elsewhere) and the mean
         mixture log-likelihood ``mean_D log sum_c psi(c) p(pi^D | theta_c)`` (nats)."""
+        beta, total = self._e_step_sum(data)
+        return beta, total / max(len(data.target_indices), 1)
+
+    @torch.no_grad()
+    def _e_step_sum(self, data: CycleData) -> tuple[torch.Tensor, float]:
+        """:meth:`e_step` with the log-likelihood summed over the target cycles."""
         beta = torch.zeros((len(data), self.clusters))
         targets = data.target_indices
         total = 0.0
@@ -119,23 +127,37 @@ class PILIRL(RewardModel):
             joint = self.demo_log_likelihoods(data, idx) + log_psi
             total += float(torch.logsumexp(joint, dim=1).sum())
             beta[idx] = torch.softmax(joint, dim=1)
-        return beta, total / max(len(targets), 1)
+        return beta, total
 
     def mixture_log_likelihood(self, data: CycleData) -> float:
         """The EM objective (mean over target cycles, nats); rises over EM iterations."""
         return self.e_step(data)[1]
 
-    def begin_epoch(self, data: CycleData) -> dict[str, float]:
-        beta, ll = self.e_step(data)
-        self._beta = beta
-        targets = data.target_indices
-        self.psi.copy_(beta[targets].mean(0))
-        situation = data.situation[targets]
+    def begin_epoch(self, windows: Iterable[CycleData]) -> dict[str, float]:
+        """The E-step over every window (the responsibilities of all target cycles, kept per
+        window for :meth:`batch_loss`), then psi and the per-situation priors from them."""
+        betas, target_beta, target_situation = [], [], []
+        total, count = 0.0, 0
+        for data in windows:
+            beta, ll_sum = self._e_step_sum(data)
+            targets = data.target_indices
+            betas.append(beta)
+            target_beta.append(beta[targets])
+            target_situation.append(data.situation[targets])
+            total, count = total + ll_sum, count + len(targets)
+        self._betas = betas
+        self._beta = betas[0] if len(betas) == 1 else None
+        ll = total / max(count, 1)
+        beta_t, situation = torch.cat(target_beta), torch.cat(target_situation)
+        self.psi.copy_(beta_t.mean(0))
         for s in range(1, N_SITUATIONS + 1):
-            b = beta[targets][situation == s]
+            b = beta_t[situation == s]
             prior = SITUATION_PRIOR_CYCLES * self.psi
             self.psi_by_situation[s - 1] = (b.sum(0) + prior) / (len(b) + SITUATION_PRIOR_CYCLES)
         return {"mixture_ll": ll, **{f"psi_{c}": float(p) for c, p in enumerate(self.psi)}}
+
+    def begin_window(self, k: int, data: CycleData) -> None:
+        self._beta = self._betas[k]
 
     def situation_prior(self, situation: torch.Tensor) -> torch.Tensor:
         """``psi_s`` (n, N) of the online labels ``situation`` (n,) (``psi`` outside 1..4)."""

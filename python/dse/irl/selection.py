@@ -21,6 +21,7 @@ import torch
 
 from dse.irl.base import RewardModel
 from dse.irl.data import CycleData
+from dse.irl.stream import CycleStream
 from dse.util.io import atomic_open, atomic_write_json
 
 #: Validation metrics a run may be selected by (lower is better for all).
@@ -110,19 +111,30 @@ def should_stop(best: Best, epoch: int, patience: int) -> bool:
     return patience > 0 and best.epoch >= 0 and epoch - best.epoch >= patience
 
 
-def evaluate_split(model: RewardModel, data: CycleData, prefix: str) -> dict[str, float]:
+def evaluate_split(
+    model: RewardModel, data: CycleData | CycleStream, prefix: str
+) -> dict[str, float]:
     """Mean ED (m), NLL (nats) and optimal-policy distance d(zeta, pi*) (m) of the model's online
-    weights over the target cycles, and of the method's own ``score_extras``."""
+    weights over the target cycles, and of the method's own ``score_extras``; over every window
+    of a :class:`~dse.irl.stream.CycleStream` (sums in float64)."""
     model.eval()
-    s = model.score(data)
-    t = data.target
     keys = ("ed", "nll", "optimal_distance", *model.score_extras)
-    return {f"{prefix}_{k}": float(s[k][t].float().mean()) for k in keys}
+    if isinstance(data, CycleData):
+        s = model.score(data)
+        t = data.target
+        return {f"{prefix}_{k}": float(s[k][t].float().mean()) for k in keys}
+    sums, count = dict.fromkeys(keys, 0.0), 0
+    for window in data:
+        s, t = model.score(window), window.target
+        for k in keys:
+            sums[k] += float(s[k][t].double().sum())
+        count += int(t.sum())
+    return {f"{prefix}_{k}": sums[k] / count for k in keys}
 
 
 def metrics_row(
     model: RewardModel,
-    splits: dict[str, CycleData | None],
+    splits: dict[str, CycleData | CycleStream | None],
     epoch: int,
     seconds: float,
     extra: dict[str, float],

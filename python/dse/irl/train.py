@@ -63,6 +63,7 @@ from dse.irl.selection import (
     set_lr,
     should_stop,
 )
+from dse.irl.stream import CycleStream, open_stream
 from dse.irl.train_config import (
     LEGACY_FIELDS,
     RESUMABLE_CHANGES,
@@ -180,13 +181,30 @@ class _Splits:
     """The data of a run: the fitted cycles, the validation cycles (None without a validation
     split) and the test split (None without ``test_split``)."""
 
-    train: CycleData
-    val: CycleData | None
-    test: CycleData | None
+    train: CycleData | CycleStream
+    val: CycleData | CycleStream | None
+    test: CycleData | CycleStream | None
     validation: ValidationSplit | None
 
-    def named(self) -> dict[str, CycleData | None]:
+    def named(self) -> dict[str, CycleData | CycleStream | None]:
         return {"train": self.train, "val": self.val, "test": self.test}
+
+    def stream_meta(self) -> dict[str, Any] | None:
+        """The windows, cap and largest window read of each streamed split (None in memory)."""
+        streams = {k: d for k, d in self.named().items() if isinstance(d, CycleStream)}
+        if not streams:
+            return None
+        return {
+            k: {"windows": len(d.windows), "max_bytes": d.max_bytes, "peak_bytes": d.peak_bytes}
+            for k, d in streams.items()
+        }
+
+
+def _targets(data: CycleData | CycleStream | None) -> int:
+    """The target cycles of a split (0: none)."""
+    if data is None:
+        return 0
+    return data.targets if isinstance(data, CycleStream) else int(data.target.sum())
 
 
 def _load_split_data(buf: Buffer, config: TrainConfig) -> _Splits:
@@ -199,14 +217,21 @@ def _load_split_data(buf: Buffer, config: TrainConfig) -> _Splits:
         "subset_rule": config.subset_rule,
         "progress": config.progress,
     }
+
+    def load(name: str, positions: Any = None) -> CycleData | CycleStream:
+        if config.stream_mb > 0:
+            cap = int(config.stream_mb * 1e6)
+            return open_stream(buf, name, cap, positions=positions, **kw)
+        return load_cycles(buf, name, positions=positions, **kw)
+
     split = None
     if config.validation > 0:
         split = validation_split(buf, config.validation, field="TrainConfig.validation")
-        train_data = load_cycles(buf, "train", positions=split.fit, **kw)
-        val_data: CycleData | None = load_cycles(buf, "val", positions=split.val, **kw)
+        train_data = load("train", split.fit)
+        val_data: CycleData | CycleStream | None = load("val", split.val)
     else:
-        train_data, val_data = load_cycles(buf, "train", **kw), None
-    test_data = load_cycles(buf, config.test_split, **kw) if config.test_split else None
+        train_data, val_data = load("train"), None
+    test_data = load(config.test_split) if config.test_split else None
     return _Splits(train_data, val_data, test_data, split)
 
 
@@ -289,8 +314,12 @@ def _set_aside_damaged(state: _State, g: distributed.Group) -> None:
 def _initial_state(config: TrainConfig, data: _Splits) -> _State:
     """A fresh model (feature scale from the fitted cycles) before its epoch 0 row."""
     t = data.train
-    scale = FeatureScale.from_features(t.features, t.valid)
-    model = build_model(config, scale, action_scale(t) if config.deep else None, t.policies)
+    if isinstance(t, CycleStream):
+        scale, actions = t.feature_scale(), t.action_scale() if config.deep else None
+    else:
+        scale = FeatureScale.from_features(t.features, t.valid)
+        actions = action_scale(t) if config.deep else None
+    model = build_model(config, scale, actions, t.policies)
     best = Best(config.select) if data.val is not None else None
     return _State(model, None, 0, [], best)
 
@@ -306,9 +335,9 @@ def _write_run_config(
         command="train",
         buffer=str(Path(buffer).resolve()),
         feature_scale=list(model.scale().scale),
-        train_cycles=int(data.train.target.sum()),
-        val_cycles=int(data.val.target.sum()) if data.val is not None else 0,
-        test_cycles=int(data.test.target.sum()) if data.test is not None else 0,
+        train_cycles=_targets(data.train),
+        val_cycles=_targets(data.val),
+        test_cycles=_targets(data.test),
         validation=data.validation.meta() if data.validation is not None else None,
         model_schema_version=MODEL_SCHEMA_VERSION,
     )
@@ -367,6 +396,7 @@ def _selection(
         "validation": data.validation.meta() if data.validation is not None else None,
         "lr_schedule": config.lr_schedule,
         "weight_decay": config.weight_decay,
+        "stream": data.stream_meta(),
     }
 
 

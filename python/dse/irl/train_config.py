@@ -74,6 +74,10 @@ class TrainConfig:
     lr_schedule: str = "constant"  # "constant", "cosine" or "step" over the epochs (LR_SCHEDULES)
     keep_checkpoints: int = 2  # newest epoch checkpoints kept on disk
     threads: int = 2  # torch intra-op threads
+    # Stream every split from the buffer in windows of whole drives of at most this many MB
+    # (dse.irl.stream: bounded memory, the same numbers as in memory with one window); 0: load
+    # each split into memory.
+    stream_mb: float = 0.0
     tensorboard: bool = False  # also log to RUN_DIR/tensorboard (needs the package)
     progress: bool = True  # tqdm progress bars
 
@@ -109,6 +113,9 @@ class TrainConfig:
                 isinstance(value, (int, float)) and math.isfinite(value) and value > 0
             ):
                 raise ValueError(f"TrainConfig.{name} must be positive or None, got {value!r}")
+        m = self.stream_mb
+        if isinstance(m, bool) or not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+            raise ValueError(f"TrainConfig.stream_mb must be >= 0 (MB; 0: in memory), got {m!r}")
         if not (isinstance(self.weight_decay, (int, float)) and self.weight_decay >= 0):
             raise ValueError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay!r}")
         self._check_selection()

@@ -1,0 +1,230 @@
+"""Training data streamed from the buffer (issue 16, ``TrainConfig.stream_mb``): a split cut
+into windows of whole drives, each at most ``max_bytes`` once in memory, read one at a time.
+
+A window holds whole drives, so everything a model reads across cycles stays inside it: the
+predecessor links of the encoders and PILIRL's online pass run as they do on the whole split,
+and a window's scores are those cycles' scores of the in-memory path. The split-wide statistics
+are sums over the windows (:meth:`CycleStream.feature_scale`, :meth:`CycleStream.action_scale`),
+an epoch visits the windows in a seeded order and shuffles the cycles within each
+(:func:`dse.irl.epochs.run_epoch`), and the metrics are means over every window's target cycles
+(:func:`dse.irl.selection.evaluate_split`). With one window (a cap above the split) training is
+the in-memory training, number for number (the tests check it).
+
+What one window costs in memory is counted from its tensors (:func:`data_bytes`);
+``CycleStream.peak_bytes`` is the largest so far, never above ``max_bytes`` (a drive larger than
+the cap is refused by name). The transient read buffers of :func:`dse.irl.data.load_cycles`
+(``READ_CHUNK`` cycles) come on top.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from dse.data.buffer import Buffer
+from dse.irl.data import (
+    CycleData,
+    _order,
+    _split_positions,
+    action_scale_from_sums,
+    action_sums,
+    load_cycles,
+)
+from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES, FeatureScale
+
+__all__ = ["CycleStream", "cycle_bytes", "data_bytes", "open_stream"]
+
+# Bytes per cycle of the per-cycle fields of CycleData (demo_index ... situation_hindsight: 9
+# int64 / float64 tensors and the target flag), beside its per-policy tensors.
+_PER_CYCLE_BYTES = 9 * 8 + 1
+
+
+def cycle_bytes(policies: int, subset: int | None) -> int:
+    """Bytes one cycle takes in a :class:`CycleData` of ``policies`` policies (and the encoder
+    subset of ``subset``): features float32 (P, 15), valid bool and distance float32 (P,), the
+    subset's features, actions and valid flags, and the per-cycle fields."""
+    per_policy = policies * (NUM_FEATURES * 4 + 1 + 4)
+    per_subset = (subset or 0) * (NUM_FEATURES * 4 + NUM_ACTIONS * 4 + 1)
+    return per_policy + per_subset + _PER_CYCLE_BYTES
+
+
+def _fixed_bytes(subset: int | None) -> int:
+    """Bytes of a :class:`CycleData` that do not grow with its cycles (``enc_index``)."""
+    return (subset or 0) * 8
+
+
+def data_bytes(data: CycleData) -> int:
+    """The bytes of every tensor a :class:`CycleData` holds."""
+    total = 0
+    for value in vars(data).values():
+        if isinstance(value, torch.Tensor):
+            total += value.element_size() * value.nelement()
+    return total
+
+
+@dataclass
+class CycleStream:
+    """One split of a buffer as windows of whole drives (:func:`open_stream`). ``windows[k]``
+    the buffer positions of window k, in (drive, time) order: their concatenation is the
+    order of the in-memory :class:`CycleData`."""
+
+    buffer: Buffer
+    split: str
+    windows: list[np.ndarray]
+    max_bytes: int
+    load_kw: dict[str, Any]
+    policies: int
+    peak_bytes: int = 0
+    _targets: list[int] | None = field(default=None, repr=False)
+    _sums: tuple[torch.Tensor, int, tuple[Any, ...] | None] | None = field(default=None, repr=False)
+
+    def __len__(self) -> int:
+        return int(sum(len(w) for w in self.windows))
+
+    def window(self, k: int) -> CycleData:
+        """Window k read from the buffer (its targets checked, :attr:`peak_bytes` updated)."""
+        data = load_cycles(
+            self.buffer,
+            self.split,
+            positions=self.windows[k],
+            require_targets=False,
+            **self.load_kw,
+        )
+        size = data_bytes(data)
+        if size > self.max_bytes:  # cycle_bytes under-counts: a bug, not a user error
+            raise RuntimeError(
+                f"CycleStream: window {k} of split {self.split!r} holds {size} bytes, above the "
+                f"cap of {self.max_bytes}"
+            )
+        self.peak_bytes = max(self.peak_bytes, size)
+        return data
+
+    def __iter__(self) -> Iterator[CycleData]:
+        for k in range(len(self.windows)):
+            yield self.window(k)
+
+    def order(self, seed: int) -> list[int]:
+        """The windows of an epoch in an order shuffled by ``seed`` (window 0 alone: [0])."""
+        gen = torch.Generator().manual_seed(seed)
+        return [int(k) for k in torch.randperm(len(self.windows), generator=gen)]
+
+    def window_seed(self, seed: int, k: int) -> int:
+        """The shuffling seed of window k's cycles in the epoch of ``seed`` (``seed`` itself for
+        window 0, so that one window shuffles as the in-memory epoch does)."""
+        return seed + 1_000_003 * k
+
+    def _pass(self) -> None:
+        """One pass: the target count of every window, the feature scale's sums and (encoder
+        subset loaded) the action scale's."""
+        targets: list[int] = []
+        total, count = torch.zeros(NUM_FEATURES, dtype=torch.float64), 0
+        acts: tuple[Any, ...] | None = None
+        for data in self:
+            targets.append(int(data.target.sum()))
+            t, c = FeatureScale.std_sums(data.features, data.valid)
+            total, count = total + t, count + c
+            if data.enc_actions is not None:
+                shift = acts[1] if acts is not None else None
+                n, shift, s1, s2 = action_sums(data, shift)
+                acts = (
+                    (n, shift, s1, s2)
+                    if acts is None
+                    else (acts[0] + n, shift, acts[2] + s1, acts[3] + s2)
+                )
+        self._targets = targets
+        self._sums = (total, count, acts)
+        if sum(targets) == 0:
+            raise ValueError(
+                f"load_cycles(): buffer {self.buffer.root}, split {self.split!r} has "
+                f"{len(self)} cycles but no valid demonstration (all filtered: the human is "
+                "farther than filter_distance_m from every valid policy)"
+            )
+
+    def _statistics(self) -> tuple[torch.Tensor, int, tuple[Any, ...] | None]:
+        if self._sums is None:
+            self._pass()
+        assert self._sums is not None
+        return self._sums
+
+    @property
+    def target_counts(self) -> list[int]:
+        """The number of target cycles of every window (one pass over the split, kept)."""
+        if self._targets is None:
+            self._pass()
+        assert self._targets is not None
+        return self._targets
+
+    @property
+    def targets(self) -> int:
+        return sum(self.target_counts)
+
+    def feature_scale(self) -> FeatureScale:
+        """:meth:`FeatureScale.from_features` of the whole split, from every window's sums."""
+        total, count, _ = self._statistics()
+        return FeatureScale.from_sums(total, count)
+
+    def action_scale(self) -> torch.Tensor:
+        """:func:`dse.irl.data.action_scale` of the whole split (the encoder subset loaded)."""
+        _, _, acts = self._statistics()
+        if acts is None:
+            raise ValueError("action_scale(): the data was loaded without the encoder subset")
+        return action_scale_from_sums(acts[0], acts[2], acts[3])
+
+
+def _drive_windows(
+    buf: Buffer, positions: np.ndarray, per_cycle: int, max_bytes: int, split: str
+) -> list[np.ndarray]:
+    """Consecutive runs of whole drives of ``positions`` ((drive, time) order), each at most
+    ``max_bytes`` at ``per_cycle`` bytes a cycle (``max_bytes`` already less the fixed bytes).
+    Raises ValueError naming a drive that alone exceeds the cap."""
+    drive = buf.index["drive_id"][positions]
+    cuts = np.flatnonzero(np.diff(drive)) + 1
+    starts = np.concatenate(([0], cuts))
+    ends = np.concatenate((cuts, [len(positions)]))
+    fit = max_bytes // per_cycle
+    windows: list[np.ndarray] = []
+    lo = 0
+    for a, b in zip(starts, ends, strict=True):
+        if b - a > fit:
+            raise ValueError(
+                f"TrainConfig.stream_mb: drive {int(drive[a])} of split {split!r} of buffer "
+                f"{buf.root} holds {b - a} cycles ({(b - a) * per_cycle / 1e6:.1f} MB), more "
+                f"than a window of {max_bytes / 1e6:.1f} MB ({fit} cycles) holds; a window "
+                "keeps whole drives: raise stream_mb"
+            )
+        if b - lo > fit:
+            windows.append(positions[lo:a])
+            lo = a
+    windows.append(positions[lo:])
+    return windows
+
+
+def open_stream(
+    buffer: str | Buffer,
+    split: str,
+    max_bytes: int,
+    positions: np.ndarray | None = None,
+    subset: int | None = None,
+    subset_rule: str = "stride",
+    progress: bool = False,
+    situations: Sequence[int] | None = None,
+) -> CycleStream:
+    """The split (or ``positions``, named ``split``, as :func:`dse.irl.data.load_cycles` takes
+    them) of ``buffer`` as a :class:`CycleStream` of windows of at most ``max_bytes``. Reads
+    only the buffer's index (the windows load when used). Raises ValueError for an empty
+    selection, a cap below one drive or not positive."""
+    buf = buffer if isinstance(buffer, Buffer) else Buffer(buffer)
+    if not (isinstance(max_bytes, int) and max_bytes > 0):
+        raise ValueError(f"open_stream(): max_bytes must be a positive integer, got {max_bytes!r}")
+    positions = _split_positions(buf, split, situations, positions)
+    positions, _ = _order(buf, positions)
+    per_cycle = cycle_bytes(buf.policies, subset)
+    windows = _drive_windows(
+        buf, positions, per_cycle, max(0, max_bytes - _fixed_bytes(subset)), split
+    )
+    kw: dict[str, Any] = {"subset": subset, "subset_rule": subset_rule, "progress": progress}
+    return CycleStream(buf, split, windows, max_bytes, kw, buf.policies)
