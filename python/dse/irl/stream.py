@@ -150,6 +150,13 @@ class CycleStream:
         assert self._sums is not None
         return self._sums
 
+    def checked(self) -> CycleStream:
+        """The stream after one pass over it (:attr:`target_counts`, the scales' sums): a
+        split without any valid demonstration is refused here, as loading it in memory would
+        be (ValueError), and so is a window with non-finite features."""
+        self._statistics()
+        return self
+
     @property
     def target_counts(self) -> list[int]:
         """The number of target cycles of every window (one pass over the split, kept)."""

@@ -221,7 +221,7 @@ def _load_split_data(buf: Buffer, config: TrainConfig) -> _Splits:
     def load(name: str, positions: Any = None) -> CycleData | CycleStream:
         if config.stream_mb > 0:
             cap = int(config.stream_mb * 1e6)
-            return open_stream(buf, name, cap, positions=positions, **kw)
+            return open_stream(buf, name, cap, positions=positions, **kw).checked()
         return load_cycles(buf, name, positions=positions, **kw)
 
     split = None

@@ -78,6 +78,12 @@ def test_windows_hold_whole_drives_under_the_cap(buffer: Path) -> None:
 def test_a_drive_larger_than_the_cap_is_refused_by_name(buffer: Path) -> None:
     with pytest.raises(ValueError, match=r"stream_mb: drive 0 of split 'train' .* raise stream_mb"):
         open_stream(buffer, "train", 100_000, subset=SUBSET)
+    # A selection without any demonstration fails on its first pass, as in memory.
+    whole = load_cycles(buffer, "train")
+    none = whole.position[~whole.target].numpy()
+    stream = open_stream(buffer, "val", 10**9, positions=none)
+    with pytest.raises(ValueError, match=r"split 'val' has \d+ cycles but no valid demonstration"):
+        stream.checked()
     with pytest.raises(ValueError, match=r"max_bytes must be a positive integer"):
         open_stream(buffer, "train", 0)
     with pytest.raises(ValueError, match=r"TrainConfig.stream_mb must be >= 0"):
