@@ -392,6 +392,10 @@ TEST(Planner, ACycleThatReusesTheWindowDoesNotAllocate) {
   Planner planner(sc, small_params(1024, 2));
   const Eigen::VectorXd theta = test::theta_default();
   ASSERT_EQ(planner.plan(sc.ego, theta, 0.0).status, PlanStatus::kOk);
+  // The first cycle asks the prefetch thread for the next window; OpenCV's own worker threads,
+  // which that build may start, allocate (and are not the cycle's): measured under load, 1 run
+  // in 60 counted their allocations when the build overlapped the measured cycle.
+  planner.wait_for_prefetch();
   const long n =
       test::allocations_of([&] { planner.plan(test::state_at(11.0, 0.0, 10.0), theta, 0.1); });
   ASSERT_FALSE(planner.last().map_rebuilt);
