@@ -303,12 +303,18 @@ def _demonstration_targets(
     rows = np.arange(n)
     has_demo &= valid.numpy()[rows, demo_safe]
     if require_targets and not has_demo.any():
-        raise ValueError(
-            f"load_cycles(): buffer {buf.root}, split {split!r} has {n} cycles but no valid "
-            "demonstration (all filtered: the human is farther than filter_distance_m from every "
-            "valid policy); build the buffer with more policies or drives"
-        )
+        raise no_demonstration_error(buf, split, n)
     return demo_safe, has_demo
+
+
+def no_demonstration_error(buf: Buffer, split: str, n: int) -> ValueError:
+    """The error for a selection ``split`` of ``n`` cycles of ``buf`` without any valid
+    demonstration (in memory, or a whole streamed split: :mod:`dse.irl.stream`)."""
+    return ValueError(
+        f"load_cycles(): buffer {buf.root}, split {split!r} has {n} cycles but no valid "
+        "demonstration (all filtered: the human is farther than filter_distance_m from every "
+        "valid policy); build the buffer with more policies or drives"
+    )
 
 
 def load_cycles(

@@ -33,6 +33,7 @@ from dse.irl.data import (
     action_scale_from_sums,
     action_sums,
     load_cycles,
+    no_demonstration_error,
 )
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES, FeatureScale
 
@@ -79,8 +80,11 @@ class CycleStream:
     load_kw: dict[str, Any]
     policies: int
     peak_bytes: int = 0
-    _targets: list[int] | None = field(default=None, repr=False)
-    _sums: tuple[torch.Tensor, int, tuple[Any, ...] | None] | None = field(default=None, repr=False)
+    # One pass's results (_pass): per-window target counts, the feature scale's sums and the
+    # action scale's (None without the encoder subset).
+    _summary: tuple[list[int], torch.Tensor, int, tuple[Any, ...] | None] | None = field(
+        default=None, repr=False
+    )
 
     def __len__(self) -> int:
         return int(sum(len(w) for w in self.windows))
@@ -117,9 +121,11 @@ class CycleStream:
         window 0, so that one window shuffles as the in-memory epoch does)."""
         return seed + 1_000_003 * k
 
-    def _pass(self) -> None:
-        """One pass: the target count of every window, the feature scale's sums and (encoder
-        subset loaded) the action scale's."""
+    def _pass(self) -> tuple[list[int], torch.Tensor, int, tuple[Any, ...] | None]:
+        """One pass, kept: the target count of every window, the feature scale's sums and
+        (encoder subset loaded) the action scale's."""
+        if self._summary is not None:
+            return self._summary
         targets: list[int] = []
         total, count = torch.zeros(NUM_FEATURES, dtype=torch.float64), 0
         acts: tuple[Any, ...] | None = None
@@ -135,35 +141,22 @@ class CycleStream:
                     if acts is None
                     else (acts[0] + n, shift, acts[2] + s1, acts[3] + s2)
                 )
-        self._targets = targets
-        self._sums = (total, count, acts)
         if sum(targets) == 0:
-            raise ValueError(
-                f"load_cycles(): buffer {self.buffer.root}, split {self.split!r} has "
-                f"{len(self)} cycles but no valid demonstration (all filtered: the human is "
-                "farther than filter_distance_m from every valid policy)"
-            )
-
-    def _statistics(self) -> tuple[torch.Tensor, int, tuple[Any, ...] | None]:
-        if self._sums is None:
-            self._pass()
-        assert self._sums is not None
-        return self._sums
+            raise no_demonstration_error(self.buffer, self.split, len(self))
+        self._summary = (targets, total, count, acts)
+        return self._summary
 
     def checked(self) -> CycleStream:
         """The stream after one pass over it (:attr:`target_counts`, the scales' sums): a
         split without any valid demonstration is refused here, as loading it in memory would
         be (ValueError), and so is a window with non-finite features."""
-        self._statistics()
+        self._pass()
         return self
 
     @property
     def target_counts(self) -> list[int]:
         """The number of target cycles of every window (one pass over the split, kept)."""
-        if self._targets is None:
-            self._pass()
-        assert self._targets is not None
-        return self._targets
+        return self._pass()[0]
 
     @property
     def targets(self) -> int:
@@ -171,12 +164,12 @@ class CycleStream:
 
     def feature_scale(self) -> FeatureScale:
         """:meth:`FeatureScale.from_features` of the whole split, from every window's sums."""
-        total, count, _ = self._statistics()
+        _, total, count, _ = self._pass()
         return FeatureScale.from_sums(total, count)
 
     def action_scale(self) -> torch.Tensor:
         """:func:`dse.irl.data.action_scale` of the whole split (the encoder subset loaded)."""
-        _, _, acts = self._statistics()
+        acts = self._pass()[3]
         if acts is None:
             raise ValueError("action_scale(): the data was loaded without the encoder subset")
         return action_scale_from_sums(acts[0], acts[2], acts[3])

@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from dse.eval.traffic_metrics import STOPPED_SHORTFALL_S
 from dse.util.fmt import cell
 
 __all__ = [
@@ -90,8 +91,8 @@ def traffic_section(closed_dir: Path, md_dir: Path, level: int = 2) -> list[str]
         )
         L.append(
             "\nWhy a drive is not completed (the first that applies): the planner found no valid "
-            "policy in some cycle and braked; it stood ≥ 1 s while the human drove; or it drove "
-            "and fell behind the human.\n"
+            f"policy in some cycle and braked; it stood ≥ {STOPPED_SHORTFALL_S:g} s while the "
+            "human drove; or it drove and fell behind the human.\n"
         )
     t = s.get("targets") or {}
     if t:
