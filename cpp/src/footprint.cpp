@@ -94,23 +94,6 @@ bool box_meets_segment(const OrientedBox& box, const Point2& p, const Point2& q)
          clip(ly, ldy, -box.half_width, box.half_width, t0, t1);
 }
 
-EndCircles end_circles(double clearance, double half_length, double half_width) {
-  EndCircles out;
-  if (!(clearance > half_width)) {  // NaN counts as contact
-    out.contact = true;
-    return out;
-  }
-  if (clearance * clearance >= half_length * half_length + half_width * half_width) {
-    out.clear = true;
-    return out;
-  }
-  const double middle = std::sqrt(clearance * clearance - half_width * half_width);
-  const double piece = half_length - middle;
-  out.offset = half_length - 0.5 * piece;
-  out.radius = std::hypot(0.5 * piece, half_width);
-  return out;
-}
-
 OrientedBox vehicle_box(const VehicleState& s, const VehicleParams& vehicle) {
   const double c = vehicle.center_offset_m();
   return OrientedBox::make(s.x + c * std::cos(s.yaw), s.y + c * std::sin(s.yaw), s.yaw,

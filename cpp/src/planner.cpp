@@ -81,6 +81,7 @@ void PlannerParams::validate() const {
 // features integrated so far.
 struct Planner::Carry {
   double x{0}, y{0}, yaw{0}, v{0}, a{0}, steer{0};
+  Heading heading;  // cos and sin of yaw, carried by rotation (integrate_step_carried)
   double cmd_steer{0}, cmd_accel{0};
   float f[kNumFeatures]{};
   float s_front{0};  // route arc length of the front bumper at the last step
@@ -267,6 +268,7 @@ const PolicySet& Planner::plan(const VehicleState& state,
   root.x = state.x;
   root.y = state.y;
   root.yaw = state.yaw;
+  root.heading = Heading::of(state.yaw);
   root.v = state.v;
   root.a = state.a;
   root.steer = state.steer;
@@ -409,12 +411,19 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   float s_front_prev = from.s_front;
   double x = from.x, y = from.y, yaw = from.yaw, v = from.v;
   double a = from.a, steer = from.steer;
+  Heading heading = from.heading;
+  // tan of the mid-step steering, stepped by the tangent addition formula: the steering is
+  // linear in time, so each step adds the same angle (two libm calls per segment, not one per
+  // step).
+  const double dsteer = (steer1 - steer0) / steps;
+  const double tan_dsteer = std::tan(dsteer);
+  double tan_mid = std::tan(steer0 + 0.5 * dsteer);
   for (int j = 0; j < steps; ++j) {
     // Step the vehicle.
-    const double mid = (j + 0.5) / steps, end = (j + 1.0) / steps;
-    const double steer_mid = steer0 + (steer1 - steer0) * mid;
-    const double accel_mid = accel0 + (accel1 - accel0) * mid;
-    const StepResult st = integrate_step(x, y, yaw, v, steer_mid, accel_mid, dt, L);
+    const double end = (j + 1.0) / steps;
+    const double accel_mid = accel0 + (accel1 - accel0) * ((j + 0.5) / steps);
+    const StepResult st = integrate_step_carried(x, y, yaw, heading, v, tan_mid, accel_mid, dt, L);
+    tan_mid = (tan_mid + tan_dsteer) / (1.0 - tan_mid * tan_dsteer);
     x = st.x;
     y = st.y;
     yaw = st.yaw;
@@ -431,7 +440,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     if (invalid & kOffMap) continue;  // nothing to look up any more
 
     // Look the vehicle centre up in the feature map.
-    const double sy = std::sin(yaw), cy = std::cos(yaw);
+    const double sy = heading.sin, cy = heading.cos;
     const double px = x + center_offset * cy, py = y + center_offset * sy;
     if (!maps_.sample(px, py, to.ch)) {
       invalid |= kOffMap;
@@ -449,6 +458,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   to.x = x;
   to.y = y;
   to.yaw = yaw;
+  to.heading = heading;
   to.v = v;
   to.a = a;
   to.steer = steer;

@@ -75,6 +75,50 @@ TEST(IntegrateStep, StoppingWithinAStepTravelsOnlyToStandstill) {
   EXPECT_DOUBLE_EQ(st.accel, -4.0);
 }
 
+TEST(HalfTurn, SeriesMatchesLibmAcrossItsRangeAndLibmBeyond) {
+  for (double h = -0.7; h <= 0.7; h += 1e-3) {
+    double sinc = 0.0, c = 0.0;
+    half_turn(h, &sinc, &c);
+    const double want_sinc = h == 0.0 ? 1.0 : std::sin(h) / h;
+    ASSERT_NEAR(sinc, want_sinc, 2e-16) << "h = " << h;
+    ASSERT_NEAR(c, std::cos(h), 2e-16) << "h = " << h;
+  }
+  double sinc = 0.0, c = 0.0;
+  half_turn(0.0, &sinc, &c);
+  EXPECT_EQ(sinc, 1.0);
+  EXPECT_EQ(c, 1.0);
+}
+
+// The rollout's stepper against the reference over a 50-step horizon of changing steering and
+// acceleration, through a stop and a restart, at several speeds and headings.
+TEST(IntegrateStepCarried, AgreesWithIntegrateStepOverAHorizon) {
+  const double L = 2.7, dt = 0.1;
+  for (const double yaw0 : {0.0, 1.0, -2.5, 3.1}) {
+    for (const double v0 : {0.0, 3.0, 15.0, 35.0}) {
+      double x = 10.0, y = -5.0, yaw = yaw0, v = v0;
+      double cx = x, cy = y, cyaw = yaw, cv = v;
+      Heading heading = Heading::of(yaw0);
+      for (int k = 0; k < 50; ++k) {
+        const double steer = 0.55 * std::sin(0.13 * k + yaw0);
+        const double accel = k < 25 ? -4.0 : 2.5;
+        const StepResult ref = integrate_step(x, y, yaw, v, steer, accel, dt, L);
+        const StepResult got =
+            integrate_step_carried(cx, cy, cyaw, heading, cv, std::tan(steer), accel, dt, L);
+        ASSERT_NEAR(got.x, ref.x, 1e-11) << "step " << k;
+        ASSERT_NEAR(got.y, ref.y, 1e-11) << "step " << k;
+        ASSERT_NEAR(got.yaw, ref.yaw, 1e-13) << "step " << k;
+        ASSERT_NEAR(heading.cos, std::cos(ref.yaw), 1e-13) << "step " << k;
+        ASSERT_NEAR(heading.sin, std::sin(ref.yaw), 1e-13) << "step " << k;
+        ASSERT_EQ(got.v, ref.v);
+        ASSERT_EQ(got.accel, ref.accel);
+        ASSERT_NEAR(got.kappa, ref.kappa, 1e-15);
+        x = ref.x, y = ref.y, yaw = ref.yaw, v = ref.v;
+        cx = got.x, cy = got.y, cyaw = got.yaw, cv = got.v;
+      }
+    }
+  }
+}
+
 TEST(VehicleParams, CentreOffsetIsHalfTheWheelbase) {
   VehicleParams p;
   p.wheelbase_m = 3.1;

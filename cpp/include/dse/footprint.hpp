@@ -5,6 +5,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <limits>
 #include <vector>
 
@@ -48,7 +49,24 @@ struct EndCircles {
   double offset{0.0};
   double radius{0.0};
 };
-EndCircles end_circles(double clearance, double half_length, double half_width);
+/// Inline: the planner's footprint check calls it twice per rollout step.
+inline EndCircles end_circles(double clearance, double half_length, double half_width) {
+  EndCircles out;
+  if (!(clearance > half_width)) {  // NaN counts as contact
+    out.contact = true;
+    return out;
+  }
+  if (clearance * clearance >= half_length * half_length + half_width * half_width) {
+    out.clear = true;
+    return out;
+  }
+  const double middle = std::sqrt(clearance * clearance - half_width * half_width);
+  const double piece = half_length - middle;
+  out.offset = half_length - 0.5 * piece;
+  // sqrt, not hypot: neither term can overflow, and hypot was 5 % of a planning cycle.
+  out.radius = std::sqrt(0.25 * piece * piece + half_width * half_width);
+  return out;
+}
 
 /// The ego's box at state `s` (rear axle reference): centred wheelbase / 2 ahead of the axle.
 OrientedBox vehicle_box(const VehicleState& s, const VehicleParams& vehicle);

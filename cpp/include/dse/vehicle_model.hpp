@@ -38,19 +38,27 @@ struct StepResult {
   double kappa;  ///< curvature of the step, tan(steer_mid) / wheelbase, 1/m
 };
 
-inline StepResult integrate_step(double x, double y, double yaw, double v, double steer_mid,
-                                 double accel_mid, double dt, double wheelbase_m) {
-  double v1 = v + accel_mid * dt;
-  double accel = accel_mid;
-  double ds;
+/// The distance a step travels and the speed after it, clamped at zero: a step that would
+/// reverse travels only to standstill.
+struct StepTravel {
+  double ds;     ///< arc length travelled, m
+  double v1;     ///< speed after the step, m/s
+  double accel;  ///< applied acceleration (0 while standing with a braking command)
+};
+
+inline StepTravel step_travel(double v, double accel_mid, double dt) {
+  const double v1 = v + accel_mid * dt;
   if (v1 < 0.0) {
     // Stops within the step: travel until standstill.
-    ds = accel_mid < 0.0 ? 0.5 * v * v / -accel_mid : 0.0;
-    v1 = 0.0;
-    accel = v > 0.0 ? accel_mid : 0.0;
-  } else {
-    ds = 0.5 * (v + v1) * dt;
+    return {accel_mid < 0.0 ? 0.5 * v * v / -accel_mid : 0.0, 0.0, v > 0.0 ? accel_mid : 0.0};
   }
+  return {0.5 * (v + v1) * dt, v1, accel_mid};
+}
+
+inline StepResult integrate_step(double x, double y, double yaw, double v, double steer_mid,
+                                 double accel_mid, double dt, double wheelbase_m) {
+  const StepTravel t = step_travel(v, accel_mid, dt);
+  const double ds = t.ds;
   const double kappa = std::tan(steer_mid) / wheelbase_m;
   const double dyaw = ds * kappa;
   const double half = 0.5 * dyaw;
@@ -60,9 +68,67 @@ inline StepResult integrate_step(double x, double y, double yaw, double v, doubl
   return {x + ds * sinc * std::cos(heading),
           y + ds * sinc * std::sin(heading),
           yaw + dyaw,
-          v1,
-          accel,
+          t.v1,
+          t.accel,
           kappa};
+}
+
+/// The heading of a state as its cosine and sine.
+struct Heading {
+  double cos{1.0}, sin{0.0};
+  static Heading of(double yaw) { return {std::cos(yaw), std::sin(yaw)}; }
+};
+
+/// |h| up to which half_turn uses its series: the first term left out is below 1e-16 of the
+/// result there.
+inline constexpr double kHalfTurnSeriesMax = 0.5;
+
+/// sin(h) / h and cos(h) of a step's half heading change h: even polynomials (Taylor series to
+/// h^12 and h^14) where |h| <= kHalfTurnSeriesMax, which covers every step a car takes in 0.1 s
+/// (|h| = |ds tan(steer)| / (2 wheelbase)); libm beyond.
+inline void half_turn(double h, double* sinc, double* cos_h) {
+  if (!(std::abs(h) <= kHalfTurnSeriesMax)) {
+    *sinc = std::sin(h) / h;
+    *cos_h = std::cos(h);
+    return;
+  }
+  const double z = h * h;
+  *sinc =
+      1.0 + z * (-1.0 / 6 +
+                 z * (1.0 / 120 +
+                      z * (-1.0 / 5040 +
+                           z * (1.0 / 362880 + z * (-1.0 / 39916800 + z * (1.0 / 6227020800.0))))));
+  *cos_h =
+      1.0 +
+      z * (-1.0 / 2 +
+           z * (1.0 / 24 +
+                z * (-1.0 / 720 +
+                     z * (1.0 / 40320 + z * (-1.0 / 3628800 + z * (1.0 / 479001600.0 +
+                                                                   z * (-1.0 / 87178291200.0)))))));
+}
+
+/// integrate_step for a rollout that carries the heading's cosine and sine from step to step
+/// (`heading`: in, the state's; out, the new state's) and knows tan(steer_mid): the same arc,
+/// rotated by the step's half and whole heading change instead of evaluated from the yaw, so
+/// that a step makes no libm call (half_turn). The yaw is summed exactly as integrate_step sums
+/// it; positions and the carried heading agree with integrate_step to about 1e-15 per step
+/// (tests/cpp/vehicle_model_test.cpp).
+inline StepResult integrate_step_carried(double x, double y, double yaw, Heading& heading, double v,
+                                         double tan_steer_mid, double accel_mid, double dt,
+                                         double wheelbase_m) {
+  const StepTravel t = step_travel(v, accel_mid, dt);
+  const double ds = t.ds;
+  const double kappa = tan_steer_mid / wheelbase_m;
+  const double dyaw = ds * kappa;
+  const double half = 0.5 * dyaw;
+  double sinc, c;
+  half_turn(half, &sinc, &c);
+  const double s = sinc * half;
+  // The chord's direction: the heading turned by half; the new heading: turned by half again.
+  const double chord_cos = heading.cos * c - heading.sin * s;
+  const double chord_sin = heading.sin * c + heading.cos * s;
+  heading = {chord_cos * c - chord_sin * s, chord_sin * c + chord_cos * s};
+  return {x + ds * sinc * chord_cos, y + ds * sinc * chord_sin, yaw + dyaw, t.v1, t.accel, kappa};
 }
 
 }  // namespace dse
