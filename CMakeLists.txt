@@ -90,6 +90,9 @@ set_target_properties(dse_core PROPERTIES UNITY_BUILD OFF)
 # The hot loop is arithmetic-bound: let the compiler vectorise, but keep IEEE semantics (no
 # -ffast-math: NaN checks must keep working).
 target_compile_options(dse_core PRIVATE $<$<CONFIG:Release>:-O3>)
+# `#pragma omp simd` (the vectorised rollout's loops over sibling policies) without OpenMP's
+# runtime: the pragma only tells the vectoriser the lanes are independent.
+target_compile_options(dse_core PRIVATE -fopenmp-simd)
 target_compile_definitions(dse_core PUBLIC DSE_VERSION="${PROJECT_VERSION}")
 
 # --- reward model files: JSON models, and TorchScript encoders through libtorch ---

@@ -36,6 +36,17 @@ void init_planner(py::module_& m) {
       .value("INVALID_INPUT", PlanStatus::kInvalidInput)
       .value("OFF_MAP", PlanStatus::kOffMap);
 
+  py::enum_<RolloutKernel>(m, "RolloutKernel",
+                           "How the policy tree is rolled out: SCALAR one policy at a time (the "
+                           "reference), SSE2 / AVX2 sibling policies vectorised, AUTO the widest "
+                           "this CPU runs. Every kernel gives the same policy set.")
+      .value("AUTO", RolloutKernel::kAuto)
+      .value("SCALAR", RolloutKernel::kScalar)
+      .value("SSE2", RolloutKernel::kSse2)
+      .value("AVX2", RolloutKernel::kAvx2);
+  m.def("cpu_supports", &cpu_supports, py::arg("kernel"),
+        "True when this CPU can run the rollout kernel (AVX2 needs AVX2).");
+
   py::class_<PlannerParams>(m, "PlannerParams", "All planner parameters.")
       .def(py::init<>())
       .def_readwrite("tree", &PlannerParams::tree)
@@ -47,6 +58,8 @@ void init_planner(py::module_& m) {
       .def_readwrite("prediction", &PlannerParams::prediction)
       .def_readwrite("prefetch_maps", &PlannerParams::prefetch_maps,
                      "build the next feature-map window ahead, on a background thread")
+      .def_readwrite("rollout", &PlannerParams::rollout,
+                     "the rollout kernel (RolloutKernel; AUTO: the widest this CPU runs)")
       .def("validate", &PlannerParams::validate)
       .def("__repr__", [](const PlannerParams& p) {
         return "PlannerParams(policies=" + std::to_string(p.tree.num_policies()) +
@@ -140,6 +153,8 @@ void init_planner(py::module_& m) {
       .def_property_readonly("params", &Planner::params)
       .def_property_readonly("num_policies", &Planner::num_policies)
       .def_property_readonly("num_steps", &Planner::num_steps)
+      .def_property_readonly("rollout_kernel", &Planner::rollout_kernel,
+                             "the kernel in use (PlannerParams.rollout, AUTO resolved)")
       .def_property_readonly("route", &Planner::route)
       .def(
           "plan",

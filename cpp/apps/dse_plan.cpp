@@ -101,6 +101,11 @@ int main(int argc, char** argv) {
   app.add_option("--dt", dt_s, "integration step, s");
   app.add_flag("--no-map-prefetch", no_prefetch,
                "build every feature-map window inside the cycle that needs it (same results)");
+  std::string rollout = "auto";
+  app.add_option("--rollout", rollout,
+                 "rollout kernel: auto (the widest this CPU runs), scalar (the reference), sse2 or "
+                 "avx2; all give the same policy sets")
+      ->check(CLI::IsMember({"auto", "scalar", "sse2", "avx2"}));
   app.add_flag("--realtime", realtime,
                "run the cycles at the 10 Hz wall-clock rate of the vehicle, not back to back");
   CLI11_PARSE(app, argc, argv);
@@ -119,6 +124,10 @@ int main(int argc, char** argv) {
     params.num_threads = threads;
     params.deadline_ms = deadline_ms;
     params.prefetch_maps = !no_prefetch;
+    for (const auto k : {dse::RolloutKernel::kAuto, dse::RolloutKernel::kScalar,
+                         dse::RolloutKernel::kSse2, dse::RolloutKernel::kAvx2}) {
+      if (rollout == dse::to_string(k)) params.rollout = k;
+    }
     dse::Planner planner(scenario, params);
     dse::ClosedLoopParams loop;
     loop.cycles = cycles;
@@ -170,6 +179,7 @@ int main(int argc, char** argv) {
         {"threads", threads},
         {"deadline_ms", deadline_ms},
         {"map_prefetch", params.prefetch_maps},
+        {"rollout_kernel", dse::to_string(planner.rollout_kernel())},
         {"realtime", realtime},
         {"reward",
          {{"path", reward_path.empty() ? "" : std::filesystem::absolute(reward_path).string()},

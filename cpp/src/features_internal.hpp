@@ -108,17 +108,16 @@ struct StepKinematics {
   double px, py;  ///< vehicle centre (where `ch` was sampled), m
 };
 
-/// Adds step k's (k >= 1) running features 0-11, times weight[k], to `f` (15) and its
-/// InvalidReason bits to `invalid`. `ch`: the feature-map sample at the vehicle centre
-/// (kNumChannels, MapChannel order). `s_front_prev`: the front bumper's route s after the
-/// previous step, updated to this step's (a red stop line is crossed between two steps).
-/// Always inlined: GCC's heuristics keep it out of line at -O3 (it is large), and a call per
-/// step with f, invalid and s_front_prev through memory is measurable in the rollout loop.
-[[gnu::always_inline]] inline void accumulate_step(const FeatureContext& ctx, int k,
-                                                   const StepKinematics& st, const float* ch,
-                                                   float* f, uint8_t& invalid,
-                                                   float& s_front_prev) {
-  const float w = ctx.weight[k];
+/// The running features of step k (k >= 1) that read only the step and its map sample: 0-5
+/// (kinematics, centreline, direction) and 7-11 (curbs, overshoot, lane change, state class),
+/// each times `w` added to f[i * Stride]; returns the step's kLatAccelLimit bit (or 0). A lane
+/// that is not `live` (off the map) adds nothing: selects, not branches.
+/// Arithmetic without calls or loops, so that the vectorised rollout runs it across sibling
+/// policies (`Stride` lanes apart in `ch` and `f`); the scalar rollout uses Stride 1.
+template <int Stride>
+[[gnu::always_inline]] inline uint8_t accumulate_local(const FeatureContext& ctx, float w,
+                                                       const StepKinematics& st, const float* ch,
+                                                       float* f, bool live = true) {
   const double v = st.v, a = st.a, kappa = st.kappa, L = ctx.wheelbase_m;
   // Kinematics: d kappa / dt = steer_rate * (1 + tan^2) / L.
   const double tan_s = kappa * L;
@@ -126,25 +125,47 @@ struct StepKinematics {
   const double j_lat = 2.0 * v * a * kappa + v * v * st.steer_rate * (1.0 + tan_s * tan_s) / L;
   // Applied jerk is zero while standing still.
   const double j_lon = (v > 0.0 || a != 0.0) ? st.jerk : 0.0;
-  if (std::abs(a_lat) > ctx.max_lat_accel) invalid |= kLatAccelLimit;
-  const float dv = static_cast<float>(v) - ch[kChSpeedLimit];
-  f[kLonAcceleration] += w * static_cast<float>(a * a);
-  f[kLonJerk] += w * static_cast<float>(j_lon * j_lon);
-  f[kLonVelocity] += w * dv * dv;
-  f[kLatAcceleration] += w * static_cast<float>(a_lat * a_lat);
-  f[kLatJerk] += w * static_cast<float>(j_lat * j_lat);
+  const float dv = static_cast<float>(v) - ch[kChSpeedLimit * Stride];
+  f[kLonAcceleration * Stride] += live ? w * static_cast<float>(a * a) : 0.0f;
+  f[kLonJerk * Stride] += live ? w * static_cast<float>(j_lon * j_lon) : 0.0f;
+  f[kLonVelocity * Stride] += live ? w * dv * dv : 0.0f;
+  f[kLatAcceleration * Stride] += live ? w * static_cast<float>(a_lat * a_lat) : 0.0f;
+  f[kLatJerk * Stride] += live ? w * static_cast<float>(j_lat * j_lat) : 0.0f;
   // Lane geometry.
-  const float lat = ch[kChLateral];
-  f[kCenterline] += w * lat * lat;
-  const float dnorm = std::sqrt(ch[kChDirCos] * ch[kChDirCos] + ch[kChDirSin] * ch[kChDirSin]);
-  if (dnorm > kMinDirectionNorm) {
-    const float cosd =
-        static_cast<float>(st.cos_yaw * ch[kChDirCos] + st.sin_yaw * ch[kChDirSin]) / dnorm;
-    f[kDirection] += w * (1.0f - cosd);
-  }
-  // Proximity: static objects, predicted road users, stop lines that demand a stop.
+  const float lat = ch[kChLateral * Stride];
+  f[kCenterline * Stride] += live ? w * lat * lat : 0.0f;
+  const float dir_cos = ch[kChDirCos * Stride], dir_sin = ch[kChDirSin * Stride];
+  const float dnorm = std::sqrt(dir_cos * dir_cos + dir_sin * dir_sin);
+  const bool has_direction = dnorm > kMinDirectionNorm;
+  const float cosd = static_cast<float>(st.cos_yaw * dir_cos + st.sin_yaw * dir_sin) /
+                     (has_direction ? dnorm : 1.0f);
+  f[kDirection * Stride] += live && has_direction ? w * (1.0f - cosd) : 0.0f;
+  // Curbs.
+  const float c_curb = ch[kChCurb * Stride] - ctx.radius;
+  const float curb = std::max(0.0f, ctx.curb_margin - c_curb);
+  f[kCurbs * Stride] += live ? w * curb * curb : 0.0f;
+  // Overshooting past the centreline, away from the start side.
+  const float over = std::max(0.0f, -ctx.side * lat);
+  f[kLatOvershooting * Stride] += live ? w * over * over : 0.0f;
+  const float half_width = ch[kChHalfWidth * Stride];
+  f[kLaneChangeDelay * Stride] += live && std::abs(lat) > half_width ? w : 0.0f;
+  f[kStateClass * Stride] +=
+      live ? w * (1.0f - std::clamp(ch[kChDrivable * Stride], 0.0f, 1.0f)) : 0.0f;
+  return live && std::abs(a_lat) > ctx.max_lat_accel ? kLatAccelLimit : 0;
+}
+
+/// The proximity of step k (k >= 1), feature 6 before its weight: static objects, predicted
+/// road users, the next stop line that demands a stop. Adds the step's kRoadUserContact and
+/// kRedLight bits to `invalid`. `ch`: the feature-map sample at the vehicle centre (kNumChannels,
+/// MapChannel order). `s_front_prev`: the front bumper's route s after the previous step,
+/// updated to this step's (a red stop line is crossed between two steps). `Stride`: channel c
+/// is ch[c * Stride] (the vectorised rollout's channel-major lanes).
+template <int Stride = 1>
+[[gnu::always_inline]] inline float step_proximity(const FeatureContext& ctx, int k,
+                                                   const StepKinematics& st, const float* ch,
+                                                   uint8_t& invalid, float& s_front_prev) {
   float prox = 0.0f;
-  const float c_obj = ch[kChObject] - ctx.radius;
+  const float c_obj = ch[kChObject * Stride] - ctx.radius;
   if (c_obj < ctx.object_cutoff_m) prox += std::exp(-std::max(0.0f, c_obj) * ctx.inv_sigma);
   if (ctx.predictor != nullptr) {
     const Predictor& pred = *ctx.predictor;
@@ -169,8 +190,9 @@ struct StepKinematics {
       }
     }
   }
-  const float s_front = ch[kChRouteS] + ctx.half_length;
-  const bool near_route = std::abs(lat) < kNearRouteHalfWidths * ch[kChHalfWidth];
+  const float lat = ch[kChLateral * Stride];
+  const float s_front = ch[kChRouteS * Stride] + ctx.half_length;
+  const bool near_route = std::abs(lat) < kNearRouteHalfWidths * ch[kChHalfWidth * Stride];
   if (near_route) {
     bool next_counted = false;  // proximity sees only the next stop line ahead
     for (int i = 0; i < ctx.num_stops; ++i) {
@@ -186,16 +208,20 @@ struct StepKinematics {
     }
   }
   s_front_prev = s_front;
-  f[kProximity] += w * prox;
-  // Curbs.
-  const float c_curb = ch[kChCurb] - ctx.radius;
-  const float curb = std::max(0.0f, ctx.curb_margin - c_curb);
-  f[kCurbs] += w * curb * curb;
-  // Overshooting past the centreline, away from the start side.
-  const float over = std::max(0.0f, -ctx.side * lat);
-  f[kLatOvershooting] += w * over * over;
-  f[kLaneChangeDelay] += (std::abs(lat) > ch[kChHalfWidth]) ? w : 0.0f;
-  f[kStateClass] += w * (1.0f - std::clamp(ch[kChDrivable], 0.0f, 1.0f));
+  return prox;
+}
+
+/// Adds step k's (k >= 1) running features 0-11, times weight[k], to `f` (15) and its
+/// InvalidReason bits to `invalid` (accumulate_local, then step_proximity). Always inlined:
+/// GCC's heuristics keep it out of line at -O3 (it is large), and a call per step with f,
+/// invalid and s_front_prev through memory is measurable in the rollout loop.
+[[gnu::always_inline]] inline void accumulate_step(const FeatureContext& ctx, int k,
+                                                   const StepKinematics& st, const float* ch,
+                                                   float* f, uint8_t& invalid,
+                                                   float& s_front_prev) {
+  const float w = ctx.weight[k];
+  invalid |= accumulate_local<1>(ctx, w, st, ch, f);
+  f[kProximity] += w * step_proximity(ctx, k, st, ch, invalid, s_front_prev);
 }
 
 /// How deep the ego's box (centre (px, py), heading (cos_yaw, sin_yaw)) overlaps curbs and
@@ -207,6 +233,7 @@ struct FootprintMargins {
   bool off_map{false};  ///< an end circle is outside the window
 };
 
+template <int Stride = 1>
 [[gnu::always_inline]] inline FootprintMargins footprint_margins(const FeatureContext& ctx,
                                                                  const FeatureMaps& maps, double px,
                                                                  double py, double cos_yaw,
@@ -214,10 +241,10 @@ struct FootprintMargins {
   const double hl = ctx.half_length, hw = ctx.half_width;
   const float hwf = static_cast<float>(hw);
   FootprintMargins m;
-  m.curb = ch[kChCurb] - hwf;  // <= 0: the centre's inscribed circle touches
-  m.object = ch[kChObject] - hwf;
-  const EndCircles curb = end_circles(ch[kChCurb], hl, hw);
-  const EndCircles object = end_circles(ch[kChObject], hl, hw);
+  m.curb = ch[kChCurb * Stride] - hwf;  // <= 0: the centre's inscribed circle touches
+  m.object = ch[kChObject * Stride] - hwf;
+  const EndCircles curb = end_circles(ch[kChCurb * Stride], hl, hw);
+  const EndCircles object = end_circles(ch[kChObject * Stride], hl, hw);
   const bool check_curb = !curb.contact && !curb.clear;
   const bool check_object = !object.contact && !object.clear;
   if (!check_curb && !check_object) return m;
@@ -247,11 +274,12 @@ struct FootprintMargins {
 /// The contact check of the ego's box at a step (footprint_margins): kCurbContact /
 /// kObjectContact when the box overlaps deeper than the cycle allows (touching, or, for a root
 /// already in contact, deeper than the root), kOffMap when an end circle is outside the window.
+template <int Stride = 1>
 [[gnu::always_inline]] inline void footprint_step(const FeatureContext& ctx,
                                                   const FeatureMaps& maps, double px, double py,
                                                   double cos_yaw, double sin_yaw, const float* ch,
                                                   uint8_t& invalid) {
-  const FootprintMargins m = footprint_margins(ctx, maps, px, py, cos_yaw, sin_yaw, ch);
+  const FootprintMargins m = footprint_margins<Stride>(ctx, maps, px, py, cos_yaw, sin_yaw, ch);
   if (m.off_map) {
     invalid |= kOffMap;
     return;

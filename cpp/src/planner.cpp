@@ -67,6 +67,26 @@ const char* to_string(PlanStatus status) {
   return "unknown";
 }
 
+const char* to_string(RolloutKernel kernel) {
+  switch (kernel) {
+    case RolloutKernel::kAuto:
+      return "auto";
+    case RolloutKernel::kScalar:
+      return "scalar";
+    case RolloutKernel::kSse2:
+      return "sse2";
+    case RolloutKernel::kAvx2:
+      return "avx2";
+  }
+  return "unknown";
+}
+
+bool cpu_supports(RolloutKernel kernel) {
+  if (kernel == RolloutKernel::kAvx2) return __builtin_cpu_supports("avx2");
+  return kernel == RolloutKernel::kAuto || kernel == RolloutKernel::kScalar ||
+         kernel == RolloutKernel::kSse2;
+}
+
 void PlannerParams::validate() const {
   tree.validate();
   vehicle.validate();
@@ -75,6 +95,11 @@ void PlannerParams::validate() const {
   require_int(num_threads >= 1 && num_threads <= 64, "PlannerParams", "num_threads",
               "be in [1, 64]", num_threads);
   require(deadline_ms >= 0.0, "PlannerParams", "deadline_ms", "be >= 0 (0 = none)", deadline_ms);
+  if (!cpu_supports(rollout)) {
+    throw std::invalid_argument(std::string("PlannerParams: rollout must be a kernel this CPU runs "
+                                            "(auto, scalar, sse2; avx2 needs AVX2), got ") +
+                                to_string(rollout));
+  }
 }
 
 // What a node hands to its children: the state and command at the end of its segment and the
@@ -127,6 +152,10 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
   fc.user_checked.reserve(kReservedUserObstacles);
   fc.predictor = &predictor_;
   ctx_->center_offset = static_cast<float>(params_.vehicle.center_offset_m());
+  kernel_ = params_.rollout;
+  if (kernel_ == RolloutKernel::kAuto) {
+    kernel_ = cpu_supports(RolloutKernel::kAvx2) ? RolloutKernel::kAvx2 : RolloutKernel::kSse2;
+  }
   if (params_.prefetch_maps) {
     plan_states_.assign(static_cast<size_t>(N + 1) * kStateDim, 0.0f);
     prefetch_ = std::make_unique<internal::MapPrefetcher>(scenario_.road, route_, params_.maps);
@@ -467,6 +496,182 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   std::copy(f, f + kNumFeatures, to.f);
 }
 
+// The vectorised rollout (PlannerParams::vectorised_rollout): rollout() for up to kRolloutLanes
+// siblings at once, each quantity an array over the siblings (lanes), so that the loops over
+// lanes compile to vector instructions. The formulas are rollout()'s own functions, run in the
+// same order on the same values: integrate_step_carried's parts (step_travel, the half-turn
+// series, advance_arc), FeatureMaps::sample_strided, accumulate_local, step_proximity and
+// footprint_step. Without FMA contraction (the AVX2 build has no FMA) every lane gives
+// rollout()'s numbers bit for bit. Proximity and the footprint check run lane by lane: their
+// loops, exps and extra lookups vary by lane. Lanes past `count` repeat the last sibling and
+// are dropped.
+[[gnu::always_inline]] inline void Planner::rollout_block(int level, int first, int count,
+                                                          const Carry& from, Carry* to) {
+  constexpr int W = kRolloutLanes;
+  const internal::FeatureContext& fc = ctx_->features;
+  const double center_offset = ctx_->center_offset;
+  const double dt = params_.tree.dt_s;
+  const double L = params_.vehicle.wheelbase_m;
+  const int steps = tree_.segment_steps(level);
+  const int k0 = tree_.segment_begin(level);
+  const double steer0 = from.cmd_steer, accel0 = from.cmd_accel;
+  const double T = steps * dt;
+
+  alignas(64) double steer1[W], accel1[W], steer_rate[W], jerk[W], tan_dsteer[W], tan_mid[W];
+  alignas(64) double x[W], y[W], yaw[W], v[W], a[W], steer[W], hc[W], hs[W];
+  alignas(64) double ds[W], kappa[W], half[W], sinc[W], cos_h[W], px[W], py[W];
+  alignas(64) float f[kNumFeatures * W];
+  alignas(64) float ch[kNumChannels * W];  // the lanes' last successful samples, channel-major
+  float s_front[W];
+  uint8_t invalid[W], live[W];
+  float* out[W];
+  for (int l = 0; l < W; ++l) {
+    const int node = first + std::min(l, count - 1);
+    const float* ctrl = tree_.controls(level) + 2 * static_cast<size_t>(node);
+    steer1[l] = ctrl[0];
+    accel1[l] = ctrl[1];
+    steer_rate[l] = (steer1[l] - steer0) / T;
+    jerk[l] = (accel1[l] - accel0) / T;
+    const double dsteer = (steer1[l] - steer0) / steps;
+    tan_dsteer[l] = std::tan(dsteer);
+    tan_mid[l] = std::tan(steer0 + 0.5 * dsteer);
+    x[l] = from.x;
+    y[l] = from.y;
+    yaw[l] = from.yaw;
+    v[l] = from.v;
+    a[l] = from.a;
+    steer[l] = from.steer;
+    hc[l] = from.heading.cos;
+    hs[l] = from.heading.sin;
+    for (int i = 0; i < kNumFeatures; ++i) f[i * W + l] = from.f[i];
+    for (int c = 0; c < kNumChannels; ++c) ch[c * W + l] = from.ch[c];
+    s_front[l] = from.s_front;
+    invalid[l] = from.invalid;
+    out[l] = tree_.states(level, node);
+  }
+  for (int j = 0; j < steps; ++j) {
+    // Step the vehicles: integrate_step_carried, lane by lane.
+    const double mid = (j + 0.5) / steps, end = (j + 1.0) / steps;
+    int wide = 0;  // a lane whose half turn is past the series (half_turn's libm branch)
+#pragma omp simd reduction(| : wide)
+    for (int l = 0; l < W; ++l) {
+      const double accel_mid = accel0 + (accel1[l] - accel0) * mid;
+      const StepTravel t = step_travel(v[l], accel_mid, dt);
+      ds[l] = t.ds;
+      v[l] = t.v1;
+      a[l] = t.accel;
+      kappa[l] = tan_mid[l] / L;
+      const double dyaw = t.ds * kappa[l];
+      half[l] = 0.5 * dyaw;
+      yaw[l] = yaw[l] + dyaw;
+      half_turn_series(half[l] * half[l], &sinc[l], &cos_h[l]);
+      wide |= !(std::abs(half[l]) <= kHalfTurnSeriesMax);
+    }
+    if (wide) {
+      for (int l = 0; l < W; ++l) half_turn(half[l], &sinc[l], &cos_h[l]);
+    }
+#pragma omp simd
+    for (int l = 0; l < W; ++l) {
+      Heading h{hc[l], hs[l]};
+      advance_arc(ds[l], half[l], sinc[l], cos_h[l], x[l], y[l], h);
+      hc[l] = h.cos;
+      hs[l] = h.sin;
+      tan_mid[l] = (tan_mid[l] + tan_dsteer[l]) / (1.0 - tan_mid[l] * tan_dsteer[l]);
+      steer[l] = steer0 + (steer1[l] - steer0) * end;
+      px[l] = x[l] + center_offset * hc[l];
+      py[l] = y[l] + center_offset * hs[l];
+    }
+    // The states, and the lanes' map samples at the vehicle centre (none once off the map).
+    for (int l = 0; l < count; ++l) {
+      float* o = out[l] + static_cast<size_t>(j) * kStateDim;
+      o[0] = static_cast<float>(x[l]);
+      o[1] = static_cast<float>(y[l]);
+      o[2] = static_cast<float>(yaw[l]);
+      o[3] = static_cast<float>(v[l]);
+      o[4] = static_cast<float>(a[l]);
+      o[5] = static_cast<float>(steer[l]);
+    }
+    for (int l = 0; l < W; ++l) {
+      live[l] = 0;
+      if (l >= count || (invalid[l] & kOffMap)) continue;  // nothing to look up any more
+      if (maps_.sample_strided<W>(px[l], py[l], ch + l)) {
+        live[l] = 1;
+      } else {
+        invalid[l] |= kOffMap;
+      }
+    }
+    // The step's features: the lane-local ones vectorised, proximity and footprint per lane.
+    const int k = k0 + j;
+    const float w = fc.weight[k];
+#pragma omp simd
+    for (int l = 0; l < W; ++l) {
+      const internal::StepKinematics kin{v[l],  a[l],  kappa[l], steer_rate[l], jerk[l],
+                                         hc[l], hs[l], px[l],    py[l]};
+      invalid[l] |= internal::accumulate_local<W>(fc, w, kin, ch + l, f + l, live[l] != 0);
+    }
+    for (int l = 0; l < count; ++l) {
+      if (!live[l]) continue;
+      const internal::StepKinematics kin{v[l],  a[l],  kappa[l], steer_rate[l], jerk[l],
+                                         hc[l], hs[l], px[l],    py[l]};
+      f[kProximity * W + l] +=
+          w * internal::step_proximity<W>(fc, k, kin, ch + l, invalid[l], s_front[l]);
+      internal::footprint_step<W>(fc, maps_, px[l], py[l], hc[l], hs[l], ch + l, invalid[l]);
+    }
+  }
+  for (int l = 0; l < count; ++l) {
+    Carry& c = to[l];
+    c = from;
+    c.cmd_steer = steer1[l];
+    c.cmd_accel = accel1[l];
+    // At standstill a braking command only holds the car (rollout()).
+    if (v[l] <= 0.0 && c.cmd_accel < 0.0) c.cmd_accel = 0.0;
+    c.x = x[l];
+    c.y = y[l];
+    c.yaw = yaw[l];
+    c.heading = {hc[l], hs[l]};
+    c.v = v[l];
+    c.a = a[l];
+    c.steer = steer[l];
+    c.s_front = s_front[l];
+    c.invalid = invalid[l];
+    for (int i = 0; i < kNumFeatures; ++i) c.f[i] = f[i * W + l];
+    for (int i = 0; i < kNumChannels; ++i) c.ch[i] = ch[i * W + l];
+  }
+}
+
+// The kernel compiled for each instruction set (the ISA is the caller's: rollout_block and
+// what it calls are inlined into each).
+void Planner::rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to) {
+  rollout_block(level, first, count, from, to);
+}
+
+[[gnu::target("avx2")]] void Planner::rollout_block_avx2(int level, int first, int count,
+                                                         const Carry& from, Carry* to) {
+  rollout_block(level, first, count, from, to);
+}
+
+void Planner::descend_block(int level, int first, int count, const Carry& parent, Carry* carries) {
+  Carry* c = carries + static_cast<size_t>(level) * kRolloutLanes;
+  if (kernel_ == RolloutKernel::kAvx2) {
+    rollout_block_avx2(level, first, count, parent, c);
+  } else {
+    rollout_block_sse2(level, first, count, parent, c);
+  }
+  for (int i = 0; i < count; ++i) {
+    const int node = first + i;
+    if (level == kNumControlPoints - 1) {
+      finish_leaf(node, c[i]);
+      continue;
+    }
+    tree_.sample_children(level + 1, node, c[i].cmd_steer, c[i].cmd_accel, c[i].v, ctx_->cycle_key);
+    const int b = tree_.params().branching[level + 1];
+    for (int child = node * b; child < (node + 1) * b; child += kRolloutLanes) {
+      descend_block(level + 1, child, std::min(kRolloutLanes, (node + 1) * b - child), c[i],
+                    carries);
+    }
+  }
+}
+
 void Planner::finish_leaf(int leaf, const Carry& carry) {
   float f[kNumFeatures];
   std::copy(carry.f, carry.f + kNumFeatures, f);
@@ -515,8 +720,14 @@ void Planner::evaluate_unit(int unit) {
     }
     return;
   }
-  std::array<Carry, kNumControlPoints> carries;
-  descend(1, unit, level0_[tree_.parent(1, unit)], carries.data());
+  const Carry& parent = level0_[tree_.parent(1, unit)];
+  if (kernel_ != RolloutKernel::kScalar) {
+    std::array<Carry, kNumControlPoints * kRolloutLanes> carries;
+    descend_block(1, unit, 1, parent, carries.data());
+  } else {
+    std::array<Carry, kNumControlPoints> carries;
+    descend(1, unit, parent, carries.data());
+  }
 }
 
 void Planner::select() {

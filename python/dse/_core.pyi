@@ -49,6 +49,7 @@ __all__: list[str] = [
     "RewardStatus",
     "RoadModel",
     "RoadUser",
+    "RolloutKernel",
     "Route",
     "Scenario",
     "Segment",
@@ -62,6 +63,7 @@ __all__: list[str] = [
     "VehicleState",
     "box_meets_segment",
     "boxes_overlap",
+    "cpu_supports",
     "default_theta",
     "drive_closed_loop",
     "drive_contacts",
@@ -514,6 +516,11 @@ class Planner:
     @property
     def prefetched_windows(self) -> int: ...
     @property
+    def rollout_kernel(self) -> RolloutKernel:
+        """
+        the kernel in use (PlannerParams.rollout, AUTO resolved)
+        """
+    @property
     def route(self) -> Route: ...
 
 class PlannerParams:
@@ -544,6 +551,13 @@ class PlannerParams:
         """
     @prefetch_maps.setter
     def prefetch_maps(self, arg0: bool) -> None: ...
+    @property
+    def rollout(self) -> RolloutKernel:
+        """
+        the rollout kernel (RolloutKernel; AUTO: the widest this CPU runs)
+        """
+    @rollout.setter
+    def rollout(self, arg0: RolloutKernel) -> None: ...
 
 class PolicySet:
     """
@@ -887,6 +901,43 @@ class RoadUser:
     @property
     def width_m(self) -> float: ...
 
+class RolloutKernel:
+    """
+    How the policy tree is rolled out: SCALAR one policy at a time (the reference), SSE2 / AVX2 sibling policies vectorised, AUTO the widest this CPU runs. Every kernel gives the same policy set.
+
+    Members:
+
+      AUTO
+
+      SCALAR
+
+      SSE2
+
+      AVX2
+    """
+
+    AUTO: typing.ClassVar[RolloutKernel]  # value = <RolloutKernel.AUTO: 0>
+    AVX2: typing.ClassVar[RolloutKernel]  # value = <RolloutKernel.AVX2: 3>
+    SCALAR: typing.ClassVar[RolloutKernel]  # value = <RolloutKernel.SCALAR: 1>
+    SSE2: typing.ClassVar[RolloutKernel]  # value = <RolloutKernel.SSE2: 2>
+    __members__: typing.ClassVar[
+        dict[str, RolloutKernel]
+    ]  # value = {'AUTO': <RolloutKernel.AUTO: 0>, 'SCALAR': <RolloutKernel.SCALAR: 1>, 'SSE2': <RolloutKernel.SSE2: 2>, 'AVX2': <RolloutKernel.AVX2: 3>}
+    def __eq__(self, other: typing.Any) -> bool: ...
+    def __getstate__(self) -> int: ...
+    def __hash__(self) -> int: ...
+    def __index__(self) -> int: ...
+    def __init__(self, value: int) -> None: ...
+    def __int__(self) -> int: ...
+    def __ne__(self, other: typing.Any) -> bool: ...
+    def __repr__(self) -> str: ...
+    def __setstate__(self, state: int) -> None: ...
+    def __str__(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def value(self) -> int: ...
+
 class Route:
     """
     The route lanes concatenated into one centreline.
@@ -1131,6 +1182,11 @@ def box_meets_segment(box: typing.Any, p: typing.Any, q: typing.Any) -> bool:
 def boxes_overlap(a: typing.Any, b: typing.Any) -> bool:
     """
     True when two oriented boxes (cx, cy, yaw, length, width) overlap or touch (separating axes).
+    """
+
+def cpu_supports(kernel: RolloutKernel) -> bool:
+    """
+    True when this CPU can run the rollout kernel (AVX2 needs AVX2).
     """
 
 def default_theta() -> typing.Annotated[list[float], pybind11_stubgen.typing_ext.FixedSize(15)]:

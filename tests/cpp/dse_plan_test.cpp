@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "dse/features.hpp"
 #include "test_scenarios.hpp"
@@ -191,6 +192,51 @@ TEST_F(DsePlan, AnOverflowingThetaNamesTheOptionAndTheFile) {
   const Result r = run_straight("--theta '" + theta + "'");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_THAT(r.err, AllOf(HasSubstr("dse-plan: error: --theta"), HasSubstr(theta)));
+}
+
+// A drive's columns without its timing ones (trajectory.csv's *_ms and map columns vary by run).
+std::vector<std::string> drive_columns(const fs::path& csv_path) {
+  std::ifstream csv(csv_path);
+  std::string line;
+  std::getline(csv, line);
+  std::vector<std::string> names;
+  std::stringstream header(line);
+  for (std::string name; std::getline(header, name, ',');) names.push_back(name);
+  std::vector<std::string> kept;
+  while (std::getline(csv, line)) {
+    std::stringstream row(line);
+    std::string cell, out;
+    for (size_t i = 0; std::getline(row, cell, ','); ++i) {
+      const std::string& name = i < names.size() ? names[i] : std::string();
+      if (name.size() > 3 && name.compare(name.size() - 3, 3, "_ms") == 0) continue;
+      if (name.rfind("map_", 0) == 0) continue;
+      out += cell + ",";
+    }
+    kept.push_back(out);
+  }
+  return kept;
+}
+
+TEST_F(DsePlan, EveryRolloutKernelDrivesTheSameDriveAndTheConfigNamesIt) {
+  // Ten cycles at 1,024 policies: the drive moves and plans from states off the lane centre.
+  auto drive = [&](const std::string& extra) {
+    return run("'" + test::data_path("straight.json") + "' --cycles 10 --policies 1024 --out '" +
+               (dir_ / "out").string() + "' " + extra);
+  };
+  const Result ref = drive("--rollout scalar");
+  ASSERT_EQ(ref.exit_code, 0) << ref.err;
+  EXPECT_EQ(json::parse(read_text(dir_ / "out" / "config.json")).at("rollout_kernel"), "scalar");
+  const auto scalar = drive_columns(dir_ / "out" / "trajectory.csv");
+  ASSERT_EQ(scalar.size(), 10u);
+  const Result r = drive("");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string kernel =
+      json::parse(read_text(dir_ / "out" / "config.json")).at("rollout_kernel");
+  EXPECT_TRUE(kernel == "sse2" || kernel == "avx2") << kernel;
+  EXPECT_EQ(drive_columns(dir_ / "out" / "trajectory.csv"), scalar);
+  const Result bad = run_straight("--rollout avx512");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_THAT(bad.err, HasSubstr("--rollout"));
 }
 
 TEST_F(DsePlan, BadOptionsFail) {

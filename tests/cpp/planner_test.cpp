@@ -8,10 +8,13 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
+#include <memory>
 #include <new>
 #include <random>
 #include <thread>
+#include <vector>
 
 #include "alloc_counter.hpp"
 #include "dse/closed_loop.hpp"
@@ -515,6 +518,111 @@ TEST(Planner, AnyValidInputPlansWithoutError) {
     EXPECT_GE(set->features.minCoeff(), 0.0f) << i;
     for (float v : set->value) EXPECT_TRUE(std::isfinite(v)) << i;
   }
+}
+
+// Issue 17: every vectorised kernel this CPU runs gives the scalar reference's set bit for bit
+// (features, validity bits, values, actions, states), on roads where every validity bit occurs:
+// curbs, an object, a road user, red stop lines, policies that leave the map, steering past the
+// lateral-acceleration limit, and branchings that leave lanes of a sibling block empty.
+TEST(Planner, VectorisedRolloutsGiveTheScalarSetBitForBit) {
+  std::vector<RolloutKernel> kernels = {RolloutKernel::kSse2};
+  if (cpu_supports(RolloutKernel::kAvx2)) kernels.push_back(RolloutKernel::kAvx2);
+  test::StraightRoad busy;
+  busy.length_m = 150.0;  // the policies of a state near the end leave the map
+  busy.curb(-1.75).curb(5.25).object(45.0, 3.5, 4.0, 1.8).stop_line(70.0).stop_line(100.0);
+  RoadUser user;
+  user.id = 1;
+  user.trajectory = {{0.0, 30.0, 0.2, 0.0, 6.0}};  // ahead in the ego's lane, slower
+  busy.users.push_back(user);
+  RoadUser oncoming;
+  oncoming.id = 2;
+  oncoming.trajectory = {{0.0, 90.0, 3.5, M_PI, 8.0}};
+  busy.users.push_back(oncoming);
+  const std::vector<Scenario> scenarios = {busy.build(test::state_at(10.0, 0.0, 10.0)), straight(),
+                                           Scenario::load(test::data_path("curve.json"))};
+  std::mt19937 rng(17);
+  auto uniform = [&](double lo, double hi) {
+    return std::uniform_real_distribution<>(lo, hi)(rng);
+  };
+  uint8_t seen = 0;
+  int compared = 0;
+  for (const int policies : {64, 1024, 4096}) {
+    for (size_t si = 0; si < scenarios.size(); ++si) {
+      const Scenario& sc = scenarios[si];
+      PlannerParams params = small_params(policies, 2, 3);
+      params.rollout = RolloutKernel::kScalar;
+      Planner scalar(sc, params);
+      ASSERT_EQ(scalar.rollout_kernel(), RolloutKernel::kScalar);
+      std::vector<std::unique_ptr<Planner>> vectorised;
+      for (RolloutKernel k : kernels) {
+        params.rollout = k;
+        vectorised.push_back(std::make_unique<Planner>(sc, params));
+        ASSERT_EQ(vectorised.back()->rollout_kernel(), k);
+      }
+      for (int i = 0; i < 6; ++i) {
+        VehicleState s = sc.ego;
+        if (i > 0) {
+          s.x += uniform(-5.0, si == 0 ? 120.0 : 60.0);
+          s.y += uniform(-1.5, 1.5);
+          s.yaw += uniform(-0.3, 0.3);
+          s.v = i == 1 ? 0.0 : uniform(0.0, 25.0);
+          s.a = uniform(-6.0, 3.0);
+          s.steer = uniform(-0.4, 0.4);
+        }
+        const double t = 0.1 * i;
+        scalar.reset();
+        const PolicySet ref = scalar.plan(s, test::theta_default(), t);
+        if (ref.status == PlanStatus::kOffMap) continue;
+        ASSERT_TRUE(ref.status == PlanStatus::kOk || ref.status == PlanStatus::kNoValidPolicy)
+            << ref.message;
+        for (uint8_t r : ref.invalid_reason) seen |= r;
+        std::vector<int> all(policies);
+        for (int p = 0; p < policies; ++p) all[p] = p;
+        const size_t rows = static_cast<size_t>(scalar.num_steps() + 1) * kStateDim;
+        std::vector<float> ref_states(all.size() * rows), states(all.size() * rows);
+        scalar.policy_states(all, ref_states.data());
+        for (size_t v = 0; v < vectorised.size(); ++v) {
+          Planner& planner = *vectorised[v];
+          planner.reset();
+          const PolicySet& got = planner.plan(s, test::theta_default(), t);
+          const std::string where = std::string(to_string(kernels[v])) + ", P " +
+                                    std::to_string(policies) + ", scenario " + std::to_string(si) +
+                                    ", state " + std::to_string(i);
+          ASSERT_EQ(got.status, ref.status) << where;
+          EXPECT_EQ(got.features, ref.features) << where;
+          EXPECT_EQ(got.invalid_reason, ref.invalid_reason) << where;
+          EXPECT_EQ(got.valid, ref.valid) << where;
+          EXPECT_EQ(got.value, ref.value) << where;
+          EXPECT_EQ(got.actions, ref.actions) << where;
+          EXPECT_EQ(got.optimal_index, ref.optimal_index) << where;
+          planner.policy_states(all, states.data());
+          // NaN-safe bitwise comparison (a rollout past the map keeps finite states anyway).
+          EXPECT_EQ(std::memcmp(states.data(), ref_states.data(), states.size() * sizeof(float)), 0)
+              << where;
+          ++compared;
+        }
+      }
+    }
+  }
+  EXPECT_GE(compared, 30);
+  for (uint8_t bit :
+       {kCurbContact, kObjectContact, kRedLight, kLatAccelLimit, kOffMap, kRoadUserContact}) {
+    EXPECT_TRUE(seen & bit) << "no policy had invalid bit " << int(bit) << ": the cases do not "
+                            << "cover it";
+  }
+}
+
+TEST(Planner, ARolloutKernelTheCpuCannotRunIsRefusedByName) {
+  PlannerParams params = small_params();
+  params.rollout = static_cast<RolloutKernel>(9);
+  EXPECT_THAT([&] { params.validate(); },
+              ThrowsMessage<std::invalid_argument>(HasSubstr("PlannerParams: rollout must be")));
+  if (!cpu_supports(RolloutKernel::kAvx2)) {
+    params.rollout = RolloutKernel::kAvx2;
+    EXPECT_THAT([&] { params.validate(); },
+                ThrowsMessage<std::invalid_argument>(HasSubstr("avx2 needs AVX2")));
+  }
+  EXPECT_STREQ(to_string(RolloutKernel::kAvx2), "avx2");
 }
 
 TEST(PlanStatus, HasNames) {

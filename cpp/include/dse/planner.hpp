@@ -27,6 +27,19 @@ namespace internal {
 class MapPrefetcher;
 }
 
+/// Sibling policies the vectorised rollout rolls out together.
+inline constexpr int kRolloutLanes = 8;
+
+/// The rollout kernels. kScalar rolls one policy out at a time: the reference. The vectorised
+/// kernels roll kRolloutLanes siblings out together in structure-of-arrays form that the
+/// compiler vectorises, compiled for SSE2 (every x86-64 CPU) and for AVX2; they give the
+/// scalar kernel's features, validity bits and states bit for bit (tests/cpp/planner_test.cpp),
+/// only faster. kAuto: AVX2 where the CPU has it, else SSE2.
+enum class RolloutKernel : int { kAuto = 0, kScalar = 1, kSse2 = 2, kAvx2 = 3 };
+const char* to_string(RolloutKernel kernel);
+/// True when this CPU can run `kernel` (kAvx2 needs AVX2; the others run everywhere).
+bool cpu_supports(RolloutKernel kernel);
+
 struct PlannerParams {
   PolicyTreeParams tree;
   VehicleParams vehicle;
@@ -40,6 +53,9 @@ struct PlannerParams {
   /// instead of rasterising (PolicySet::map_prefetched). The features are identical either way
   /// (a window is a function of its placement); only where the time goes changes.
   bool prefetch_maps{true};
+  /// How the tree is rolled out (RolloutKernel): kAuto is the vectorised kernel for the widest
+  /// instruction set this CPU has.
+  RolloutKernel rollout{RolloutKernel::kAuto};
   /// Throws std::invalid_argument "<Params>: <field> must ..., got <value>".
   void validate() const;
 };
@@ -95,6 +111,8 @@ class Planner {
   const PlannerParams& params() const { return params_; }
   int num_policies() const { return tree_.num_policies(); }
   int num_steps() const { return tree_.num_steps(); }
+  /// The kernel that rolls the tree out (PlannerParams::rollout with kAuto resolved).
+  RolloutKernel rollout_kernel() const { return kernel_; }
   const Scenario& scenario() const { return scenario_; }
   const Route& route() const { return route_; }
   const FeatureMaps& feature_maps() const { return maps_; }
@@ -134,6 +152,14 @@ class Planner {
   void rollout(int level, int node, const Carry& from, Carry& to);
   void finish_leaf(int leaf, const Carry& carry);
   void descend(int level, int node, const Carry& parent, Carry* carries);
+  /// rollout of `count` (<= kRolloutLanes) consecutive sibling nodes from `first`, all from
+  /// `from`, into to[0, count): the vectorised kernel (rollout_block_sse2 / _avx2, the same
+  /// code compiled for each).
+  void rollout_block(int level, int first, int count, const Carry& from, Carry* to);
+  void rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to);
+  void rollout_block_avx2(int level, int first, int count, const Carry& from, Carry* to);
+  /// descend over blocks of siblings: `carries` holds kRolloutLanes carries per level.
+  void descend_block(int level, int first, int count, const Carry& parent, Carry* carries);
   void evaluate_unit(int unit);
   void select();
   /// Asks the prefetch thread for the first window placement that differs from the current
@@ -152,6 +178,7 @@ class Planner {
   PolicySet result_;
   Eigen::VectorXd theta_;
   double s_hint_{-1.0};
+  RolloutKernel kernel_{RolloutKernel::kScalar};
   std::vector<float> plan_states_;  // the chosen policy's states, for the prefetch's guess
   // Last: its thread reads scenario_.road and route_, so it stops before they are destroyed.
   std::unique_ptr<internal::MapPrefetcher> prefetch_;

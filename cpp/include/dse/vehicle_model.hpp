@@ -47,12 +47,13 @@ struct StepTravel {
 };
 
 inline StepTravel step_travel(double v, double accel_mid, double dt) {
+  // Branch-free (selects, no jumps) so that the vectorised rollout runs it across policies.
   const double v1 = v + accel_mid * dt;
-  if (v1 < 0.0) {
-    // Stops within the step: travel until standstill.
-    return {accel_mid < 0.0 ? 0.5 * v * v / -accel_mid : 0.0, 0.0, v > 0.0 ? accel_mid : 0.0};
-  }
-  return {0.5 * (v + v1) * dt, v1, accel_mid};
+  const bool stops = v1 < 0.0;  // within the step: it travels until standstill
+  const double brake = accel_mid < 0.0 ? -accel_mid : 1.0;
+  const double ds_stop = accel_mid < 0.0 ? 0.5 * v * v / brake : 0.0;
+  return {stops ? ds_stop : 0.5 * (v + v1) * dt, stops ? 0.0 : v1,
+          stops && !(v > 0.0) ? 0.0 : accel_mid};
 }
 
 inline StepResult integrate_step(double x, double y, double yaw, double v, double steer_mid,
@@ -83,16 +84,9 @@ struct Heading {
 /// result there.
 inline constexpr double kHalfTurnSeriesMax = 0.5;
 
-/// sin(h) / h and cos(h) of a step's half heading change h: even polynomials (Taylor series to
-/// h^12 and h^14) where |h| <= kHalfTurnSeriesMax, which covers every step a car takes in 0.1 s
-/// (|h| = |ds tan(steer)| / (2 wheelbase)); libm beyond.
-inline void half_turn(double h, double* sinc, double* cos_h) {
-  if (!(std::abs(h) <= kHalfTurnSeriesMax)) {
-    *sinc = std::sin(h) / h;
-    *cos_h = std::cos(h);
-    return;
-  }
-  const double z = h * h;
+/// sin(h) / h and cos(h) from z = h^2 by their Taylor series to h^12 and h^14: within 1e-16 for
+/// |h| <= kHalfTurnSeriesMax (half_turn).
+inline void half_turn_series(double z, double* sinc, double* cos_h) {
   *sinc =
       1.0 + z * (-1.0 / 6 +
                  z * (1.0 / 120 +
@@ -107,6 +101,31 @@ inline void half_turn(double h, double* sinc, double* cos_h) {
                                                                    z * (-1.0 / 87178291200.0)))))));
 }
 
+/// sin(h) / h and cos(h) of a step's half heading change h: the series where |h| <=
+/// kHalfTurnSeriesMax, which covers every step a car takes in 0.1 s (|h| = |ds tan(steer)| /
+/// (2 wheelbase)); libm beyond.
+inline void half_turn(double h, double* sinc, double* cos_h) {
+  if (!(std::abs(h) <= kHalfTurnSeriesMax)) {
+    *sinc = std::sin(h) / h;
+    *cos_h = std::cos(h);
+    return;
+  }
+  half_turn_series(h * h, sinc, cos_h);
+}
+
+/// Moves (x, y) along a step's arc of length ds whose heading turns by 2 h (sinc = sin(h) / h,
+/// cos_h = cos(h): half_turn): along the chord, at the heading turned by h, then turns
+/// `heading` by h again.
+inline void advance_arc(double ds, double h, double sinc, double cos_h, double& x, double& y,
+                        Heading& heading) {
+  const double s = sinc * h;
+  const double chord_cos = heading.cos * cos_h - heading.sin * s;
+  const double chord_sin = heading.sin * cos_h + heading.cos * s;
+  heading = {chord_cos * cos_h - chord_sin * s, chord_sin * cos_h + chord_cos * s};
+  x += ds * sinc * chord_cos;
+  y += ds * sinc * chord_sin;
+}
+
 /// integrate_step for a rollout that carries the heading's cosine and sine from step to step
 /// (`heading`: in, the state's; out, the new state's) and knows tan(steer_mid): the same arc,
 /// rotated by the step's half and whole heading change instead of evaluated from the yaw, so
@@ -117,18 +136,13 @@ inline StepResult integrate_step_carried(double x, double y, double yaw, Heading
                                          double tan_steer_mid, double accel_mid, double dt,
                                          double wheelbase_m) {
   const StepTravel t = step_travel(v, accel_mid, dt);
-  const double ds = t.ds;
   const double kappa = tan_steer_mid / wheelbase_m;
-  const double dyaw = ds * kappa;
+  const double dyaw = t.ds * kappa;
   const double half = 0.5 * dyaw;
-  double sinc, c;
-  half_turn(half, &sinc, &c);
-  const double s = sinc * half;
-  // The chord's direction: the heading turned by half; the new heading: turned by half again.
-  const double chord_cos = heading.cos * c - heading.sin * s;
-  const double chord_sin = heading.sin * c + heading.cos * s;
-  heading = {chord_cos * c - chord_sin * s, chord_sin * c + chord_cos * s};
-  return {x + ds * sinc * chord_cos, y + ds * sinc * chord_sin, yaw + dyaw, t.v1, t.accel, kappa};
+  double sinc, cos_h;
+  half_turn(half, &sinc, &cos_h);
+  advance_arc(t.ds, half, sinc, cos_h, x, y, heading);
+  return {x, y, yaw + dyaw, t.v1, t.accel, kappa};
 }
 
 }  // namespace dse

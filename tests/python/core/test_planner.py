@@ -219,3 +219,30 @@ def test_the_prefetched_window_gives_the_same_sets(straight, theta):
     assert rebuilt >= 4 and prefetched == rebuilt - 1, (rebuilt, prefetched)
     assert planners[True].prefetched_windows >= prefetched
     assert planners[False].prefetched_windows == 0
+
+
+def test_every_rollout_kernel_plans_the_scalar_set(straight, theta):
+    """The vectorised rollout kernels this CPU runs give the scalar reference's set exactly
+    through the bindings; AUTO resolves to the widest one, and a kernel is named in errors."""
+    kernels = [k for k in (dse.RolloutKernel.SSE2, dse.RolloutKernel.AVX2) if dse.cpu_supports(k)]
+    assert dse.RolloutKernel.SSE2 in kernels, "SSE2 runs on every x86-64 CPU"
+    sets = {}
+    for kernel in [dse.RolloutKernel.SCALAR, *kernels]:
+        params = dse.PlannerParams()
+        params.tree.branching = dse.PolicyTreeParams.branching_for(512)
+        params.rollout = kernel
+        planner = dse.Planner(straight, params)
+        assert planner.rollout_kernel == kernel
+        sets[kernel] = planner.plan(dse.VehicleState(x=5.0, y=0.6, yaw=0.05, v=9.0), theta, 0.3)
+    ref = sets[dse.RolloutKernel.SCALAR]
+    for kernel in kernels:
+        np.testing.assert_array_equal(sets[kernel].features, ref.features, err_msg=kernel.name)
+        np.testing.assert_array_equal(sets[kernel].invalid_reason, ref.invalid_reason)
+        assert sets[kernel].optimal_index == ref.optimal_index
+    assert dse.PlannerParams().rollout == dse.RolloutKernel.AUTO
+    assert dse.Planner(straight, dse.PlannerParams()).rollout_kernel == kernels[-1]
+    if not dse.cpu_supports(dse.RolloutKernel.AVX2):
+        params = dse.PlannerParams()
+        params.rollout = dse.RolloutKernel.AVX2
+        with pytest.raises(ValueError, match="avx2 needs AVX2"):
+            dse.Planner(straight, params)
