@@ -92,7 +92,8 @@ set_target_properties(dse_core PROPERTIES UNITY_BUILD OFF)
 target_compile_options(dse_core PRIVATE $<$<CONFIG:Release>:-O3>)
 # `#pragma omp simd` (the vectorised rollout's loops over sibling policies) without OpenMP's
 # runtime: the pragma only tells the vectoriser the lanes are independent.
-target_compile_options(dse_core PRIVATE -fopenmp-simd)
+# Clang (the fuzz build) at -O1 does not vectorise them and says so per loop: not a defect.
+target_compile_options(dse_core PRIVATE -fopenmp-simd $<$<CXX_COMPILER_ID:Clang>:-Wno-pass-failed>)
 target_compile_definitions(dse_core PUBLIC DSE_VERSION="${PROJECT_VERSION}")
 
 # --- reward model files: JSON models, and TorchScript encoders through libtorch ---
