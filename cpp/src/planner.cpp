@@ -500,7 +500,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
 // siblings at once, each quantity an array over the siblings (lanes), so that the loops over
 // lanes compile to vector instructions. The formulas are rollout()'s own functions, run in the
 // same order on the same values: integrate_step_carried's parts (step_travel, the half-turn
-// series, advance_arc), FeatureMaps::sample_strided, accumulate_local, step_proximity and
+// series, advance_arc), FeatureMaps::sample, accumulate_local, step_proximity and
 // footprint_step. Without FMA contraction (the AVX2 build has no FMA) every lane gives
 // rollout()'s numbers bit for bit. Proximity and the footprint check run lane by lane: their
 // loops, exps and extra lookups vary by lane. Lanes past `count` repeat the last sibling and
@@ -594,8 +594,12 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     for (int l = 0; l < W; ++l) {
       live[l] = 0;
       if (l >= count || (invalid[l] & kOffMap)) continue;  // nothing to look up any more
-      if (maps_.sample_strided<W>(px[l], py[l], ch + l)) {
+      // Lane-major first: sample()'s loop over the channels is vectorised, a strided one is not
+      // (1.26 against 1.22 x the scalar kernel, median CPU time of 60 alternating cycles).
+      float sample[kNumChannels];
+      if (maps_.sample(px[l], py[l], sample)) {
         live[l] = 1;
+        for (int c = 0; c < kNumChannels; ++c) ch[c * W + l] = sample[c];
       } else {
         invalid[l] |= kOffMap;
       }

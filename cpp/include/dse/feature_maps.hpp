@@ -87,14 +87,10 @@ class FeatureMaps {
   void build(const RoadModel& road, const Route& route, const Placement& place);
 
   /// Bilinear sample of all channels at (x, y); false (out untouched) outside the window.
-  inline bool sample(double x, double y, float* out) const { return sample_strided<1>(x, y, out); }
-  /// sample() with channel c written to out[c * Stride] (the vectorised rollout's channel-major
-  /// lanes).
-  template <int Stride>
-  inline bool sample_strided(double x, double y, float* out) const {
+  inline bool sample(double x, double y, float* out) const {
     Cell c;
     if (!locate(x, y, &c)) return false;
-    for (int ch = 0; ch < kNumChannels; ++ch) out[ch * Stride] = c.at(ch);
+    for (int ch = 0; ch < kNumChannels; ++ch) out[ch] = c.at(ch);
     return true;
   }
 
