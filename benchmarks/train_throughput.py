@@ -8,7 +8,7 @@ it read beside.
 
 Usage: python benchmarks/train_throughput.py [--buffer DIR] [--methods piirl,pidirl] [--threads 1]
                                              [--processes 1 2] [--epochs 3] [--seconds 60]
-                                             [--stream-mb 64]
+                                             [--stream-mb 64] [--stream-read-ahead]
 Without --buffer it builds a small buffer first (the default course, --seconds of calm driving at
 256 policies, into a temporary folder; the build time is not part of the figures). Not a test.
 """
@@ -93,17 +93,19 @@ def measure_group(
     epochs: int,
     out: Path,
     stream_mb: float = 0.0,
+    read_ahead: bool = False,
 ) -> dict[str, float]:
     """One ``dse train`` run as a torchrun group of ``processes`` (every train cycle fitted, no
     test split; streamed in windows of ``stream_mb`` MB, 0: in memory): the median epoch's
     training seconds and the median seconds of the evaluation after it, train cycles/s, the
-    peak RSS of one process and the largest window read (MB; 0 in memory)."""
-    run = out / f"{method}_{processes}_{stream_mb:g}"
+    peak RSS of one process and the largest window read (MB; 0 in memory); ``read_ahead``:
+    the next window read on a background thread (``--stream-read-ahead``)."""
+    run = out / f"{method}_{processes}_{stream_mb:g}{'_ahead' if read_ahead else ''}"
     launch = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
     launch += ["--nproc-per-node", str(processes), "-m", "dse", "train", str(buffer)]
     launch += ["--method", method, "--epochs", str(epochs), "--threads", str(threads)]
     launch += ["--validation", "0", "--test-split", "none", "--no-progress", "--out", str(run)]
-    launch += ["--stream-mb", str(stream_mb)]
+    launch += ["--stream-mb", str(stream_mb)] + (["--stream-read-ahead"] if read_ahead else [])
     proc = subprocess.run(
         [sys.executable, "-c", _PEAK_RSS, *launch], capture_output=True, text=True
     )
@@ -129,24 +131,28 @@ def groups(
     threads: int,
     epochs: int,
     stream_mb: float,
+    read_ahead: bool = False,
 ) -> None:
     print(f"\ndata-parallel groups: {threads} thread(s) per process, {epochs} epochs each")
     print(
-        f"{'method':<16} {'data':>12} {'procs':>5} {'s/epoch':>8} {'eval s':>7} {'cycles/s':>9} "
+        f"{'method':<16} {'data':>18} {'procs':>5} {'s/epoch':>8} {'eval s':>7} {'cycles/s':>9} "
         f"{'vs 1':>5} {'peak RSS MB/proc':>17} {'split MB':>9} {'window MB':>10}"
     )
-    modes = [0.0, stream_mb] if stream_mb > 0 else [0.0]
+    modes = [(0.0, False)]
+    if stream_mb > 0:
+        modes += [(stream_mb, False)] + ([(stream_mb, True)] if read_ahead else [])
     with tempfile.TemporaryDirectory() as tmp:
         for method in methods:
             size = split_bytes(buffer, method) / 2**20
-            for mode in modes:
+            for mode, ahead in modes:
                 base = None
                 data = f"stream {mode:g} MB" if mode else "in memory"
+                data += " ahead" if ahead else ""
                 for n in processes:
-                    r = measure_group(buffer, method, n, threads, epochs, Path(tmp), mode)
+                    r = measure_group(buffer, method, n, threads, epochs, Path(tmp), mode, ahead)
                     base = base or r["cycles_per_s"]
                     print(
-                        f"{method:<16} {data:>12} {n:>5} {r['epoch_s']:>8.2f} {r['eval_s']:>7.2f} "
+                        f"{method:<16} {data:>18} {n:>5} {r['epoch_s']:>8.2f} {r['eval_s']:>7.2f} "
                         f"{r['cycles_per_s']:>9.0f} {r['cycles_per_s'] / base:>5.2f} "
                         f"{r['peak_rss_mb']:>17.0f} {size:>9.1f} {r['window_mb']:>10.1f}"
                     )
@@ -163,6 +169,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0, help="driving of the built buffer")
     parser.add_argument(
         "--stream-mb", type=float, default=0.0, help="groups: also streamed in windows of N MB"
+    )
+    parser.add_argument(
+        "--stream-read-ahead",
+        action="store_true",
+        help="groups: also streamed with the next window read ahead (windows of half the cap)",
     )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -183,6 +194,7 @@ def main() -> None:
                 args.threads,
                 args.epochs,
                 args.stream_mb,
+                args.stream_read_ahead,
             )
 
 

@@ -236,6 +236,12 @@ def _add_train(sub: SubParsers) -> None:
         help="stream the splits from the buffer in windows of whole drives of at most this many "
         "MB (bounded memory); default 0: in memory",
     )
+    trn.add_argument(
+        "--stream-read-ahead",
+        action="store_true",
+        help="with --stream-mb: read the next window on a background thread while the current "
+        "one trains (windows of half the cap, so the two stay under it)",
+    )
     trn.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     trn.add_argument("--tensorboard", action="store_true", help="also log to RUN_DIR/tensorboard")
     trn.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -92,6 +92,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "history": args.history,
         "threads": args.threads,
         "stream_mb": args.stream_mb,
+        "stream_read_ahead": True if args.stream_read_ahead else None,
         "tensorboard": True if args.tensorboard else None,
         "progress": False if args.no_progress else None,
     }

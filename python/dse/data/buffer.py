@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import errno
 import json
+import threading
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -121,6 +123,10 @@ def field_dims() -> list[tuple[str, int]]:
 
 class BufferError(ValueError):
     """A buffer that cannot be used: wrong schema, other parameters, damaged, or a failed write."""
+
+
+# Open arrays a Buffer keeps (Buffer._array): about 1.5 KB each; every field of 900 shards.
+ARRAY_CACHE = 16_384
 
 
 def _arr(group: zarr.Group, name: str) -> zarr.Array:
@@ -327,6 +333,8 @@ class Buffer:
         self.shard_paths = sorted(p for p in shard_dir.glob("*.zarr")) if shard_dir.exists() else []
         self._check_listed()
         self.shards = [zarr.open_group(str(p), mode="r") for p in self.shard_paths]
+        self._arrays: OrderedDict[tuple[int, str], zarr.Array] = OrderedDict()
+        self._arrays_lock = threading.Lock()
         index: dict[str, list[np.ndarray]] = {k: [] for k in ("shard", "row", *INDEXED)}
         for i, g in enumerate(self.shards):
             n = _int_attr(g, "committed")
@@ -369,11 +377,38 @@ class Buffer:
         except ChunkError as err:
             raise BufferError(str(err)) from None
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        del state["_arrays"], state["_arrays_lock"]  # a lock does not pickle; a cache need not
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._arrays = OrderedDict()
+        self._arrays_lock = threading.Lock()
+
+    def _array(self, shard: int, field: str) -> zarr.Array:
+        """The open array ``field`` of shard ``shard``, from a bounded cache (ARRAY_CACHE):
+        opening one reads its metadata, which every pass of a streamed epoch would otherwise
+        pay again per shard and field. Safe from the stream's read-ahead thread."""
+        key = (shard, field)
+        with self._arrays_lock:
+            arr = self._arrays.get(key)
+            if arr is not None:
+                self._arrays.move_to_end(key)
+                return arr
+        arr = _arr(self.shards[shard], field)
+        with self._arrays_lock:
+            self._arrays[key] = arr
+            if len(self._arrays) > ARRAY_CACHE:
+                self._arrays.popitem(last=False)
+        return arr
+
     def _decode(self, shard: int, field: str, rows: slice) -> np.ndarray:
         """``field[rows]`` of shard ``shard``; a chunk that fails its checksum or decode is a
         BufferError naming the shard, the field and the rows."""
         try:
-            return np.asarray(_arr(self.shards[shard], field)[rows])
+            return np.asarray(self._array(shard, field)[rows])
         except (RuntimeError, ValueError, OSError) as err:
             raise BufferError(
                 f"buffer shard {self.shard_paths[shard]}: field {field!r}, cycles "
@@ -442,7 +477,7 @@ class Buffer:
         shard_of = self.index["shard"][positions]
         row_of = self.index["row"][positions]
         for f in fields:
-            tail = _arr(self.shards[0], f).shape[1:] if self.shards else ()
+            tail = self._array(0, f).shape[1:] if self.shards else ()
             out[f] = np.empty((len(positions), *tail), dtype=FIELDS[f][0])
         for s in np.unique(shard_of):
             sel = np.flatnonzero(shard_of == s)

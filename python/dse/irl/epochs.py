@@ -46,12 +46,13 @@ def run_epoch(
         disable=not progress,
     )
     total, batches = 0.0, 0
-    for k in order:
-        window = data.window(k) if isinstance(data, CycleStream) else data
+    windows = data.read(order) if isinstance(data, CycleStream) else [(0, data)]
+    for k, window in windows:
         wseed = data.window_seed(seed, k) if isinstance(data, CycleStream) else seed
         model.begin_window(k, window)
         t, b = _window_steps(model, optimizer, window, batch_size, wseed, g, bar)
         total, batches = total + t, batches + b
+        del window  # before the next is read: one window alive (CycleStream.read)
     bar.close()
     return extra, total / max(batches, 1)
 

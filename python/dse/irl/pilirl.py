@@ -145,6 +145,7 @@ class PILIRL(RewardModel):
             target_beta.append(beta[targets])
             target_situation.append(data.situation[targets])
             total, count = total + ll_sum, count + len(targets)
+            del data  # before the next is read: one window alive (CycleStream.read)
         self._betas = betas
         self._beta = betas[0] if len(betas) == 1 else None
         ll = total / max(count, 1)

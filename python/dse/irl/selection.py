@@ -129,6 +129,7 @@ def evaluate_split(
         for k in keys:
             sums[k] += float(s[k][t].double().sum())
         count += int(t.sum())
+        del window, s, t  # before the next is read: one window alive (CycleStream.read)
     return {f"{prefix}_{k}": sums[k] / count for k in keys}
 
 

@@ -11,14 +11,22 @@ an epoch visits the windows in a seeded order and shuffles the cycles within eac
 the in-memory training, number for number (the tests check it).
 
 What one window costs in memory is counted from its tensors (:func:`data_bytes`);
-``CycleStream.peak_bytes`` is the largest so far, never above ``max_bytes`` (a drive larger than
-the cap is refused by name). The transient read buffers of :func:`dse.irl.data.load_cycles`
-(``READ_CHUNK`` cycles) come on top.
+``CycleStream.peak_bytes`` is the largest so far, never above the window cap (a drive larger
+than it is refused by name). The stream's windows in memory at once are counted too
+(``CycleStream.live_peak``): every reader of a stream drops a window before the next is read,
+so one window is alive at a time and the cap bounds the stream's data. With ``read_ahead`` the
+next window is read on a background thread while the current one is used (zarr's decompression
+runs outside the GIL): two windows are alive, each cut at half the cap, so the cap still bounds
+them. The transient read buffers of :func:`dse.irl.data.load_cycles` (``READ_CHUNK`` cycles)
+come on top.
 """
 
 from __future__ import annotations
 
+import threading
+import weakref
 from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +46,8 @@ from dse.irl.data import (
 from dse.irl.maths import NUM_ACTIONS, NUM_FEATURES, FeatureScale
 
 __all__ = ["CycleStream", "cycle_bytes", "data_bytes", "open_stream"]
+
+_READER = "dse-stream-read"  # the read-ahead thread's name
 
 # Bytes per cycle of the per-cycle fields of CycleData (demo_index ... situation_hindsight: 9
 # int64 / float64 tensors and the target flag), beside its per-policy tensors.
@@ -76,10 +86,15 @@ class CycleStream:
     buffer: Buffer
     split: str
     windows: list[np.ndarray]
-    max_bytes: int
+    max_bytes: int  # of one window: the cap, or half of it with read_ahead
     load_kw: dict[str, Any]
     policies: int
+    read_ahead: bool = False
     peak_bytes: int = 0
+    live_peak: int = 0  # the most windows alive at once (live_limit by design)
+    background_reads: int = 0  # windows read on the read-ahead thread
+    _live: int = field(default=0, repr=False, compare=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
     # One pass's results (_pass): per-window target counts, the feature scale's sums and the
     # action scale's (None without the encoder subset).
     _summary: tuple[list[int], torch.Tensor, int, tuple[Any, ...] | None] | None = field(
@@ -104,12 +119,49 @@ class CycleStream:
                 f"CycleStream: window {k} of split {self.split!r} holds {size} bytes, above the "
                 f"cap of {self.max_bytes}"
             )
-        self.peak_bytes = max(self.peak_bytes, size)
+        with self._lock:
+            self.peak_bytes = max(self.peak_bytes, size)
+            self._live += 1
+            self.live_peak = max(self.live_peak, self._live)
+            if threading.current_thread().name.startswith(_READER):
+                self.background_reads += 1
+        weakref.finalize(data, self._release)
         return data
 
+    def _release(self) -> None:
+        with self._lock:
+            self._live -= 1
+
+    @property
+    def live_limit(self) -> int:
+        """The windows alive at once by design: 1, or 2 with :attr:`read_ahead`."""
+        return 2 if self.read_ahead else 1
+
+    def read(self, order: Sequence[int] | None = None) -> Iterator[tuple[int, CycleData]]:
+        """(k, window k) for k in ``order`` (default: all, in order). The caller drops each
+        window before asking for the next (``del`` at the end of its loop body), so that one
+        window is alive at a time; with :attr:`read_ahead` the next one is read on a
+        background thread meanwhile."""
+        ks = list(range(len(self.windows)) if order is None else order)
+        if not self.read_ahead or len(ks) < 2:
+            for k in ks:
+                data = self.window(k)
+                yield k, data
+                del data
+            return
+        with ThreadPoolExecutor(1, thread_name_prefix=_READER) as pool:
+            future = pool.submit(self.window, ks[0])
+            for i, k in enumerate(ks):
+                data = future.result()
+                if i + 1 < len(ks):
+                    future = pool.submit(self.window, ks[i + 1])
+                yield k, data
+                del data
+
     def __iter__(self) -> Iterator[CycleData]:
-        for k in range(len(self.windows)):
-            yield self.window(k)
+        for _, data in self.read():
+            yield data
+            del data
 
     def order(self, seed: int) -> list[int]:
         """The windows of an epoch in an order shuffled by ``seed`` (window 0 alone: [0])."""
@@ -129,7 +181,7 @@ class CycleStream:
         targets: list[int] = []
         total, count = torch.zeros(NUM_FEATURES, dtype=torch.float64), 0
         acts: tuple[Any, ...] | None = None
-        for data in self:
+        for data in self:  # deleted at the end of the body: one window alive
             targets.append(int(data.target.sum()))
             t, c = FeatureScale.std_sums(data.features, data.valid)
             total, count = total + t, count + c
@@ -141,6 +193,7 @@ class CycleStream:
                     if acts is None
                     else (acts[0] + n, shift, acts[2] + s1, acts[3] + s2)
                 )
+            del data
         if sum(targets) == 0:
             raise no_demonstration_error(self.buffer, self.split, len(self))
         self._summary = (targets, total, count, acts)
@@ -212,19 +265,22 @@ def open_stream(
     subset_rule: str = "stride",
     progress: bool = False,
     situations: Sequence[int] | None = None,
+    read_ahead: bool = False,
 ) -> CycleStream:
     """The split (or ``positions``, named ``split``, as :func:`dse.irl.data.load_cycles` takes
-    them) of ``buffer`` as a :class:`CycleStream` of windows of at most ``max_bytes``. Reads
+    them) of ``buffer`` as a :class:`CycleStream` of windows of at most ``max_bytes`` (half of
+    it with ``read_ahead``: the window in use and the one being read stay under the cap). Reads
     only the buffer's index (the windows load when used). Raises ValueError for an empty
-    selection, a cap below one drive or not positive."""
+    selection, a window cap below one drive or not positive."""
     buf = buffer if isinstance(buffer, Buffer) else Buffer(buffer)
     if not (isinstance(max_bytes, int) and max_bytes > 0):
         raise ValueError(f"open_stream(): max_bytes must be a positive integer, got {max_bytes!r}")
     positions = _split_positions(buf, split, situations, positions)
     positions, _ = _order(buf, positions)
     per_cycle = cycle_bytes(buf.policies, subset)
+    window_bytes = max_bytes // 2 if read_ahead else max_bytes
     windows = _drive_windows(
-        buf, positions, per_cycle, max(0, max_bytes - _fixed_bytes(subset)), split
+        buf, positions, per_cycle, max(0, window_bytes - _fixed_bytes(subset)), split
     )
     kw: dict[str, Any] = {"subset": subset, "subset_rule": subset_rule, "progress": progress}
-    return CycleStream(buf, split, windows, max_bytes, kw, buf.policies)
+    return CycleStream(buf, split, windows, window_bytes, kw, buf.policies, read_ahead)

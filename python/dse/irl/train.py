@@ -190,12 +190,19 @@ class _Splits:
         return {"train": self.train, "val": self.val, "test": self.test}
 
     def stream_meta(self) -> dict[str, Any] | None:
-        """The windows, cap and largest window read of each streamed split (None in memory)."""
+        """The windows, window cap, largest window read, read-ahead and most windows alive at
+        once of each streamed split (None in memory)."""
         streams = {k: d for k, d in self.named().items() if isinstance(d, CycleStream)}
         if not streams:
             return None
         return {
-            k: {"windows": len(d.windows), "max_bytes": d.max_bytes, "peak_bytes": d.peak_bytes}
+            k: {
+                "windows": len(d.windows),
+                "max_bytes": d.max_bytes,
+                "peak_bytes": d.peak_bytes,
+                "read_ahead": d.read_ahead,
+                "live_peak": d.live_peak,
+            }
             for k, d in streams.items()
         }
 
@@ -221,7 +228,9 @@ def _load_split_data(buf: Buffer, config: TrainConfig) -> _Splits:
     def load(name: str, positions: Any = None) -> CycleData | CycleStream:
         if config.stream_mb > 0:
             cap = int(config.stream_mb * 1e6)
-            return open_stream(buf, name, cap, positions=positions, **kw).checked()
+            return open_stream(
+                buf, name, cap, positions=positions, read_ahead=config.stream_read_ahead, **kw
+            ).checked()
         return load_cycles(buf, name, positions=positions, **kw)
 
     split = None

@@ -78,6 +78,9 @@ class TrainConfig:
     # (dse.irl.stream: bounded memory, the same numbers as in memory with one window); 0: load
     # each split into memory.
     stream_mb: float = 0.0
+    # With stream_mb: read the next window on a background thread while the current one trains
+    # (windows cut at half the cap, so the two stay under it).
+    stream_read_ahead: bool = False
     tensorboard: bool = False  # also log to RUN_DIR/tensorboard (needs the package)
     progress: bool = True  # tqdm progress bars
 
@@ -116,6 +119,11 @@ class TrainConfig:
         m = self.stream_mb
         if isinstance(m, bool) or not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
             raise ValueError(f"TrainConfig.stream_mb must be >= 0 (MB; 0: in memory), got {m!r}")
+        ahead = self.stream_read_ahead
+        if not isinstance(ahead, bool):
+            raise ValueError(f"TrainConfig.stream_read_ahead must be true or false, got {ahead!r}")
+        if self.stream_read_ahead and m == 0:
+            raise ValueError("TrainConfig.stream_read_ahead needs stream_mb > 0 (a streamed split)")
         if not (isinstance(self.weight_decay, (int, float)) and self.weight_decay >= 0):
             raise ValueError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay!r}")
         self._check_selection()

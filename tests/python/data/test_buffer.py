@@ -314,3 +314,31 @@ def test_cycles_carry_the_online_label_and_the_segment_label_apart(course, refer
     (old / "manifest.json").write_text(json.dumps({**manifest, "schema_version": 1}))
     with pytest.raises(BufferError, match="read off the recorded future"):
         Buffer(old)
+
+
+def test_a_buffer_opens_each_array_once_in_a_bounded_cache(reference, monkeypatch):
+    """Reading the same cycles again (a streamed epoch's next pass) opens no array again; the
+    cache keeps at most ARRAY_CACHE arrays, and a pickled buffer starts with an empty one."""
+    import pickle
+
+    import dse.data.buffer as buffer_module
+
+    opened = []
+    real = buffer_module._arr
+    monkeypatch.setattr(buffer_module, "_arr", lambda g, name: opened.append(name) or real(g, name))
+    buf = Buffer(reference)
+    positions = buf.select("train")
+    first = buf.read(positions, ["features", "valid"])
+    n = len(opened)
+    again = buf.read(positions, ["features", "valid"])
+    assert len(opened) == n, "the second pass opened arrays again"
+    np.testing.assert_array_equal(again["features"], first["features"])
+    monkeypatch.setattr(buffer_module, "ARRAY_CACHE", 2)
+    small = Buffer(reference)
+    np.testing.assert_array_equal(
+        small.read(positions, ["features"])["features"], first["features"]
+    )
+    assert len(small._arrays) == 2
+    copy = pickle.loads(pickle.dumps(small))
+    assert len(copy._arrays) == 0
+    np.testing.assert_array_equal(copy.read(positions, ["valid"])["valid"], first["valid"])

@@ -120,6 +120,8 @@ def test_small_windows_train_under_the_cap_and_resume(
     assert meta["train"]["windows"] >= 2 and meta["val"]["windows"] >= 1
     for split in ("train", "val"):
         assert 0 < meta[split]["peak_bytes"] <= meta[split]["max_bytes"] == int(cap_mb * 1e6)
+        # Every reader dropped a window before the next was read: the cap bounds the data.
+        assert meta[split]["live_peak"] == 1 and not meta[split]["read_ahead"]
     assert all(np.isfinite(r["train_loss"]) for r in run.metrics[1:])
     assert all(np.isfinite(r["val_optimal_distance"]) for r in run.metrics)
     # Stopped after one epoch and resumed: the model of the uninterrupted run.
@@ -128,3 +130,41 @@ def test_small_windows_train_under_the_cap_and_resume(
     for k, v in run.model.state_dict().items():
         torch.testing.assert_close(resumed.model.state_dict()[k], v, rtol=0, atol=0)
     assert load_model(tmp_path / "resumed")[0] is not None
+
+
+@pytest.mark.parametrize("method", ["pilirl", "pidirl-set"])
+def test_read_ahead_trains_the_same_model_with_two_windows_under_the_cap(
+    buffer: Path, tmp_path: Path, method: str
+) -> None:
+    """The next window read on a background thread: windows of half the cap, at most two of
+    them alive, and the model of the same windows read one at a time, bit for bit."""
+    window_mb = _whole_bytes(buffer) / 2.5 / 1e6
+    kw = {"method": method, "subset": SUBSET, "test_split": None, "progress": False}
+    kw |= {"validation": 0.25, "threads": 1, "batch_size": 16, "epochs": 2}
+    plain = train(buffer, TrainConfig(**kw, stream_mb=window_mb), tmp_path / "plain")
+    ahead = train(
+        buffer,
+        TrainConfig(**kw, stream_mb=2 * window_mb, stream_read_ahead=True),
+        tmp_path / "ahead",
+    )
+    a, b = plain.model.state_dict(), ahead.model.state_dict()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    meta = json.loads((tmp_path / "ahead" / "selection.json").read_text())["stream"]
+    for split in ("train", "val"):
+        assert meta[split]["read_ahead"]
+        assert meta[split]["max_bytes"] == int(2 * window_mb * 1e6) // 2
+        assert 0 < meta[split]["peak_bytes"] <= meta[split]["max_bytes"]
+        assert 1 <= meta[split]["live_peak"] <= 2
+    assert meta["train"]["windows"] >= 2
+    # Every window of a read-ahead pass is read on the background thread; whether two are alive
+    # at once depends on which is slower, the read or the use (here the read: tiny windows).
+    stream = open_stream(buffer, "train", int(2 * window_mb * 1e6), subset=SUBSET, read_ahead=True)
+    plain_stream = open_stream(buffer, "train", int(window_mb * 1e6), subset=SUBSET)
+    assert [w.tolist() for w in stream.windows] == [w.tolist() for w in plain_stream.windows]
+    for (k, data), (j, ref) in zip(stream.read([1, 0]), plain_stream.read([1, 0]), strict=True):
+        assert k == j and torch.equal(data.features, ref.features)
+        del data, ref
+    assert stream.background_reads == 2 and plain_stream.background_reads == 0
+    with pytest.raises(ValueError, match=r"stream_read_ahead needs stream_mb > 0"):
+        TrainConfig(stream_read_ahead=True)
