@@ -496,7 +496,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   std::copy(f, f + kNumFeatures, to.f);
 }
 
-// The vectorised rollout (PlannerParams::vectorised_rollout): rollout() for up to kRolloutLanes
+// The vectorised rollout (PlannerParams::rollout, RolloutKernel): rollout() for up to kRolloutLanes
 // siblings at once, each quantity an array over the siblings (lanes), so that the loops over
 // lanes compile to vector instructions. The formulas are rollout()'s own functions, run in the
 // same order on the same values: integrate_step_carried's parts (step_travel, the half-turn

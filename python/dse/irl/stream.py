@@ -91,7 +91,7 @@ class CycleStream:
     policies: int
     read_ahead: bool = False
     peak_bytes: int = 0
-    live_peak: int = 0  # the most windows alive at once (live_limit by design)
+    live_peak: int = 0  # the most windows alive at once: 1 by design, 2 with read_ahead
     background_reads: int = 0  # windows read on the read-ahead thread
     _live: int = field(default=0, repr=False, compare=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
@@ -131,11 +131,6 @@ class CycleStream:
     def _release(self) -> None:
         with self._lock:
             self._live -= 1
-
-    @property
-    def live_limit(self) -> int:
-        """The windows alive at once by design: 1, or 2 with :attr:`read_ahead`."""
-        return 2 if self.read_ahead else 1
 
     def read(self, order: Sequence[int] | None = None) -> Iterator[tuple[int, CycleData]]:
         """(k, window k) for k in ``order`` (default: all, in order). The caller drops each
