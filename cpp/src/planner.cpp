@@ -654,12 +654,18 @@ void Planner::rollout_block_sse2(int level, int first, int count, const Carry& f
   rollout_block(level, first, count, from, to);
 }
 
+// The tree walk below the serial level 0: rolls out `count` sibling nodes of `level` from `first`
+// (one kernel call, or rollout() node by node for the scalar kernel), then, depth first, samples
+// each one's children and descends into them block by block, finishing the leaves. Works for any
+// number of levels; `carries` holds kRolloutLanes carries per level.
 void Planner::descend_block(int level, int first, int count, const Carry& parent, Carry* carries) {
   Carry* c = carries + static_cast<size_t>(level) * kRolloutLanes;
   if (kernel_ == RolloutKernel::kAvx2) {
     rollout_block_avx2(level, first, count, parent, c);
-  } else {
+  } else if (kernel_ == RolloutKernel::kSse2) {
     rollout_block_sse2(level, first, count, parent, c);
+  } else {
+    for (int i = 0; i < count; ++i) rollout(level, first + i, parent, c[i]);
   }
   for (int i = 0; i < count; ++i) {
     const int node = first + i;
@@ -691,23 +697,6 @@ void Planner::finish_leaf(int leaf, const Carry& carry) {
   r.value[leaf] = value;
 }
 
-// The tree walk below the serial level 0: rolls out node `node` of `level` from its parent's
-// carry, samples its children and recurses into them, finishing the leaves. Works for any number
-// of levels; `carries` holds one carry per level (the walk is depth first).
-void Planner::descend(int level, int node, const Carry& parent, Carry* carries) {
-  Carry& c = carries[level];
-  rollout(level, node, parent, c);
-  if (level == kNumControlPoints - 1) {
-    finish_leaf(node, c);
-    return;
-  }
-  tree_.sample_children(level + 1, node, c.cmd_steer, c.cmd_accel, c.v, ctx_->cycle_key);
-  const int b = tree_.params().branching[level + 1];
-  for (int child = node * b; child < (node + 1) * b; ++child) {
-    descend(level + 1, child, c, carries);
-  }
-}
-
 void Planner::evaluate_unit(int unit) {
   static_assert(kNumControlPoints >= 2, "the parallel units are level-1 subtrees");
   // A unit is level-1 node `unit` and its subtree: a contiguous block of leaves.
@@ -724,14 +713,8 @@ void Planner::evaluate_unit(int unit) {
     }
     return;
   }
-  const Carry& parent = level0_[tree_.parent(1, unit)];
-  if (kernel_ != RolloutKernel::kScalar) {
-    std::array<Carry, kNumControlPoints * kRolloutLanes> carries;
-    descend_block(1, unit, 1, parent, carries.data());
-  } else {
-    std::array<Carry, kNumControlPoints> carries;
-    descend(1, unit, parent, carries.data());
-  }
+  std::array<Carry, kNumControlPoints * kRolloutLanes> carries;
+  descend_block(1, unit, 1, level0_[tree_.parent(1, unit)], carries.data());
 }
 
 void Planner::select() {

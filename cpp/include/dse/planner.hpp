@@ -151,14 +151,14 @@ class Planner {
   void set_contact_allowance(const Point2& centre, double yaw, const float* ch);
   void rollout(int level, int node, const Carry& from, Carry& to);
   void finish_leaf(int leaf, const Carry& carry);
-  void descend(int level, int node, const Carry& parent, Carry* carries);
   /// rollout of `count` (<= kRolloutLanes) consecutive sibling nodes from `first`, all from
   /// `from`, into to[0, count): the vectorised kernel (rollout_block_sse2 / _avx2, the same
   /// code compiled for each).
   void rollout_block(int level, int first, int count, const Carry& from, Carry* to);
   void rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to);
   void rollout_block_avx2(int level, int first, int count, const Carry& from, Carry* to);
-  /// descend over blocks of siblings: `carries` holds kRolloutLanes carries per level.
+  /// The tree walk over blocks of siblings (every kernel): `carries` holds kRolloutLanes
+  /// carries per level.
   void descend_block(int level, int first, int count, const Carry& parent, Carry* carries);
   void evaluate_unit(int unit);
   void select();
