@@ -53,7 +53,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         t0 = time.perf_counter()
-        summary = import_commonroad(files, out / "import", ImportConfig(), report=lambda s: None)
+        summary = import_commonroad(
+            files, out / "import", ImportConfig(), report=lambda s: None, workers=args.workers
+        )
         import_s = time.perf_counter() - t0
         d = summary.to_dict()
         per_folder: dict[str, dict[str, float]] = {}
@@ -92,6 +94,7 @@ def main() -> None:
                 "files": len(files),
                 "imported_files": d["imported_files"],
                 "tracks": d["tracks"],
+                "import_workers": args.workers,
                 "import_s": round(import_s, 3),
                 "scenarios_per_s": round(len(files) / import_s, 3),
                 "tracks_per_s": round(d["tracks"] / import_s, 3),

@@ -256,7 +256,11 @@ def _add_evaluate(sub: SubParsers) -> None:
     ev.add_argument("--expert", action="store_true", help="buffer of expert drives (theta*)")
     ev.add_argument("--match-threshold-m", type=float, default=None)
     ev.add_argument("--history", type=int, default=None, help="pidirl: override history h")
-    ev.add_argument("--threads", type=int, default=None)
+    ev.add_argument("--threads", type=int, default=None, help="torch threads per run (1)")
+    ev.add_argument(
+        "--workers", type=int, default=1, help="runs evaluated at once (1: here; 0: all cores)"
+    )
+    _executor_arguments(ev)
     ev.add_argument(
         "--direct-search-budget",
         type=int,
@@ -330,7 +334,12 @@ def _add_real(sub: SubParsers) -> None:
     real.add_argument("--predictor", choices=["constant_velocity", "oracle"], default=None)
     real.add_argument("--epochs", type=int, default=None, help="per method (8)")
     real.add_argument("--methods", nargs="+", default=None, help="default: all five")
-    real.add_argument("--workers", type=int, default=None, help="buffer processes (0: all cores)")
+    real.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="import, buffer and closed-loop processes (0: all cores)",
+    )
     _executor_arguments(real)
     real.add_argument(
         "--closed-loop-drives",
@@ -375,6 +384,10 @@ def _add_import(sub: SubParsers) -> None:
     cr.add_argument("--turn-threshold-deg", type=float, default=None, help="turn heading span")
     cr.add_argument("--stop-speed-mps", type=float, default=None, help="near-standstill speed")
     cr.add_argument("--test-every", type=int, default=None, help="window %% k == 0: test file")
+    cr.add_argument(
+        "--workers", type=int, default=1, help="files imported at once (1: here; 0: all cores)"
+    )
+    _executor_arguments(cr)
     cr.set_defaults(func="cmd_import_commonroad")
 
 

@@ -11,12 +11,12 @@ import json
 from pathlib import Path
 
 from dse.apps.closed_loop import main_closed_loop
+from dse.apps.data_commands import executor_from_args
 from dse.apps.demo import DemoConfig, run_demo
 from dse.apps.real import config_from_args, run_real
 from dse.apps.traffic_loop import run_traffic
-from dse.eval.baselines import DirectSearchCache
 from dse.eval.closed_loop import ClosedLoopConfig
-from dse.eval.open_loop import EvaluateConfig, evaluate_run
+from dse.eval.open_loop import EvaluateConfig, evaluate_runs
 from dse.eval.traffic_loop import TrafficLoopConfig
 from dse.irl import distributed
 from dse.irl.direct_search import DirectSearchConfig, train_direct_search
@@ -127,6 +127,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.closed_loop:
+        if args.workers != 1 or args.executor or args.ray_address:
+            raise ValueError(
+                "dse evaluate --closed-loop drives the synthetic course in this process: "
+                "--workers, --executor and --ray-address are for the open-loop evaluation "
+                "(`dse closed-loop` drives recorded traffic on an executor)"
+            )
         closed = load_config(
             ClosedLoopConfig,
             args.closed_loop_config,
@@ -151,11 +157,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         progress=False if args.no_progress else None,
     )
     # One direct search per training buffer for all RUNS; a direct-search run among them is it.
-    cache = DirectSearchCache(config.direct_search_config())
-    for run in args.runs:
-        cache.add_run(Path(run))
-    for run in args.runs:
-        summary = evaluate_run(run, config, cache)
+    summaries = evaluate_runs(
+        args.runs, config, workers=args.workers, executor=executor_from_args(args)
+    )
+    for run, summary in zip(args.runs, summaries, strict=True):
         ed = summary["ed"]["mean"]
         dist = summary["optimal_distance"]["mean"]
         ds = summary["baselines"].get("direct_search", {})

@@ -229,6 +229,8 @@ def cmd_import_commonroad(args: argparse.Namespace) -> int:
         name="import_config.json",
         command="import commonroad",
         files=[str(p) for p in args.files],
+        workers=args.workers,
+        **executor_from_args(args).describe(),
     )
     summary = import_commonroad(
         args.files,
@@ -236,6 +238,8 @@ def cmd_import_commonroad(args: argparse.Namespace) -> int:
         config,
         progress=True,
         report=lambda skip: tqdm.write(skip.message, file=sys.stderr),
+        workers=args.workers,
+        executor=executor_from_args(args),
     )
     d = summary.to_dict()
     brief = {

@@ -95,9 +95,11 @@ class RealConfig:
     refit: bool = True
     methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
-    workers: int = 0  #: Buffer build processes; 0: all cores.
-    #: Where the buffer build's shards and the closed loop's drives run: "local" processes or
-    #: "ray" tasks (the same results).
+    workers: int = (
+        0  #: Processes of the import, the buffer build and the closed loop; 0: all cores.
+    )
+    #: Where the import's files, the buffer build's shards and the closed loop's drives run:
+    #: "local" processes or "ray" tasks (the same results).
     executor: str = "local"
     ray_address: str = ""  #: The Ray cluster to join; "": start a local Ray.
     threads: int = 2  #: torch threads for training and evaluation.
@@ -148,7 +150,8 @@ class RealConfig:
             )
 
     def build_executor(self) -> Executor:
-        """The engine of the buffer build (``executor``, ``ray_address``)."""
+        """The engine of the import, buffer build and closed loop (``executor``,
+        ``ray_address``)."""
         return Executor.of(self.executor, self.ray_address, "RealConfig")
 
     def source_paths(self) -> list[Path]:
@@ -191,6 +194,8 @@ def _import(config: RealConfig) -> dict[str, Any]:
         import_config,
         progress=config.progress,
         report=lambda skip: tqdm.write(skip.message, file=sys.stderr),
+        workers=config.workers,
+        executor=config.build_executor(),
     )
     return summary.to_dict()
 

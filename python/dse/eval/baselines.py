@@ -106,9 +106,18 @@ class DirectSearchCache:
     :meth:`get` reuses ``RUN/evaluation/direct_search.json`` when it was fitted with the same
     options on the same buffer, else fits on the training split now and writes that file."""
 
-    def __init__(self, config: DirectSearchConfig | None = None):
+    def __init__(
+        self,
+        config: DirectSearchConfig | None = None,
+        found: dict[str, tuple[DirectSearchResult, str]] | None = None,
+    ):
         self.config = config or DirectSearchConfig()
-        self._found: dict[str, tuple[DirectSearchResult, str]] = {}
+        self._found: dict[str, tuple[DirectSearchResult, str]] = dict(found or {})
+
+    def found(self) -> dict[str, tuple[DirectSearchResult, str]]:
+        """The results found so far (training buffer: result and source), to hand to a cache
+        in another process (``DirectSearchCache(config, found)``)."""
+        return dict(self._found)
 
     def add_run(self, run: Path) -> bool:
         """Remembers the theta of ``run`` if it is a direct-search run; returns whether it is."""

@@ -53,6 +53,7 @@ from dse.irl.train import load_model
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest
 from dse.util.config import write_config
 from dse.util.io import read_json
+from dse.util.workers import Executor
 
 __all__ = [
     "EVAL_DIR",
@@ -60,6 +61,7 @@ __all__ = [
     "ed_reduction",
     "evaluate_baseline",
     "evaluate_run",
+    "evaluate_runs",
     "evaluate_scores",
     "expert_metrics",
     "load_evaluation",
@@ -423,6 +425,48 @@ def evaluate_run(
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_config(config, out, name="evaluate_config.json", command="evaluate", run=str(run))
     return {**summary, "arrays": cycles}
+
+
+def _evaluate_job(
+    job: tuple[str, EvaluateConfig, DirectSearchConfig, dict[str, tuple[DirectSearchResult, str]]],
+) -> tuple[str, dict[str, Any]]:
+    """One run of :func:`evaluate_runs` (module-level: it runs in worker processes and Ray
+    tasks); its summary without the per-cycle arrays (they are in its cycles.npz)."""
+    run, config, search, found = job
+    summary = evaluate_run(run, config, DirectSearchCache(search, found))
+    summary.pop("arrays")
+    return run, summary
+
+
+def evaluate_runs(
+    runs: Sequence[str | Path],
+    config: EvaluateConfig | None = None,
+    *,
+    workers: int = 1,
+    executor: Executor | None = None,
+) -> list[dict[str, Any]]:
+    """:func:`evaluate_run` of every run, one run per unit of work on ``executor`` (default:
+    local processes; ``workers`` 1: in this process, 0: one per CPU), each with
+    ``config.threads`` torch threads; the summaries (without the arrays) in the order of
+    ``runs``. The direct-search baseline of each training buffer is found first, here (a
+    direct-search run among ``runs`` is it, else the cache or one search), and handed to every
+    unit, so the summaries are those of one process whatever the executor."""
+    config = config or EvaluateConfig()
+    executor = executor or Executor()
+    cache = DirectSearchCache(config.direct_search_config())
+    for run in runs:
+        cache.add_run(Path(run))
+    for run in runs:
+        _, meta = load_model(Path(run))
+        _eval_buffer(config, meta)  # refuses a buffer of other planner parameters, before any unit
+        trained_on = training_buffer(meta)
+        if trained_on is not None:
+            cache.get(trained_on.root, Path(run) / EVAL_DIR)
+    jobs = [(str(r), config, cache.config, cache.found()) for r in runs]
+    done = dict(
+        executor.imap_unordered(_evaluate_job, jobs, workers, [str(r) for r in runs], "evaluate")
+    )
+    return [done[str(r)] for r in runs]
 
 
 def load_evaluation(run_dir: str | Path) -> dict[str, Any]:

@@ -12,6 +12,7 @@ import itertools
 import json
 import math
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -43,13 +44,16 @@ from dse.data.odometry import Odometry
 from dse.data.scenario import light_state_at, read_scenario, route_centerline
 from dse.importers.commonroad import (
     ImportConfig,
+    batch,
     file_split,
     hindsight_situations,
     import_commonroad,
+    import_file,
     light_schedule,
     read_commonroad,
     situation_segments,
 )
+from dse.importers.commonroad.batch import PROGRESS_DIR
 from dse.importers.commonroad.outputs import output_names, safe_target
 from dse.sim.playback import PlaybackConfig, build_buffer, online_situations
 from dse.util import polyline as pl
@@ -595,6 +599,117 @@ def test_cli_import(synthetic: dict[str, Any], tmp_path: Path, capsys: Any) -> N
         )
         == 2
     )
+
+
+# --------------------------------------------------------------------------------------------
+# A batch on worker processes, and its resume
+# --------------------------------------------------------------------------------------------
+
+TIMINGS = ("seconds", "files_per_s")
+
+
+def batch_folder(good: Path, root: Path) -> Path:
+    """Windows 1-3 of one recording (its vehicles kept once, in the test file 3), a file of
+    short tracks only and a junk file: every path of the batch (duplicates, skips)."""
+    src = root / "batch"
+    src.mkdir()
+    for window in (1, 2, 3):
+        shutil.copy(good, src / f"ZAM_Test-1_{window}_T-1.xml")
+    _short_only_file(src / "ZAM_Test-1_4_T-1.xml")
+    (src / "junk.xml").write_text("<html>not CommonRoad</html>\n")
+    return src
+
+
+def import_outputs(out: Path) -> dict[str, Any]:
+    """``summary.json`` without its timings and with ``out`` as "OUT", and every file the batch
+    wrote (path: bytes)."""
+    summary = json.loads((out / "summary.json").read_text().replace(str(out), "OUT"))
+    for k in TIMINGS:
+        summary.pop(k)
+    for sc in summary["scenarios"]:
+        sc.pop("seconds")
+    files = {
+        str(f.relative_to(out)): f.read_bytes()
+        for f in sorted(out.rglob("*"))
+        if f.is_file() and f.name not in ("summary.json", "import_config.json")
+    }
+    return {"summary": summary, "files": files}
+
+
+def test_a_batch_on_worker_processes_is_the_batch_in_one_process(
+    synthetic: dict[str, Any], tmp_path: Path
+) -> None:
+    src = batch_folder(synthetic["good"], tmp_path)
+    import_commonroad([src], tmp_path / "one", ImportConfig())
+    import_commonroad([src], tmp_path / "two", ImportConfig(), workers=2)
+    one, two = import_outputs(tmp_path / "one"), import_outputs(tmp_path / "two")
+    assert one["summary"]["tracks"] == 2 and len(one["files"]) == 4
+    assert one == two
+    assert not (tmp_path / "two" / PROGRESS_DIR).exists()
+    with pytest.raises(ValueError, match=r"workers must be >= 0, got -1"):
+        import_commonroad([src], tmp_path / "bad", ImportConfig(), workers=-1)
+
+
+class Spy:
+    """``import_file`` counting its calls; with ``kill_at`` k, the batch is killed (an
+    interrupt) when it starts its k-th file."""
+
+    def __init__(self, kill_at: int | None = None) -> None:
+        self.calls: list[str] = []
+        self.kill_at = kill_at
+
+    def __call__(self, path: Any, *args: Any, **kwargs: Any) -> Any:
+        if self.kill_at is not None and len(self.calls) + 1 == self.kill_at:
+            raise KeyboardInterrupt
+        self.calls.append(Path(path).name)
+        return import_file(path, *args, **kwargs)
+
+
+def test_a_killed_import_resumes_from_the_files_it_finished(
+    synthetic: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    src = batch_folder(synthetic["good"], tmp_path)
+    fresh = tmp_path / "fresh"
+    import_commonroad([src], fresh, ImportConfig())
+    out = tmp_path / "resumed"
+
+    def killed_then_rerun(config: ImportConfig, damage: Callable[[list[Path]], None]) -> int:
+        """Kills a batch at its third file, damages its seals, reruns it: the files imported."""
+        monkeypatch.setattr(batch, "import_file", Spy(kill_at=3))
+        with pytest.raises(KeyboardInterrupt):
+            import_commonroad([src], out, ImportConfig())
+        seals = sorted((out / PROGRESS_DIR).glob("*.json"))
+        assert len(seals) == 2 and not (out / "summary.json").exists()
+        damage(seals)
+        spy = Spy()
+        monkeypatch.setattr(batch, "import_file", spy)
+        import_commonroad([src], out, config)
+        assert not (out / PROGRESS_DIR).exists()
+        return len(spy.calls)
+
+    # A stray file in the folder of a file the killed run was writing does not survive.
+    stray = out / "batch" / "ZAM_Test-1_3_T-1" / "999.json"
+
+    def leave_a_stray(seals: list[Path]) -> None:
+        stray.parent.mkdir(parents=True, exist_ok=True)
+        stray.write_text("{}")
+
+    assert killed_then_rerun(ImportConfig(), leave_a_stray) == 3  # not the two sealed files
+    assert import_outputs(out) == import_outputs(fresh) and not stray.exists()
+
+    # A damaged seal, or one whose files are gone, is not taken: that file is imported again.
+    def garble(seals: list[Path]) -> None:
+        seals[0].write_text(seals[0].read_text()[:40])
+
+    def delete_its_files(seals: list[Path]) -> None:
+        for rec in json.loads(seals[0].read_text())["result"]["tracks"]:
+            Path(rec["odometry"]).unlink()
+
+    for damage in (garble, delete_its_files):
+        assert killed_then_rerun(ImportConfig(), damage) == 4, damage.__name__
+        assert import_outputs(out) == import_outputs(fresh), damage.__name__
+    # Nor a seal made with other options.
+    assert killed_then_rerun(ImportConfig(min_track_s=5.5), lambda seals: None) == 5
 
 
 # --------------------------------------------------------------------------------------------

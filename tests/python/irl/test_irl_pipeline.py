@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -134,6 +135,18 @@ def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
     assert "options ['lr'] differ" in capsys.readouterr().err
 
     assert main(["evaluate", *(str(runs / m) for m in METHODS), "--expert"]) == 0
+    first = {m: (runs / m / "evaluation" / "summary.json").read_text() for m in METHODS}
+    # On worker processes, a run each at a time, the same evaluations (the direct search now
+    # from the cache the first evaluation wrote).
+    evaluate = ["evaluate", *(str(runs / m) for m in METHODS), "--expert", "--workers", "2"]
+    assert main(evaluate) == 0
+    again = {m: (runs / m / "evaluation" / "summary.json").read_text() for m in METHODS}
+    fitted = r'"source": "fitted now \(cached in (.*)\)"'
+    assert {m: re.sub(fitted, r'"source": "cache \1"', t) for m, t in first.items()} == again
+    assert main([*evaluate, "--closed-loop"]) == 2
+    assert (
+        "--workers, --executor and --ray-address are for the open-loop" in capsys.readouterr().err
+    )
     summary = json.loads((runs / "pidirl" / "evaluation" / "summary.json").read_text())
     assert summary["cycles"] == int(load_cycles(buffer, "test").target.sum())
     assert summary["per_segment"]["1"]["situation"] == 4

@@ -1,6 +1,7 @@
 """The executors of the parallel stages (dse.util.workers): a buffer built by Ray tasks on a
-local Ray of 2 CPUs is the buffer of the local processes, its resume too; a failed task is
-retried and then reported by name; bad settings are refused."""
+local Ray of 2 CPUs is the buffer of the local processes, its resume too, and so is a batch of
+CommonRoad files imported by Ray tasks; a failed task is retried and then reported by name;
+bad settings are refused."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ from dse.sim.course import default_course
 from dse.sim.driver import DriverStyle, drive
 from dse.sim.playback import PlaybackConfig, build_buffer
 from dse.util.workers import Executor, TaskFailedError
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "importers"))
+import test_commonroad as crt
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed")
 # Ray's start leaves Popen objects of its own processes (raylet, GCS) that warn when collected.
@@ -92,6 +96,22 @@ def test_a_ray_build_and_its_resume_are_the_local_build(course, local_ray, tmp_p
     )
     assert summary["executor"] == "ray" and summary["cycles"] > 0
     _same(local, out)
+
+
+def test_a_ray_import_is_the_local_import(local_ray, tmp_path) -> None:
+    src = crt.batch_folder(crt._good_file(tmp_path / "good.xml"), tmp_path)
+    local = tmp_path / "local"
+    crt.import_commonroad([src], local, crt.ImportConfig())
+    out = tmp_path / "ray"
+    cmd = [sys.executable, "-m", "dse", "import", "commonroad", str(src), "--out", str(out)]
+    cmd += ["--workers", "2", "--executor", "ray"]
+    cmd += ["--ray-address", ray.get_runtime_context().gcs_address]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    config = crt.json.loads((out / "import_config.json").read_text())
+    assert config["executor"] == "ray" and config["workers"] == 2
+    ray_outputs = crt.import_outputs(out)
+    assert ray_outputs == crt.import_outputs(local) and ray_outputs["summary"]["tracks"] == 2
 
 
 def _flaky(counter: str) -> str:

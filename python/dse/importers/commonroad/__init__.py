@@ -4,16 +4,15 @@ dse scenarios and human odometry, one scenario and one drive per recorded vehicl
 Split along the import's seams, each a module: :mod:`.reader` (commonroad-io, options, skips),
 :mod:`.map` (lanelets to lanes, curbs, stop lines and lights), :mod:`.tracks` (recorded
 obstacles), :mod:`.route` (route matching), :mod:`.situations` (labels and segments),
-:mod:`.drives` (a track's odometry and road users) and :mod:`.convert` (one file, a batch of
-files, the summary).
+:mod:`.drives` (a track's odometry and road users), :mod:`.convert` (one file) and
+:mod:`.batch` (a batch of files on an executor, its resume and summary).
 """
 
+from dse.importers.commonroad.batch import ImportSummary, import_commonroad
 from dse.importers.commonroad.convert import (
     FileResult,
-    ImportSummary,
     collect_files,
     file_split,
-    import_commonroad,
     import_file,
 )
 from dse.importers.commonroad.map import MapData, convert_map, light_schedule

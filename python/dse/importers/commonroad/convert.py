@@ -51,19 +51,16 @@ CommonRoad conversion by TU Munich.
 
 from __future__ import annotations
 
-import json
-import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
-from tqdm import tqdm
 
 from dse.data.buffer import SITUATIONS
 from dse.data.odometry import Odometry, validate_odometry
@@ -80,7 +77,7 @@ from dse.data.scenario import (
     route_stop_lines,
 )
 from dse.importers.commonroad.drives import road_users_near, track_odometry, user_rows
-from dse.importers.commonroad.duplicates import drop_duplicate_tracks, recording_digest
+from dse.importers.commonroad.duplicates import recording_digest
 from dse.importers.commonroad.map import MapData, convert_map
 from dse.importers.commonroad.outputs import output_names, safe_target, write_scenario_checked
 from dse.importers.commonroad.planning import import_planning_problems
@@ -100,18 +97,16 @@ from dse.util import polyline as pl
 
 __all__ = [
     "FileResult",
-    "ImportSummary",
     "collect_files",
     "file_split",
-    "import_commonroad",
     "import_file",
+    "no_vehicle_skip",
 ]
 
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-logger = logging.getLogger(__name__)
 
 # --------------------------------------------------------------------------------------------
 # Files
@@ -170,6 +165,15 @@ class FileResult:
         d["situations"] = dict(self.situations)
         d["cycles_at_horizon"] = dict(self.cycles_at_horizon)
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> FileResult:
+        """The result :meth:`to_dict` wrote (KeyError / TypeError for another document)."""
+        fields = dict(d)
+        fields["skipped"] = [Skip(**s) for s in d["skipped"]]
+        fields["situations"] = Counter(d["situations"])
+        fields["cycles_at_horizon"] = Counter(d["cycles_at_horizon"])
+        return cls(**fields)
 
 
 def _drop_lights_run_at_red(
@@ -391,7 +395,7 @@ def _import_track(
     )
 
 
-def _no_vehicle_skip(result: FileResult, where: str) -> Skip:
+def no_vehicle_skip(result: FileResult, where: str) -> Skip:
     """The file-level skip of a file none of whose obstacles became a scenario, with the
     reasons counted."""
     counts = Counter(s.reason for s in result.skipped if s.kind == "track")
@@ -452,137 +456,10 @@ def import_file(
     for track in tracks:
         _import_track(p, target, result, map_data, tracks, rows_by_id, track, config, dt)
     if not result.tracks:
-        result.skipped.append(_no_vehicle_skip(result, where))
+        result.skipped.append(no_vehicle_skip(result, where))
         result.planning, skips = import_planning_problems(
             p, target, problems, map_data, tracks, rows_by_id, config, result.scenario_id, dt
         )
         result.skipped.extend(skips)
     result.seconds = time.perf_counter() - start
     return result
-
-
-# --------------------------------------------------------------------------------------------
-# Batch
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class ImportSummary:
-    """What a batch import made: per file results plus totals (see :meth:`to_dict`)."""
-
-    results: list[FileResult]
-    seconds: float
-
-    @property
-    def skipped(self) -> list[Skip]:
-        return [s for r in self.results for s in r.skipped]
-
-    @property
-    def imported_files(self) -> int:
-        return sum(1 for r in self.results if r.tracks)
-
-    @property
-    def tracks(self) -> int:
-        return sum(len(r.tracks) for r in self.results)
-
-    def to_dict(self) -> dict[str, Any]:
-        skipped = self.skipped
-        counts: dict[str, Counter[str]] = {}
-        for s in skipped:
-            counts.setdefault(s.kind, Counter())[s.reason] += 1
-        per_folder: dict[str, dict[str, Any]] = {}
-        for r in self.results:
-            f = per_folder.setdefault(
-                r.folder,
-                {
-                    "files": 0,
-                    "imported_files": 0,
-                    "test_files": 0,
-                    "tracks": 0,
-                    "samples": 0,
-                    "cycles_at_horizon": 0,
-                    "skipped_tracks": Counter(),
-                    "situations": Counter(),
-                },
-            )
-            f["files"] += 1
-            f["imported_files"] += int(bool(r.tracks))
-            f["test_files"] += int(r.split == "test")
-            f["tracks"] += len(r.tracks)
-            f["samples"] += sum(t["samples"] for t in r.tracks)
-            f["cycles_at_horizon"] += sum(r.cycles_at_horizon.values())
-            f["skipped_tracks"].update(s.reason for s in r.skipped if s.kind == "track")
-            f["situations"].update(r.cycles_at_horizon)
-        for f in per_folder.values():
-            f["skipped_tracks"] = dict(f["skipped_tracks"])
-            f["situations"] = dict(f["situations"])
-        situations: Counter[str] = Counter()
-        at_h: Counter[str] = Counter()
-        for r in self.results:
-            situations.update(r.situations)
-            at_h.update(r.cycles_at_horizon)
-        return {
-            "files": len(self.results),
-            "imported_files": self.imported_files,
-            "tracks": self.tracks,
-            "planning_scenarios": [pl for r in self.results for pl in r.planning],
-            "seconds": round(self.seconds, 3),
-            "files_per_s": round(len(self.results) / self.seconds, 3) if self.seconds else 0.0,
-            "situation_ids": {str(k): v for k, v in SITUATIONS.items()},
-            "situations_all_samples": dict(situations),
-            "situations_cycles_at_horizon": dict(at_h),
-            "standing_samples": sum(r.standing for r in self.results),
-            "lights_dropped_run_at_red": sum(r.lights_dropped for r in self.results),
-            "skipped_counts": {k: dict(v) for k, v in counts.items()},
-            "per_folder": per_folder,
-            "skipped": [asdict(s) for s in skipped],
-            "scenarios": [r.to_dict() for r in self.results],
-        }
-
-
-def import_commonroad(
-    files: Iterable[str | os.PathLike[str]],
-    out_dir: str | os.PathLike[str],
-    config: ImportConfig | None = None,
-    *,
-    progress: bool = False,
-    report: Callable[[Skip], None] | None = None,
-) -> ImportSummary:
-    """Import CommonRoad files (folders: every ``*.xml`` / ``*.pb`` below) into ``out_dir`` (see
-    :func:`import_file`; one output folder per file, unique and below ``out_dir``, see
-    :mod:`.outputs`) and write ``out_dir/summary.json``. Each skip is passed to `report`
-    (default: a ``logging`` warning) as it happens, except the routine ones (``too_short``,
-    ``not_a_vehicle``, and the ``duplicate`` copies dropped after the batch, logged as one
-    count): all are in the summary. Bad input never stops the batch. ValueError before
-    anything is written for the same file given twice."""
-
-    config = config or ImportConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = collect_files(files)
-    names = output_names(paths)
-    for p in paths:
-        safe_target(out, names[p], p)
-    emit = report or (lambda s: logger.warning("%s", s.message))
-    start = time.perf_counter()
-    results: list[FileResult] = []
-    bar = tqdm(paths, unit="file", desc="import commonroad", disable=not progress)
-    for p in bar:
-        r = import_file(p, out, config, names[p])
-        for s in r.skipped:
-            if s.reason not in ("too_short", "not_a_vehicle"):
-                emit(s)
-        results.append(r)
-        bar.set_postfix(tracks=sum(len(x.tracks) for x in results))
-    bar.close()
-    if config.drop_duplicates:
-        copies = drop_duplicate_tracks(results)
-        if copies:
-            logger.info("%d recorded tracks were copies of others: kept once", copies)
-        for r in results:
-            if not r.tracks and not any(s.kind == "file" for s in r.skipped):
-                r.skipped.append(_no_vehicle_skip(r, Path(r.file).name))
-    summary = ImportSummary(results=results, seconds=time.perf_counter() - start)
-    text = json.dumps(summary.to_dict(), indent=1, default=str)
-    (out / "summary.json").write_text(text + "\n", encoding="utf-8")
-    return summary
