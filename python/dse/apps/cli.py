@@ -260,6 +260,12 @@ def _add_evaluate(sub: SubParsers) -> None:
     ev.add_argument(
         "--workers", type=int, default=1, help="runs evaluated at once (1: here; 0: all cores)"
     )
+    ev.add_argument(
+        "--stream-mb",
+        type=float,
+        default=None,
+        help="read the split in windows of whole drives of at most MB megabytes (0: in memory)",
+    )
     _executor_arguments(ev)
     ev.add_argument(
         "--direct-search-budget",

@@ -154,6 +154,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         history=args.history,
         threads=args.threads,
         direct_search_budget=args.direct_search_budget,
+        stream_mb=args.stream_mb,
         progress=False if args.no_progress else None,
     )
     # One direct search per training buffer for all RUNS; a direct-search run among them is it.

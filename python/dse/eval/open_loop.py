@@ -44,11 +44,12 @@ from dse.eval.baselines import (
     training_buffer,
 )
 from dse.irl.base import score_cycles
-from dse.irl.data import CycleData, load_cycles
-from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult
+from dse.irl.data import CycleData, load_cycles, no_demonstration_error
+from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult, theta0_of
 from dse.irl.maths import NUM_FEATURES, optimal_index
 from dse.irl.pidirl import PIDIRL
 from dse.irl.registry import DIRECT_SEARCH
+from dse.irl.stream import open_stream
 from dse.irl.train import load_model
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest
 from dse.util.config import write_config
@@ -81,6 +82,10 @@ class EvaluateConfig:
     match_threshold_m: float = 0.5  # an optimal policy "matches" the expert within this d(zeta,pi)
     history: int | None = None  # pidirl: override the model's history h
     threads: int = 1
+    #: 0: the split in memory; MB: read in windows of whole drives of at most MB megabytes
+    #: (dse.irl.stream), the same summary. The direct-search baseline, where it is fitted
+    #: during the evaluation, still loads the training split whole.
+    stream_mb: float = 0.0
     # Objective evaluations of the direct-search baseline where it is fitted during evaluation.
     direct_search_budget: int = DirectSearchConfig.budget
     progress: bool = True  # progress bar of a direct search fitted here
@@ -98,6 +103,8 @@ class EvaluateConfig:
             raise ValueError(f"EvaluateConfig.history must be >= 1, got {self.history}")
         if self.threads < 1:
             raise ValueError(f"EvaluateConfig.threads must be >= 1, got {self.threads}")
+        if not (math.isfinite(self.stream_mb) and self.stream_mb >= 0):
+            raise ValueError(f"EvaluateConfig.stream_mb must be >= 0, got {self.stream_mb}")
         b = self.direct_search_budget
         if isinstance(b, bool) or not isinstance(b, int) or b < 1:
             raise ValueError(
@@ -336,20 +343,56 @@ def _curve_relative(
     return out
 
 
+def _score_split(
+    model: Any,
+    buffer: Buffer,
+    config: EvaluateConfig,
+    thetas: tuple[np.ndarray, np.ndarray | None],
+) -> tuple[dict[str, np.ndarray], dict[str, dict[str, np.ndarray]], dict[str, Any] | None]:
+    """The model's per-target-cycle arrays on ``config.split``, the baselines' (``thetas``:
+    theta0 and the direct-search theta or None) and the stream's record (None in memory). In
+    windows of whole drives with ``config.stream_mb`` (a model reads across cycles only within
+    a drive), concatenated in the in-memory order."""
+    subset = model.subset if isinstance(model, PIDIRL) else None
+    rule = model.subset_rule if isinstance(model, PIDIRL) else "stride"
+    if not config.stream_mb:
+        data = load_cycles(buffer, config.split, subset=subset, subset_rule=rule)
+        s = model.score(data, config.history)
+        cycles = evaluate_scores(data, s, config, model.score_extras)
+        return cycles, baseline_cycles(data, *thetas), None
+    cap = int(config.stream_mb * 1e6)
+    stream = open_stream(buffer, config.split, cap, subset=subset, subset_rule=rule)
+    parts: list[dict[str, np.ndarray]] = []
+    ref_parts: list[dict[str, dict[str, np.ndarray]]] = []
+    for _, data in stream.read():  # one window alive at a time
+        s = model.score(data, config.history)
+        parts.append(evaluate_scores(data, s, config, model.score_extras))
+        ref_parts.append(baseline_cycles(data, *thetas))
+        del data, s
+    if sum(len(p["ed"]) for p in parts) == 0:
+        raise no_demonstration_error(buffer, config.split, len(stream))
+    cycles = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    refs = {
+        name: {k: np.concatenate([r[name][k] for r in ref_parts]) for k in ref_parts[0][name]}
+        for name in ref_parts[0]
+    }
+    return cycles, refs, stream.meta()
+
+
 def _with_baselines(
     summary: dict[str, Any],
     cycles: dict[str, np.ndarray],
-    data: CycleData,
+    refs: dict[str, dict[str, np.ndarray]],
     buffer: Buffer,
     ds: tuple[DirectSearchResult | None, dict[str, Any]],
     same_test_split: bool,
 ) -> None:
-    """Adds the baselines, the per situation x moving / standing table and the ratios to
-    ``summary``, and the per-cycle baseline arrays and standing flags to ``cycles``."""
+    """Adds the baselines (``refs``: their per-cycle arrays), the per situation x moving /
+    standing table and the ratios to ``summary``, and the per-cycle baseline arrays and
+    standing flags to ``cycles``."""
     cycles["standing"] = standing_cycles(buffer, cycles["position"])
-    theta0, theta0_src = theta0_source(buffer)
+    _, theta0_src = theta0_source(buffer)
     result, ds_src = ds
-    refs = baseline_cycles(data, theta0, None if result is None else np.asarray(result.theta))
     for name, arrays in refs.items():
         cycles[f"{name}_ed"] = arrays["ed"]
         cycles[f"{name}_optimal_distance"] = arrays["optimal_distance"]
@@ -386,31 +429,29 @@ def evaluate_run(
     run = Path(run_dir)
     model, meta = load_model(run)
     buffer, trained_on = _eval_buffer(config, meta)
-    subset = model.subset if isinstance(model, PIDIRL) else None
-    rule = model.subset_rule if isinstance(model, PIDIRL) else "stride"
-    data = load_cycles(buffer, config.split, subset=subset, subset_rule=rule)
-    extras = model.score_extras
-    cycles = evaluate_scores(data, model.score(data, config.history), config, extras)
-    metrics_path = run / "metrics.json"
-    metrics = read_json(metrics_path) if metrics_path.exists() else None
-    summary = summarize(str(meta["method"]), cycles, metrics, extras)
     cache = (
         direct_search
         if direct_search is not None
         else DirectSearchCache(config.direct_search_config())
     )
     ds = _direct_search(run, meta, trained_on, cache)
+    ds_theta = None if ds[0] is None else np.asarray(ds[0].theta)
+    cycles, refs, stream = _score_split(model, buffer, config, (theta0_of(buffer), ds_theta))
+    metrics_path = run / "metrics.json"
+    metrics = read_json(metrics_path) if metrics_path.exists() else None
+    summary = summarize(str(meta["method"]), cycles, metrics, model.score_extras)
     same = (
         config.split == "test"
         and trained_on is not None
         and trained_on.root.resolve() == buffer.root.resolve()
     )
-    _with_baselines(summary, cycles, data, buffer, ds, same)
+    _with_baselines(summary, cycles, refs, buffer, ds, same)
     summary.update(
         {
             "run": str(run),
             "buffer": str(buffer.root),
             "split": config.split,
+            "stream": stream,
             "epoch": int(meta.get("epoch", 0)),
             "history": getattr(model, "history", None)
             if config.history is None

@@ -104,6 +104,17 @@ class CycleStream:
     def __len__(self) -> int:
         return int(sum(len(w) for w in self.windows))
 
+    def meta(self) -> dict[str, Any]:
+        """What a run records about the stream: its windows, the window cap, the largest window
+        read, read-ahead and the most windows alive at once."""
+        return {
+            "windows": len(self.windows),
+            "max_bytes": self.max_bytes,
+            "peak_bytes": self.peak_bytes,
+            "read_ahead": self.read_ahead,
+            "live_peak": self.live_peak,
+        }
+
     def window(self, k: int) -> CycleData:
         """Window k read from the buffer (its targets checked, :attr:`peak_bytes` updated)."""
         data = load_cycles(

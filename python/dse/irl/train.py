@@ -195,16 +195,7 @@ class _Splits:
         streams = {k: d for k, d in self.named().items() if isinstance(d, CycleStream)}
         if not streams:
             return None
-        return {
-            k: {
-                "windows": len(d.windows),
-                "max_bytes": d.max_bytes,
-                "peak_bytes": d.peak_bytes,
-                "read_ahead": d.read_ahead,
-                "live_peak": d.live_peak,
-            }
-            for k, d in streams.items()
-        }
+        return {k: d.meta() for k, d in streams.items()}
 
 
 def _targets(data: CycleData | CycleStream | None) -> int:

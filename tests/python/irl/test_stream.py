@@ -1,9 +1,11 @@
 """Training data streamed from the buffer (dse.irl.stream, issue 16): windows of whole drives
 under a memory cap, the split-wide statistics and metrics summed over them, one window training
-the in-memory model number for number, and small windows training under the cap and resuming."""
+the in-memory model number for number, small windows training under the cap and resuming, and
+an evaluation in windows giving the in-memory one."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -13,6 +15,7 @@ import torch
 
 from dse.data.buffer import Buffer
 from dse.data.scenario import write_scenario
+from dse.eval.open_loop import EvaluateConfig, evaluate_run
 from dse.irl import FeatureScale, load_cycles, load_model
 from dse.irl.data import action_scale
 from dse.irl.selection import evaluate_split
@@ -168,3 +171,36 @@ def test_read_ahead_trains_the_same_model_with_two_windows_under_the_cap(
     assert stream.background_reads == 2 and plain_stream.background_reads == 0
     with pytest.raises(ValueError, match=r"stream_read_ahead needs stream_mb > 0"):
         TrainConfig(stream_read_ahead=True)
+
+
+@pytest.mark.parametrize("method", ["pilirl", "pidirl-set"])
+def test_a_streamed_evaluation_is_the_in_memory_one(
+    buffer: Path, tmp_path: Path, method: str
+) -> None:
+    """`dse evaluate --stream-mb`: the windows' scores concatenated in the in-memory order, so
+    the summary and every per-cycle array are those of the split in memory (the baselines'
+    too), with at most one window alive and none above the cap."""
+    kw = {"method": method, "subset": SUBSET, "test_split": None, "progress": False}
+    kw |= {"validation": 0.0, "threads": 1, "batch_size": 16, "epochs": 1}
+    run = tmp_path / method
+    train(buffer, TrainConfig(**kw), run)
+    base = EvaluateConfig(split="train", progress=False, direct_search_budget=40)
+    memory = evaluate_run(run, base)
+    in_memory_cache = (run / "evaluation" / "direct_search.json").read_text()
+    cap_mb = _whole_bytes(buffer) / 2.5 / 1e6
+    streamed = evaluate_run(run, dataclasses.replace(base, stream_mb=cap_mb))
+    assert (run / "evaluation" / "direct_search.json").read_text() == in_memory_cache
+    a, b = memory.pop("arrays"), streamed.pop("arrays")
+    assert a.keys() == b.keys() and len(a["ed"]) > 0
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    stream = streamed.pop("stream")
+    assert memory.pop("stream") is None
+    assert stream["windows"] >= 2 and stream["live_peak"] == 1
+    assert 0 < stream["peak_bytes"] <= stream["max_bytes"] == int(cap_mb * 1e6)
+    # The direct-search baseline came from the cache the first evaluation wrote.
+    for s in (memory, streamed):
+        s["baselines"]["direct_search"].pop("source")
+    assert streamed == memory
+    with pytest.raises(ValueError, match=r"EvaluateConfig.stream_mb must be >= 0, got -1"):
+        EvaluateConfig(stream_mb=-1.0)
