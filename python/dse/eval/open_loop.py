@@ -361,7 +361,9 @@ def _score_split(
         cycles = evaluate_scores(data, s, config, model.score_extras)
         return cycles, baseline_cycles(data, *thetas), None
     cap = int(config.stream_mb * 1e6)
-    stream = open_stream(buffer, config.split, cap, subset=subset, subset_rule=rule)
+    stream = open_stream(
+        buffer, config.split, cap, subset=subset, subset_rule=rule, where="EvaluateConfig.stream_mb"
+    )
     parts: list[dict[str, np.ndarray]] = []
     ref_parts: list[dict[str, dict[str, np.ndarray]]] = []
     for _, data in stream.read():  # one window alive at a time

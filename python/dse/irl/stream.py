@@ -235,11 +235,12 @@ class CycleStream:
 
 
 def _drive_windows(
-    buf: Buffer, positions: np.ndarray, per_cycle: int, max_bytes: int, split: str
+    buf: Buffer, positions: np.ndarray, per_cycle: int, max_bytes: int, split: str, where: str
 ) -> list[np.ndarray]:
     """Consecutive runs of whole drives of ``positions`` ((drive, time) order), each at most
     ``max_bytes`` at ``per_cycle`` bytes a cycle (``max_bytes`` already less the fixed bytes).
-    Raises ValueError naming a drive that alone exceeds the cap."""
+    Raises ValueError beginning ``where`` (the option that set the cap) naming a drive that
+    alone exceeds the cap."""
     drive = buf.index["drive_id"][positions]
     cuts = np.flatnonzero(np.diff(drive)) + 1
     starts = np.concatenate(([0], cuts))
@@ -250,7 +251,7 @@ def _drive_windows(
     for a, b in zip(starts, ends, strict=True):
         if b - a > fit:
             raise ValueError(
-                f"TrainConfig.stream_mb: drive {int(drive[a])} of split {split!r} of buffer "
+                f"{where}: drive {int(drive[a])} of split {split!r} of buffer "
                 f"{buf.root} holds {b - a} cycles ({(b - a) * per_cycle / 1e6:.1f} MB), more "
                 f"than a window of {max_bytes / 1e6:.1f} MB ({fit} cycles) holds; a window "
                 "keeps whole drives: raise stream_mb"
@@ -272,12 +273,14 @@ def open_stream(
     progress: bool = False,
     situations: Sequence[int] | None = None,
     read_ahead: bool = False,
+    where: str = "TrainConfig.stream_mb",
 ) -> CycleStream:
     """The split (or ``positions``, named ``split``, as :func:`dse.irl.data.load_cycles` takes
     them) of ``buffer`` as a :class:`CycleStream` of windows of at most ``max_bytes`` (half of
     it with ``read_ahead``: the window in use and the one being read stay under the cap). Reads
     only the buffer's index (the windows load when used). Raises ValueError for an empty
-    selection, a window cap below one drive or not positive."""
+    selection, a window cap below one drive (the message begins ``where``, the option that set
+    the cap) or not positive."""
     buf = buffer if isinstance(buffer, Buffer) else Buffer(buffer)
     if not (isinstance(max_bytes, int) and max_bytes > 0):
         raise ValueError(f"open_stream(): max_bytes must be a positive integer, got {max_bytes!r}")
@@ -286,7 +289,7 @@ def open_stream(
     per_cycle = cycle_bytes(buf.policies, subset)
     window_bytes = max_bytes // 2 if read_ahead else max_bytes
     windows = _drive_windows(
-        buf, positions, per_cycle, max(0, window_bytes - _fixed_bytes(subset)), split
+        buf, positions, per_cycle, max(0, window_bytes - _fixed_bytes(subset)), split, where
     )
     kw: dict[str, Any] = {"subset": subset, "subset_rule": subset_rule, "progress": progress}
     return CycleStream(buf, split, windows, window_bytes, kw, buf.policies, read_ahead)

@@ -700,13 +700,14 @@ def test_a_killed_import_resumes_from_the_files_it_finished(
     # A damaged seal, or one whose files are gone, is not taken: that file is imported again.
     def garble(seals: list[Path]) -> None:
         seals[0].write_text(seals[0].read_text()[:40])
+        seals[1].write_text("[]")  # JSON, but not a seal
 
     def delete_its_files(seals: list[Path]) -> None:
         for rec in json.loads(seals[0].read_text())["result"]["tracks"]:
             Path(rec["odometry"]).unlink()
 
-    for damage in (garble, delete_its_files):
-        assert killed_then_rerun(ImportConfig(), damage) == 4, damage.__name__
+    for damage, imported in ((garble, 5), (delete_its_files, 4)):
+        assert killed_then_rerun(ImportConfig(), damage) == imported, damage.__name__
         assert import_outputs(out) == import_outputs(fresh), damage.__name__
     # Nor a seal made with other options.
     assert killed_then_rerun(ImportConfig(min_track_s=5.5), lambda seals: None) == 5

@@ -204,3 +204,5 @@ def test_a_streamed_evaluation_is_the_in_memory_one(
     assert streamed == memory
     with pytest.raises(ValueError, match=r"EvaluateConfig.stream_mb must be >= 0, got -1"):
         EvaluateConfig(stream_mb=-1.0)
+    with pytest.raises(ValueError, match=r"EvaluateConfig.stream_mb: drive 0 of split 'train'"):
+        evaluate_run(run, dataclasses.replace(base, stream_mb=0.1))

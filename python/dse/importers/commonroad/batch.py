@@ -163,7 +163,7 @@ def _sealed(seal: Path, origin: dict[str, Any]) -> FileResult | None:
         return None
     try:
         doc = json.loads(seal.read_text(encoding="utf-8"))
-        if doc.get("origin") != origin:
+        if doc["origin"] != origin:
             return None
         result = FileResult.from_dict(doc["result"])
     except (OSError, ValueError, KeyError, TypeError) as err:
