@@ -302,8 +302,11 @@ def evaluate_baseline(
 def _eval_buffer(config: EvaluateConfig, meta: dict[str, Any]) -> tuple[Buffer, Buffer | None]:
     """The buffer to evaluate on and the run's training buffer (None where it is gone); raises
     ValueError when the two were built with other planner parameters."""
-    buffer = Buffer(config.buffer if config.buffer is not None else meta["buffer"])
     trained_on = training_buffer(meta)
+    path = Path(config.buffer if config.buffer is not None else meta["buffer"])
+    if trained_on is not None and path.resolve() == trained_on.root.resolve():
+        return trained_on, trained_on  # one buffer: opened once (reading its index takes s)
+    buffer = Buffer(path)
     if trained_on is not None:
         check_same_planner(trained_on, buffer)
     return buffer, trained_on
@@ -499,10 +502,17 @@ def evaluate_runs(
     cache = DirectSearchCache(config.direct_search_config())
     for run in runs:
         cache.add_run(Path(run))
+    checked: set[tuple[str, str]] = set()  # (training buffer, evaluated buffer) pairs
     for run in runs:
         _, meta = load_model(Path(run))
-        _eval_buffer(config, meta)  # refuses a buffer of other planner parameters, before any unit
-        trained_on = training_buffer(meta)
+        trained = meta.get("buffer")
+        evaluated = config.buffer if config.buffer is not None else meta["buffer"]
+        pair = (str(Path(trained).resolve()) if trained else "", str(Path(evaluated).resolve()))
+        if pair in checked:  # opening a buffer reads its whole index: once per pair
+            continue
+        checked.add(pair)
+        # Refuses a buffer of other planner parameters before any unit starts.
+        _, trained_on = _eval_buffer(config, meta)
         if trained_on is not None:
             cache.get(trained_on.root, Path(run) / EVAL_DIR)
     jobs = [(str(r), config, cache.config, cache.found()) for r in runs]
