@@ -95,9 +95,8 @@ class RealConfig:
     refit: bool = True
     methods: tuple[str, ...] = TRAINABLE  #: The learned methods and the direct-search baseline.
     subset: int = 256  #: pidirl: K input policies (<= policies).
-    workers: int = (
-        0  #: Processes of the import, the buffer build and the closed loop; 0: all cores.
-    )
+    #: Processes of the import, the buffer build and the closed loop; 0: all cores.
+    workers: int = 0
     #: Where the import's files, the buffer build's shards and the closed loop's drives run:
     #: "local" processes or "ray" tasks (the same results).
     executor: str = "local"

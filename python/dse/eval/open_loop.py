@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +45,7 @@ from dse.eval.baselines import (
 )
 from dse.irl.base import score_cycles
 from dse.irl.data import CycleData, load_cycles, no_demonstration_error
-from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult, theta0_of
+from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult
 from dse.irl.maths import NUM_FEATURES, optimal_index
 from dse.irl.pidirl import PIDIRL
 from dse.irl.registry import DIRECT_SEARCH
@@ -355,33 +355,35 @@ def _score_split(
     """The model's per-target-cycle arrays on ``config.split``, the baselines' (``thetas``:
     theta0 and the direct-search theta or None) and the stream's record (None in memory). In
     windows of whole drives with ``config.stream_mb`` (a model reads across cycles only within
-    a drive), concatenated in the in-memory order."""
+    a drive), concatenated in the in-memory order; else the split in memory as one window."""
     subset = model.subset if isinstance(model, PIDIRL) else None
     rule = model.subset_rule if isinstance(model, PIDIRL) else "stride"
-    if not config.stream_mb:
-        data = load_cycles(buffer, config.split, subset=subset, subset_rule=rule)
-        s = model.score(data, config.history)
-        cycles = evaluate_scores(data, s, config, model.score_extras)
-        return cycles, baseline_cycles(data, *thetas), None
-    cap = int(config.stream_mb * 1e6)
-    stream = open_stream(
-        buffer, config.split, cap, subset=subset, subset_rule=rule, where="EvaluateConfig.stream_mb"
-    )
+    stream = None
+    windows: Iterable[tuple[int, CycleData]]
+    if config.stream_mb:
+        cap = int(config.stream_mb * 1e6)
+        where = "EvaluateConfig.stream_mb"
+        stream = open_stream(
+            buffer, config.split, cap, subset=subset, subset_rule=rule, where=where
+        )
+        windows = stream.read()  # one window alive at a time
+    else:
+        windows = [(0, load_cycles(buffer, config.split, subset=subset, subset_rule=rule))]
     parts: list[dict[str, np.ndarray]] = []
     ref_parts: list[dict[str, dict[str, np.ndarray]]] = []
-    for _, data in stream.read():  # one window alive at a time
+    for _, data in windows:
         s = model.score(data, config.history)
         parts.append(evaluate_scores(data, s, config, model.score_extras))
         ref_parts.append(baseline_cycles(data, *thetas))
         del data, s
-    if sum(len(p["ed"]) for p in parts) == 0:
+    if stream is not None and sum(len(p["ed"]) for p in parts) == 0:
         raise no_demonstration_error(buffer, config.split, len(stream))
     cycles = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     refs = {
         name: {k: np.concatenate([r[name][k] for r in ref_parts]) for k in ref_parts[0][name]}
         for name in ref_parts[0]
     }
-    return cycles, refs, stream.meta()
+    return cycles, refs, None if stream is None else stream.meta()
 
 
 def _with_baselines(
@@ -391,12 +393,12 @@ def _with_baselines(
     buffer: Buffer,
     ds: tuple[DirectSearchResult | None, dict[str, Any]],
     same_test_split: bool,
+    theta0_src: dict[str, Any],
 ) -> None:
-    """Adds the baselines (``refs``: their per-cycle arrays), the per situation x moving /
-    standing table and the ratios to ``summary``, and the per-cycle baseline arrays and
-    standing flags to ``cycles``."""
+    """Adds the baselines (``refs``: their per-cycle arrays; ``theta0_src``: where theta0 came
+    from), the per situation x moving / standing table and the ratios to ``summary``, and the
+    per-cycle baseline arrays and standing flags to ``cycles``."""
     cycles["standing"] = standing_cycles(buffer, cycles["position"])
-    _, theta0_src = theta0_source(buffer)
     result, ds_src = ds
     for name, arrays in refs.items():
         cycles[f"{name}_ed"] = arrays["ed"]
@@ -441,7 +443,8 @@ def evaluate_run(
     )
     ds = _direct_search(run, meta, trained_on, cache)
     ds_theta = None if ds[0] is None else np.asarray(ds[0].theta)
-    cycles, refs, stream = _score_split(model, buffer, config, (theta0_of(buffer), ds_theta))
+    theta0, theta0_src = theta0_source(buffer)
+    cycles, refs, stream = _score_split(model, buffer, config, (theta0, ds_theta))
     metrics_path = run / "metrics.json"
     metrics = read_json(metrics_path) if metrics_path.exists() else None
     summary = summarize(str(meta["method"]), cycles, metrics, model.score_extras)
@@ -450,7 +453,7 @@ def evaluate_run(
         and trained_on is not None
         and trained_on.root.resolve() == buffer.root.resolve()
     )
-    _with_baselines(summary, cycles, refs, buffer, ds, same)
+    _with_baselines(summary, cycles, refs, buffer, ds, same, theta0_src)
     summary.update(
         {
             "run": str(run),

@@ -227,6 +227,7 @@ def import_commonroad(
         desc="import commonroad",
         disable=not progress,
     )
+    tracks = sum(len(r.tracks) for r in by_file.values())  # before duplicates are dropped
     progress_dir.mkdir(exist_ok=True)
     # An earlier batch's summary would describe a folder this batch is rewriting.
     (out / "summary.json").unlink(missing_ok=True)
@@ -241,8 +242,9 @@ def import_commonroad(
             seals[path], {"origin": origins[path], "result": r.to_dict()}, indent=None
         )
         by_file[path] = r
+        tracks += len(r.tracks)
         bar.update(1)
-        bar.set_postfix(tracks=sum(len(x.tracks) for x in by_file.values()))
+        bar.set_postfix(tracks=tracks)
     bar.close()
     ordered = [by_file[str(p)] for p in paths]
     if config.drop_duplicates:
