@@ -74,6 +74,9 @@ struct FeatureContext {
   /// cell differently as the box moves along it).
   float curb_allowance{0.0f};
   float object_allowance{0.0f};
+  /// The root overlaps a curb or an object: this cycle measures every step's depth, the root's
+  /// included, with the fixed cover of contact_margins (one scale for the root and its policies).
+  bool contact_start{false};
   /// Per predicted user: 1 when a policy overlapping its predicted box is invalid; 0 for a user
   /// behind the ego's rear bumper at planning time (the follower's to avoid) or already in
   /// contact then (unavoidable). Users past its size are not checked.
@@ -233,11 +236,48 @@ struct FootprintMargins {
   bool off_map{false};  ///< an end circle is outside the window
 };
 
+/// Circles of contact_margins' cover (odd: the middle one is at the centre, its sample `ch`).
+inline constexpr int kContactCircles = 5;
+
+/// How deep a box overlaps curbs and objects, measured by a fixed cover: kContactCircles circles
+/// along the heading, one per equal piece of the box, each of radius hypot(piece / 2,
+/// half_width) (0.1 m over the sides of a 4.5 x 1.8 m car, 0.56 m past its ends). For a root in
+/// contact and its policies (FeatureContext::contact_start). footprint_margins' cover changes with
+/// the centre's clearance and stops at the centre once the centre's circle touches: a root whose
+/// centre circle just touched read 0.02 m deep, its policies' next steps, their centres clear,
+/// read their front circles over the same curb (0.3 m), every policy "deepened" the contact and
+/// the car braked for good.
+template <int Stride = 1>
+[[gnu::always_inline]] inline FootprintMargins contact_margins(const FeatureContext& ctx,
+                                                               const FeatureMaps& maps, double px,
+                                                               double py, double cos_yaw,
+                                                               double sin_yaw, const float* ch) {
+  const double hl = ctx.half_length, hw = ctx.half_width;
+  const double piece = 2.0 * hl / kContactCircles;
+  const float radius = static_cast<float>(std::sqrt(0.25 * piece * piece + hw * hw));
+  FootprintMargins m;
+  m.curb = ch[kChCurb * Stride] - radius;
+  m.object = ch[kChObject * Stride] - radius;
+  for (int i = 0; i < kContactCircles; ++i) {
+    if (2 * i + 1 == kContactCircles) continue;  // the centre: `ch`
+    const double off = -hl + (i + 0.5) * piece;
+    float c_curb = 0.0f, c_object = 0.0f;
+    if (!maps.sample_clearance(px + off * cos_yaw, py + off * sin_yaw, &c_curb, &c_object)) {
+      m.off_map = true;
+      return m;
+    }
+    m.curb = std::min(m.curb, c_curb - radius);
+    m.object = std::min(m.object, c_object - radius);
+  }
+  return m;
+}
+
 template <int Stride = 1>
 [[gnu::always_inline]] inline FootprintMargins footprint_margins(const FeatureContext& ctx,
                                                                  const FeatureMaps& maps, double px,
                                                                  double py, double cos_yaw,
                                                                  double sin_yaw, const float* ch) {
+  if (ctx.contact_start) return contact_margins<Stride>(ctx, maps, px, py, cos_yaw, sin_yaw, ch);
   const double hl = ctx.half_length, hw = ctx.half_width;
   const float hwf = static_cast<float>(hw);
   FootprintMargins m;
@@ -266,6 +306,18 @@ template <int Stride = 1>
         return m;
       }
       m.object = std::min(m.object, c_object - static_cast<float>(object.radius));
+    }
+  }
+  // The end circles over-cover the box's sides (by radius - half_width, up to 0.54 m); where
+  // they report contact, contact_margins' cover (0.1 m over the sides, exact at the corners) may
+  // clear it. Both margins bound the box's clearance from below: the larger holds. A car passing
+  // a curb's corner 0.3 m off its side read as touching it, so every policy through a tight
+  // NGSIM intersection was invalid and the car stopped in front of it.
+  if ((check_curb && m.curb <= 0.0f) || (check_object && m.object <= 0.0f)) {
+    const FootprintMargins cover = contact_margins<Stride>(ctx, maps, px, py, cos_yaw, sin_yaw, ch);
+    if (!cover.off_map) {
+      if (check_curb) m.curb = std::max(m.curb, cover.curb);
+      if (check_object) m.object = std::max(m.object, cover.object);
     }
   }
   return m;

@@ -393,12 +393,25 @@ void Planner::set_contact_allowance(const Point2& centre, double yaw, const floa
   // A root that already overlaps a curb or object (a recorded start, a map that is off by a
   // little) would make every policy invalid and the car brake for good: its policies may keep
   // or leave that contact, not deepen it.
+  // The root and its policies are measured on one scale: a root in contact switches the cycle
+  // to contact_margins' fixed cover.
   internal::FeatureContext& fc = ctx_->features;
-  const internal::FootprintMargins m = internal::footprint_margins(
-      fc, maps_, centre.x(), centre.y(), std::cos(yaw), std::sin(yaw), ch);
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  fc.contact_start = false;
+  fc.curb_allowance = fc.object_allowance = 0.0f;
+  const internal::FootprintMargins fast =
+      internal::footprint_margins(fc, maps_, centre.x(), centre.y(), c, s, ch);
+  if (fast.off_map || (fast.curb > 0.0f && fast.object > 0.0f)) return;
+  fc.contact_start = true;
+  const internal::FootprintMargins m =
+      internal::footprint_margins(fc, maps_, centre.x(), centre.y(), c, s, ch);
+  if (m.off_map) {  // an end circle off the window: the ordinary check (it reports off-map)
+    fc.contact_start = false;
+    return;
+  }
   const float tol = static_cast<float>(params_.maps.resolution_m);
-  fc.curb_allowance = !m.off_map && m.curb <= 0.0f ? m.curb - tol : 0.0f;
-  fc.object_allowance = !m.off_map && m.object <= 0.0f ? m.object - tol : 0.0f;
+  fc.curb_allowance = m.curb <= 0.0f ? m.curb - tol : 0.0f;
+  fc.object_allowance = m.object <= 0.0f ? m.object - tol : 0.0f;
 }
 
 void Planner::mark_checked_users() {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "features_internal.hpp"
+#include "test_scenarios.hpp"
 
 namespace dse::internal {
 namespace {
@@ -297,6 +298,31 @@ TEST_F(FeatureUnit, ARootInContactAllowsPoliciesThatDoNotDeepenIt) {
   EXPECT_EQ(invalid, kValid);
   ch_[kChCurb] = 0.35f;  // 0.25 m deeper
   footprint_step(ctx_, maps, 0.0, 0.0, 1.0, 0.0, ch_, invalid);
+  EXPECT_EQ(invalid, kCurbContact);
+}
+
+TEST_F(FeatureUnit, ABoxBesideACurbIsInContactOnlyWhereItTouches) {
+  // A curb along y = -1.75; the box runs along it, its right side `gap` m from it. The end
+  // circles alone (radius 1.18 m at a 1.15 m centre clearance) read a 0.25 m gap as touching;
+  // the finer cover they fall back on does not.
+  test::StraightRoad road;
+  road.curb(-1.75);
+  const Scenario sc = road.build(test::state_at(10.0, 0.0, 10.0));
+  FeatureMaps maps;
+  maps.build(sc.road, sc.route(), 10.0, 0.0, 0.0, 10.0);
+  for (const double gap : {0.25, 0.5, 1.0}) {
+    const double y = -1.75 + 0.9 + gap;
+    ASSERT_TRUE(maps.sample(20.0, y, ch_));
+    uint8_t invalid = 0;
+    footprint_step(ctx_, maps, 20.0, y, 1.0, 0.0, ch_, invalid);
+    EXPECT_EQ(invalid, kValid) << "gap " << gap;
+    EXPECT_GT(footprint_margins(ctx_, maps, 20.0, y, 1.0, 0.0, ch_).curb, 0.0f) << "gap " << gap;
+  }
+  // Turned 0.2 rad towards the curb, 0.3 m off it at the centre's side: the front corner is over.
+  const double y = -1.75 + 0.9 + 0.3;
+  ASSERT_TRUE(maps.sample(20.0, y, ch_));
+  uint8_t invalid = 0;
+  footprint_step(ctx_, maps, 20.0, y, std::cos(-0.2), std::sin(-0.2), ch_, invalid);
   EXPECT_EQ(invalid, kCurbContact);
 }
 

@@ -18,6 +18,7 @@
 
 #include "alloc_counter.hpp"
 #include "dse/closed_loop.hpp"
+#include "dse/footprint.hpp"
 #include "test_scenarios.hpp"
 
 namespace dse {
@@ -343,6 +344,45 @@ TEST(Planner, TheOptimalPolicyKeepsTheLane) {
     const double s0 = route.project(test::centre_of(s, 0, 2.7)).s;
     EXPECT_GT(route.project(test::centre_of(s, s.rows() - 1, 2.7)).s - s0, 15.0) << name;
   }
+}
+
+// A start whose centre circle just touches a curb while its front corner is over it (a recorded
+// start on a map that is off by a little): the policies that leave the contact, or keep it, are
+// valid. The root and its policies are measured on one scale (contact_margins): before, the
+// root read its centre circle's depth (a few cm) and every policy's next step, its centre clear,
+// its front circle's over the same curb (0.3 m), so every policy "deepened" the contact and the
+// car braked for good (3 of 100 NGSIM closed-loop drives, every method).
+TEST(Planner, AStartTouchingACurbCanDriveAwayFromIt) {
+  test::StraightRoad road;
+  road.curb(-1.75).curb(5.25);
+  const double yaw = -0.05, half_wheelbase = 1.35;
+  // The box centre 0.88 m from the curb (its half width is 0.9 m), heading into it.
+  const double cy = -1.75 + 0.88;
+  const VehicleState ego = test::state_at(50.0 - half_wheelbase * std::cos(yaw),
+                                          cy - half_wheelbase * std::sin(yaw), 5.0, yaw);
+  const Scenario sc = road.build(ego);
+  Planner planner(sc, small_params(1024));
+  const PolicySet& set = planner.plan(sc.ego, test::theta_default(), 0.0);
+  ASSERT_EQ(set.status, PlanStatus::kOk) << set.message;
+  EXPECT_GT(set.num_valid, 0);
+  // How deep the box is over the curb (exact: its lowest corner below y = -1.75).
+  const VehicleParams& vp = planner.params().vehicle;
+  auto depth = [&](const RowMatrixXd& s, int k) {
+    const OrientedBox box = vehicle_box(test::state_at(s(k, 0), s(k, 1), s(k, 3), s(k, 2)), vp);
+    double low = std::numeric_limits<double>::infinity();
+    for (const Point2& c : box.corners()) low = std::min(low, c.y());
+    return std::max(0.0, -1.75 - low);
+  };
+  const RowMatrixXd s = test::policy_states(planner, set.optimal_index);
+  const double root = depth(s, 0);
+  ASSERT_GT(root, 0.1);  // the front corner is over the curb
+  for (int k = 1; k < s.rows(); ++k) {
+    // Never deeper than the root by more than a raster cell and the circles' over-cover.
+    EXPECT_LE(depth(s, k), root + 0.2 + 0.1) << "step " << k;
+  }
+  bool leaves = false;
+  for (int k = 1; k < s.rows(); ++k) leaves = leaves || depth(s, k) == 0.0;
+  EXPECT_TRUE(leaves) << "the optimal policy leaves the curb";
 }
 
 TEST(Planner, RoadUsersCanBeReplaced) {

@@ -20,8 +20,12 @@ def test_own_policy_projects_onto_itself(straight, small_params, theta):
     target = int(np.flatnonzero(ps.valid)[17])
     zeta = _zeta_from_policy(planner, target, 2.0, small_params.tree.dt_s)
     res = dse.Demonstration().project(planner, zeta)
-    assert res.index == target
+    # The policy itself, or one that drives the very same path (a policy that has braked to a
+    # stop is not moved by its later commands): ties are not an error of the projection.
+    assert res.distance[target] == pytest.approx(0.0, abs=1e-4)
     assert res.min_distance == pytest.approx(0.0, abs=1e-4)
+    paths = planner.policy_states([res.index, target])[:, :, :2]
+    np.testing.assert_allclose(paths[0], paths[1], atol=1e-4)
     assert res.covered_steps == planner.num_steps
     assert res.distance.shape == (planner.num_policies,)
     assert (res.distance >= 0).all()
