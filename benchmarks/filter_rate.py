@@ -10,7 +10,10 @@ samples for every configuration of one horizon. Moving: recorded speed >= 0.5 m/
 
 Usage: python benchmarks/filter_rate.py [--data ../shared/data/ngsim-commonroad]
            [--folders lankershim-2 peachtree us101] [--horizons 3 4 5] [--policies 512 2048]
-           [--smoothing none kalman] [--cycles-per-folder 150] [--out runs/filter_rate]
+           [--smoothing none kalman] [--sampling 2:2 4:1] [--cycles-per-folder 150]
+           [--out runs/filter_rate]
+``--sampling JERK:CONC`` sets the policy set's acceleration sampling (PlaybackConfig
+sample_jerk_mps3 and accel_concentration; default: the planner's, 2:2).
 Not a test. Writes OUT/filter_rate.json, OUT/filter_rate.md, OUT/filter_rate.png and the
 resolved configuration OUT/config.json; prints the table.
 """
@@ -110,11 +113,10 @@ def _distances(cycles: list[tuple[str, str, int]], config: PlaybackConfig) -> np
 
 def _plot(rows: list[dict[str, Any]], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
-    for (smoothing, policies), group in _groups(rows).items():
+    for (smoothing, policies, sampling), group in _groups(rows).items():
         hs = [r["horizon_s"] for r in group]
-        ax.plot(
-            hs, [100 * r["moving_rate"] for r in group], "o-", label=f"{smoothing}, P={policies}"
-        )
+        label = f"{smoothing}, P={policies}, sampling {sampling}"
+        ax.plot(hs, [100 * r["moving_rate"] for r in group], "o-", label=label)
     ax.set_xlabel("planning horizon (s)")
     ax.set_ylabel("moving cycles filtered (%)")
     ax.set_title("Real demonstrations farther than 1 m from every valid policy (train files)")
@@ -125,22 +127,23 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def _groups(rows: list[dict[str, Any]]) -> dict[tuple[str, int], list[dict[str, Any]]]:
-    out: dict[tuple[str, int], list[dict[str, Any]]] = {}
+def _groups(rows: list[dict[str, Any]]) -> dict[tuple[str, int, str], list[dict[str, Any]]]:
+    out: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
     for r in rows:
-        out.setdefault((r["smoothing"], r["policies"]), []).append(r)
+        out.setdefault((r["smoothing"], r["policies"], r["sampling"]), []).append(r)
     return out
 
 
 def _markdown(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| state estimate | policies | horizon (s) | cycles | filtered | moving cycles | "
-        "moving filtered | median d, moving (m) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| state estimate | policies | sampling (jerk:conc) | horizon (s) | cycles | filtered | "
+        "moving cycles | moving filtered | median d, moving (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['smoothing']} | {r['policies']} | {r['horizon_s']:g} | {r['cycles']} | "
+            f"| {r['smoothing']} | {r['policies']} | {r['sampling']} | {r['horizon_s']:g} | "
+            f"{r['cycles']} | "
             f"{100 * r['rate']:.1f} % | {r['moving_cycles']} | {100 * r['moving_rate']:.1f} % | "
             f"{r['moving_median_m']:.2f} |"
         )
@@ -154,6 +157,12 @@ def main() -> None:
     parser.add_argument("--horizons", nargs="+", type=float, default=[3.0, 4.0, 5.0])
     parser.add_argument("--policies", nargs="+", type=int, default=[512, 2048])
     parser.add_argument("--smoothing", nargs="+", default=["none", "kalman"])
+    parser.add_argument(
+        "--sampling",
+        nargs="+",
+        default=["2:2"],
+        help="acceleration sampling JERK:CONC (sample_jerk_mps3:accel_concentration)",
+    )
     parser.add_argument("--stride", type=int, default=10, help="every k-th 10 Hz sample")
     parser.add_argument("--cycles-per-folder", type=int, default=150)
     parser.add_argument("--seed", type=int, default=0)
@@ -178,12 +187,25 @@ def main() -> None:
     )
     rows: list[dict[str, Any]] = []
     longest = max(args.horizons)
-    jobs = [(s, p, h) for s in args.smoothing for p in args.policies for h in args.horizons]
-    for smoothing, policies, horizon in tqdm(jobs, desc="configurations", unit="config"):
+    jobs = [
+        (s, p, m, h)
+        for s in args.smoothing
+        for p in args.policies
+        for m in args.sampling
+        for h in args.horizons
+    ]
+    for smoothing, policies, sampling, horizon in tqdm(jobs, desc="configurations", unit="config"):
         target = _import(files, args.out, smoothing, longest)
         # The same cycles for every horizon: drawn once with the longest one's future.
         cycles = _cycles(target, longest, args.stride, args.cycles_per_folder, args.seed)
-        config = PlaybackConfig(policies=policies, horizon_s=horizon, min_future_s=horizon)
+        jerk, conc = (float(x) for x in sampling.split(":"))
+        config = PlaybackConfig(
+            policies=policies,
+            horizon_s=horizon,
+            min_future_s=horizon,
+            sample_jerk_mps3=jerk,
+            accel_concentration=conc,
+        )
         d = _distances(cycles, config)
         v = np.array([_odometry(o).v[i] for _, o, i in cycles])
         moving = v >= 0.5
@@ -192,6 +214,7 @@ def main() -> None:
             {
                 "smoothing": smoothing,
                 "policies": policies,
+                "sampling": sampling,
                 "horizon_s": horizon,
                 "cycles": len(d),
                 "rate": float(bad.mean()),

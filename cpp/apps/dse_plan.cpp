@@ -77,6 +77,9 @@ int main(int argc, char** argv) {
   uint64_t seed = 0;
   double deadline_ms = 0.0, horizon_s = 5.0, dt_s = 0.1, start_time_s = 0.0;
   bool no_prefetch = false, realtime = false;
+  const dse::PlannerParams defaults_params;
+  double sample_jerk = defaults_params.vehicle.sample_jerk_mps3;
+  double accel_concentration = defaults_params.tree.accel_concentration;
   app.add_option("scenario", scenario_path, "scenario JSON (docs/scenario-format.md)")->required();
   app.add_option("--theta", theta_path,
                  "JSON with 15 weights ([..] or {\"name\": w}); default: the built-in tuning");
@@ -99,6 +102,11 @@ int main(int argc, char** argv) {
   app.add_option("--deadline-ms", deadline_ms, "anytime budget per cycle (0 = none)");
   app.add_option("--horizon", horizon_s, "planning horizon, s");
   app.add_option("--dt", dt_s, "integration step, s");
+  app.add_option("--sample-jerk", sample_jerk,
+                 "acceleration span of each control point around its parent's, m/s^3 (a "
+                 "buffer's playback sample_jerk_mps3)");
+  app.add_option("--accel-concentration", accel_concentration,
+                 "acceleration samples spaced |u|^c around the parent's (>= 1; 1 = uniform)");
   app.add_flag("--no-map-prefetch", no_prefetch,
                "build every feature-map window inside the cycle that needs it (same results)");
   std::string rollout = "auto";
@@ -121,6 +129,8 @@ int main(int argc, char** argv) {
     params.tree.seed = seed;
     params.tree.horizon_s = horizon_s;
     params.tree.dt_s = dt_s;
+    params.tree.accel_concentration = accel_concentration;
+    params.vehicle.sample_jerk_mps3 = sample_jerk;
     params.num_threads = threads;
     params.deadline_ms = deadline_ms;
     params.prefetch_maps = !no_prefetch;
@@ -175,6 +185,8 @@ int main(int argc, char** argv) {
         {"branching", params.tree.branching},
         {"horizon_s", horizon_s},
         {"dt_s", dt_s},
+        {"sample_jerk_mps3", sample_jerk},
+        {"accel_concentration", accel_concentration},
         {"seed", seed},
         {"threads", threads},
         {"deadline_ms", deadline_ms},

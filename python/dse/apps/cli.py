@@ -98,6 +98,7 @@ def _add_buffer(sub: SubParsers) -> None:
     build.add_argument("--seed", type=int, default=0)
     build.add_argument("--horizon-s", type=float, default=None, help="planning horizon (5 s)")
     build.add_argument("--stride", type=int, default=None, help="plan every k-th sample (1)")
+    _sampling_arguments(build, "the planner's 2")
     build.add_argument(
         "--predictor", choices=["constant_velocity", "oracle"], default="constant_velocity"
     )
@@ -322,6 +323,22 @@ def _add_report(sub: SubParsers) -> None:
     rep.set_defaults(func="cmd_report")
 
 
+def _sampling_arguments(parser: argparse.ArgumentParser, defaults: str) -> None:
+    """The policy set's acceleration sampling (PlaybackConfig.sample_jerk_mps3, ...)."""
+    parser.add_argument(
+        "--sample-jerk",
+        type=float,
+        default=None,
+        help=f"acceleration span per control point around its parent's, m/s^3 ({defaults})",
+    )
+    parser.add_argument(
+        "--accel-concentration",
+        type=float,
+        default=None,
+        help="acceleration samples spaced |u|^c around the parent's (>= 1; 1: uniform)",
+    )
+
+
 def _add_real(sub: SubParsers) -> None:
     real = sub.add_parser(
         "real", help="CommonRoad/NGSIM: import, buffer, train + evaluate all methods, report"
@@ -334,6 +351,7 @@ def _add_real(sub: SubParsers) -> None:
     real.add_argument("--horizon-s", type=float, default=None, help="horizon (3 s)")
     real.add_argument("--min-track-s", type=float, default=None, help="shortest track (4 s)")
     real.add_argument("--stride", type=int, default=None, help="plan every k-th sample (5)")
+    _sampling_arguments(real, "4")
     real.add_argument(
         "--max-cycles-per-file", type=int, default=None, help="cap per recording (400; 0: none)"
     )

@@ -19,6 +19,7 @@ from dse.eval.closed_loop import (
     run_dse_plan,
 )
 from dse.irl.export import ExportConfig, export_run
+from dse.sim.playback import PlaybackConfig
 from dse.util.executables import dse_plan_executable
 from dse.viz.closed_loop import XY, plot_closed_loop
 from dse.viz.course import plot_course
@@ -66,7 +67,9 @@ def demo_closed_loop(
     plan = out / "plan_pidirl"
     config = ClosedLoopConfig(policies=policies, threads=threads, seed=seed)
     print(f"dse demo: driving {scenario} closed loop with {encoder}", file=sys.stderr)
-    run_dse_plan(dse_plan_executable(), scenario, plan, cycles, policies, config, encoder)
+    # The demo's buffer samples the planner's default set at `policies`.
+    playback = PlaybackConfig(policies=policies)
+    run_dse_plan(dse_plan_executable(), scenario, plan, cycles, playback, config, encoder)
     traj = read_trajectory(plan / "trajectory.csv")
     human = None
     if drive_csv is not None and drive_csv.exists():

@@ -90,7 +90,12 @@ def _check_out_dir(out: str | Path) -> None:
 
 
 def cmd_buffer_build(args: argparse.Namespace) -> int:
-    options = {"horizon_s": args.horizon_s, "cycle_stride": args.stride}
+    options = {
+        "horizon_s": args.horizon_s,
+        "cycle_stride": args.stride,
+        "sample_jerk_mps3": args.sample_jerk,
+        "accel_concentration": args.accel_concentration,
+    }
     config = PlaybackConfig(
         policies=args.policies,
         seed=args.seed,

@@ -85,6 +85,14 @@ class RealConfig:
     horizon_s: float = 3.0
     min_track_s: float = 4.0  #: Shorter recorded tracks are skipped (import and buffer).
     cycle_stride: int = 5  #: Plan at every k-th 10 Hz sample.
+    #: The policy set's acceleration sampling (PlaybackConfig): a control point spans +- 4
+    #: m/s^3 x its segment around its parent's acceleration (the planner's default 2), spaced
+    #: uniformly (its default 2 crowds them near the parent's). NGSIM drivers change speed
+    #: harder than the default set reaches: of 358 moving training cycles (P = 2048, 3 s) the
+    #: default set filters 32 %, this one 23 % (median distance 0.58 -> 0.47 m;
+    #: benchmarks/filter_rate.py --horizons 3 --policies 2048 --sampling 2:2 4:2 4:1 3:1).
+    sample_jerk_mps3: float = 4.0
+    accel_concentration: float = 1.0
     max_cycles_per_file: int = 400  #: Cap per recording (whole drives kept); 0: no cap.
     predictor: str = "constant_velocity"  #: Other road users' future: or "oracle".
     epochs: int = 8  #: Per method (EM iterations for pilirl).
@@ -208,6 +216,8 @@ def _build(config: RealConfig) -> dict[str, Any]:
         cycle_stride=config.cycle_stride,
         seed=config.seed,
         predictor=config.predictor,
+        sample_jerk_mps3=config.sample_jerk_mps3,
+        accel_concentration=config.accel_concentration,
     )
     selection = SelectionConfig(
         min_track_s=config.min_track_s,
@@ -386,6 +396,8 @@ def config_from_args(args: Any) -> RealConfig:
         "horizon_s": getattr(args, "horizon_s", None),
         "min_track_s": getattr(args, "min_track_s", None),
         "cycle_stride": getattr(args, "stride", None),
+        "sample_jerk_mps3": getattr(args, "sample_jerk", None),
+        "accel_concentration": getattr(args, "accel_concentration", None),
         "max_cycles_per_file": getattr(args, "max_cycles_per_file", None),
         "predictor": getattr(args, "predictor", None),
         "epochs": getattr(args, "epochs", None),

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import math
 import subprocess
 from collections.abc import Callable
@@ -56,6 +57,7 @@ from dse.eval.closed_loop_metrics import Course, aggregate, drive_samples
 from dse.irl.export import MODEL_OF_METHOD, SUFFIX_OF_MODEL, ExportConfig, export_run
 from dse.irl.registry import BASELINE, HUMAN, named_runs
 from dse.irl.train import load_model
+from dse.sim.playback import PlaybackConfig
 from dse.util.config import write_config
 from dse.util.executables import dse_plan_executable
 from dse.util.fmt import slug
@@ -196,14 +198,15 @@ def run_dse_plan(
     scenario: Path,
     out: Path,
     cycles: int,
-    policies: int,
+    playback: PlaybackConfig,
     config: ClosedLoopConfig,
     reward: Path | None = None,
 ) -> Path:
-    """Runs ``dse-plan`` (``--reward`` when given) into ``out``; raises ClosedLoopError with
-    its message on failure. Returns ``out``."""
+    """Runs ``dse-plan`` (``--reward`` when given) into ``out`` with the policy set of
+    ``playback`` (a buffer's); raises ClosedLoopError with its message on failure. Returns
+    ``out``."""
     cmd = [str(exe), str(scenario), "--out", str(out), "--cycles", str(cycles)]
-    cmd += ["--policies", str(policies), "--threads", str(config.threads)]
+    cmd += [*playback.dse_plan_flags(), "--threads", str(config.threads)]
     cmd += ["--seed", str(config.seed)]
     if reward is not None:
         cmd += ["--reward", str(reward), "--inference-threads", str(config.inference_threads)]
@@ -236,7 +239,7 @@ class _Setup:
     buffer: Buffer
     scenario_path: Path
     scenario: ScenarioDoc
-    policies: int
+    playback: PlaybackConfig  #: the buffer's policy set (its policy count: config.policies)
     exe: Path
     out: Path
     humans: dict[int, Drive]
@@ -270,7 +273,10 @@ def _setup(root: Path, config: ClosedLoopConfig, by_name: dict[str, Path]) -> _S
         buffer=buffer,
         scenario_path=Path(scenario_path),
         scenario=scenario,
-        policies=config.policies or buffer.policies,
+        playback=dataclasses.replace(
+            PlaybackConfig.from_manifest(buffer.manifest),
+            policies=config.policies or buffer.policies,
+        ),
         exe=config.dse_plan or dse_plan_executable(),
         out=out,
         humans=humans,
@@ -317,7 +323,7 @@ def _drive_all(
         cycles = math.ceil((config.time_factor * duration + config.extra_s) * 10)
         run_out = out / "drives" / slug(name) / f"segment_{seg:02d}"
         run_dse_plan(
-            setup.exe, seg_scenarios[seg], run_out, cycles, setup.policies, config, models[name]
+            setup.exe, seg_scenarios[seg], run_out, cycles, setup.playback, config, models[name]
         )
         d = planner_drive(run_out, float(human.t[0]))
         drives.setdefault(name, {})[seg] = d
@@ -348,7 +354,7 @@ def evaluate_closed_loop(
         runs={k: str(v) for k, v in by_name.items()},
         buffer=str(setup.buffer.root),
         scenario=str(setup.scenario_path.resolve()),
-        policies=setup.policies,
+        policies=setup.playback.policies,
         models={k: (str(v) if v else None) for k, v in models.items()},
     )
     drives, samples = _drive_all(setup, models, config)
@@ -357,7 +363,7 @@ def evaluate_closed_loop(
         samples,
         setup.humans,
         config,
-        setup.policies,
+        setup.playback.policies,
         setup.buffer,
         setup.scenario_path,
         models,

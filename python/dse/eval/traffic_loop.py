@@ -265,8 +265,7 @@ def _drive_method(
     if model is not None and model.endswith((".pt", ".pt2")):
         with tempfile.TemporaryDirectory(dir=job.out) as tmp:
             cmd = [job.exe, str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
-            cmd += ["--policies", str(playback.policies), "--horizon", str(playback.horizon_s)]
-            cmd += ["--dt", str(playback.dt_s), "--seed", str(job.seed), "--threads", "1"]
+            cmd += [*playback.dse_plan_flags(), "--seed", str(job.seed), "--threads", "1"]
             cmd += ["--reward", model, "--inference-threads", "1", "--start-time", repr(t0)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
@@ -382,10 +381,7 @@ def _playback(by_name: dict[str, Path]) -> tuple[Path, PlaybackConfig]:
             "drive runs of one buffer together"
         )
     buffer = Buffer(buffers.pop())
-    fields = PlaybackConfig.__dataclass_fields__
-    playback = PlaybackConfig(
-        **{k: v for k, v in buffer.manifest["playback"].items() if k in fields}
-    )
+    playback = PlaybackConfig.from_manifest(buffer.manifest)
     if playback.predictor != "constant_velocity":
         raise ValueError(
             f"closed loop: buffer {buffer.root} was built with the {playback.predictor!r} "

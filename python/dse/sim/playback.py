@@ -63,6 +63,8 @@ PREDICTORS = {
     "constant_velocity": _core.PredictionMode.CONSTANT_VELOCITY,
     "oracle": _core.PredictionMode.ORACLE,
 }
+_VEHICLE_DEFAULTS = _core.VehicleParams()
+_TREE_DEFAULTS = _core.PolicyTreeParams()
 #: PlaybackConfig fields added after buffer schema 1 was first written, with the value that
 #: older buffers were built with (their manifests lack the field; resuming them still works).
 PLAYBACK_ADDED_FIELDS: dict[str, Any] = {
@@ -70,6 +72,8 @@ PLAYBACK_ADDED_FIELDS: dict[str, Any] = {
     "demonstrations": "projected",
     "demonstration_beta": 1.0,
     "demonstration_seed": 0,
+    "sample_jerk_mps3": 2.0,
+    "accel_concentration": 2.0,
 }
 #: How a cycle's demonstration index is chosen (``PlaybackConfig.demonstrations``):
 #: "projected": the recorded 5 s future projected into the set (the closest valid policy; the
@@ -103,6 +107,12 @@ class PlaybackConfig:
     demonstrations: str = "projected"
     demonstration_beta: float = 1.0  #: "boltzmann": inverse temperature on raw -theta* . f
     demonstration_seed: int = 0  #: "boltzmann": seed of the draws (one stream per cycle)
+    #: The policy set's acceleration sampling (the planner's VehicleParams.sample_jerk_mps3 and
+    #: PolicyTreeParams.accel_concentration; their C++ defaults here): each control point's
+    #: acceleration spans +- sample_jerk * segment around its parent's, spaced |u|^c. The set a
+    #: buffer is built with is the set its models drive with (the closed loops read it here).
+    sample_jerk_mps3: float = _VEHICLE_DEFAULTS.sample_jerk_mps3
+    accel_concentration: float = _TREE_DEFAULTS.accel_concentration
 
     def __post_init__(self) -> None:
         if self.demonstrations not in DEMONSTRATIONS:
@@ -122,6 +132,15 @@ class PlaybackConfig:
             raise ValueError(
                 f"PlaybackConfig.policies must be a power of two >= 16, got {self.policies}"
             )
+        jerk, max_jerk = self.sample_jerk_mps3, _VEHICLE_DEFAULTS.max_jerk_mps3
+        if not (isinstance(jerk, (int, float)) and 0 < jerk <= max_jerk):
+            raise ValueError(
+                f"PlaybackConfig.sample_jerk_mps3 must be in (0, {max_jerk}] (the vehicle's "
+                f"max_jerk_mps3), got {jerk!r}"
+            )
+        conc = self.accel_concentration
+        if not (isinstance(conc, (int, float)) and math.isfinite(conc) and conc >= 1):
+            raise ValueError(f"PlaybackConfig.accel_concentration must be >= 1, got {conc!r}")
         for name in ("horizon_s", "dt_s", "filter_distance_m", "min_future_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -140,9 +159,34 @@ class PlaybackConfig:
         params.tree.horizon_s = self.horizon_s
         params.tree.dt_s = self.dt_s
         params.tree.seed = self.seed
+        params.tree.accel_concentration = self.accel_concentration
+        params.vehicle.sample_jerk_mps3 = self.sample_jerk_mps3
         params.prediction = PREDICTORS[self.predictor]
         params.num_threads = threads
         return params
+
+    def dse_plan_flags(self, policies: int | None = None) -> list[str]:
+        """The ``dse-plan`` options that sample this policy set (``policies``: another count)."""
+        return [
+            "--policies",
+            str(policies or self.policies),
+            "--horizon",
+            repr(self.horizon_s),
+            "--dt",
+            repr(self.dt_s),
+            "--sample-jerk",
+            repr(self.sample_jerk_mps3),
+            "--accel-concentration",
+            repr(self.accel_concentration),
+        ]
+
+    @classmethod
+    def from_manifest(cls, manifest: dict[str, Any]) -> PlaybackConfig:
+        """The configuration a buffer was built with (its manifest's ``"playback"``; fields a
+        newer build added take the value older builds used, PLAYBACK_ADDED_FIELDS)."""
+        fields = cls.__dataclass_fields__
+        given = {**PLAYBACK_ADDED_FIELDS, **manifest["playback"]}
+        return cls(**{k: v for k, v in given.items() if k in fields})
 
     def demonstration_params(self) -> _core.DemonstrationParams:
         p = _core.DemonstrationParams()

@@ -3,7 +3,6 @@ human demonstration and its projection (the paper's Fig. 1, top view)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -58,8 +57,7 @@ def plot_buffer_cycle(
     m = buf.manifest
     fields = ["ego_state", "time_s", "demo_index", "demo_distance", "situation", "human_path"]
     cyc = buf.read(np.asarray([position]), fields)
-    names = {f.name for f in dataclasses.fields(PlaybackConfig)}
-    playback = PlaybackConfig(**{k: v for k, v in m["playback"].items() if k in names})
+    playback = PlaybackConfig.from_manifest(m)
     scenario_path = buf.scenario_path(position)
     scenario = _core.Scenario.load(scenario_path)
     planner = _core.Planner(scenario, playback.planner_params())

@@ -247,9 +247,12 @@ def test_cli_buffer_build_imported(recordings: dict[str, Any], tmp_path: Path) -
     out = tmp_path / "cli"
     args = ["buffer", "build", "--imported", str(recordings["import"]), "--out", str(out)]
     args += ["--policies", "64", "--horizon-s", "2", "--stride", "10", "--workers", "1"]
+    args += ["--sample-jerk", "3", "--accel-concentration", "1.5"]
     assert main([*args, "--max-cycles-per-file", "20", "--predictor", "oracle"]) == 0
     buf = Buffer(out)
     assert buf.manifest["playback"]["predictor"] == "oracle"
+    assert buf.manifest["playback"]["sample_jerk_mps3"] == 3.0
+    assert buf.manifest["playback"]["accel_concentration"] == 1.5
     assert json.loads((out / "build_config.json").read_text())["selection"]["min_track_s"] == 2.0
     assert main(["buffer", "build", "--out", str(tmp_path / "x")]) == 2  # nothing to build
 
@@ -265,6 +268,9 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     assert main([*args, "--config", str(config)]) == 0
     resolved = json.loads((out / "config.json").read_text())["config"]
     assert resolved["folders"] == [] and resolved["subset"] == 32
+    # The buffer samples dse real's wider acceleration set, and says so.
+    playback = Buffer(out / "buffer").manifest["playback"]
+    assert (playback["sample_jerk_mps3"], playback["accel_concentration"]) == (4.0, 1.0)
     summary = json.loads((out / "real_summary.json").read_text())
     # The import named and skipped the bad input; the batch went on.
     assert summary["import"]["skipped_counts"]["file"] == {

@@ -1,0 +1,73 @@
+"""A buffer's policy set travels with it: the closed loops drive the set the buffer was built
+with, whether through the bound loop or through ``dse-plan`` (the encoders' path)."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dse import _core
+from dse.data.trajectory import Drive, planner_drive
+from dse.sim.playback import PLAYBACK_ADDED_FIELDS, PlaybackConfig
+from dse.util.executables import dse_plan_executable
+
+DATA = Path(__file__).resolve().parents[2] / "data"
+CYCLES = 30
+
+
+def _bound(scenario: Path, playback: PlaybackConfig) -> np.ndarray:
+    core = _core.Scenario.load(str(scenario))
+    planner = _core.Planner(core, playback.planner_params(threads=1))
+    loop = _core.ClosedLoopParams()
+    loop.cycles = CYCLES
+    rec = _core.drive_closed_loop(planner, core.ego, _core.default_theta(), loop)
+    return np.asarray(rec["state"])[:, :4]
+
+
+def _dse_plan(scenario: Path, out: Path, flags: list[str]) -> np.ndarray:
+    cmd = [str(dse_plan_executable()), str(scenario), "--out", str(out)]
+    cmd += ["--cycles", str(CYCLES), *flags, "--seed", "0", "--threads", "1"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    d: Drive = planner_drive(out, 0.0)
+    return np.column_stack([d.x, d.y, d.yaw, d.v])
+
+
+def test_dse_plan_drives_the_buffers_set_as_the_bound_loop_does(tmp_path: Path) -> None:
+    scenario = DATA / "straight.json"
+    wide = PlaybackConfig(
+        policies=256, horizon_s=3.0, min_future_s=3.0, sample_jerk_mps3=4.0, accel_concentration=1
+    )
+    bound = _bound(scenario, wide)
+    planned = _dse_plan(scenario, tmp_path / "wide", wide.dse_plan_flags())
+    n = min(len(bound), len(planned))
+    assert n >= CYCLES
+    np.testing.assert_allclose(planned[:n], bound[:n], atol=1e-4)
+    # Without the sampling flags dse-plan samples the planner's default set: another drive, so
+    # the comparison above is one the flags decide.
+    default = PlaybackConfig(policies=256, horizon_s=3.0, min_future_s=3.0)
+    plain = _dse_plan(scenario, tmp_path / "plain", default.dse_plan_flags()[:6])
+    assert np.abs(plain[:n] - bound[:n]).max() > 1e-3
+
+
+def test_the_sampling_is_validated_set_and_read_back_from_old_manifests() -> None:
+    params = PlaybackConfig(sample_jerk_mps3=3.0, accel_concentration=1.5).planner_params()
+    assert params.vehicle.sample_jerk_mps3 == 3.0
+    assert params.tree.accel_concentration == 1.5
+    defaults = _core.PlannerParams()
+    assert PlaybackConfig().sample_jerk_mps3 == defaults.vehicle.sample_jerk_mps3
+    assert PlaybackConfig().accel_concentration == defaults.tree.accel_concentration
+    with pytest.raises(ValueError, match=r"sample_jerk_mps3 must be in \(0, 4\.0\]"):
+        PlaybackConfig(sample_jerk_mps3=5.0)
+    with pytest.raises(ValueError, match="accel_concentration must be >= 1"):
+        PlaybackConfig(accel_concentration=0.5)
+    # A manifest written before the fields existed: the set those builds sampled.
+    old = {"playback": {"policies": 512, "horizon_s": 3.0, "min_future_s": 3.0}}
+    config = PlaybackConfig.from_manifest(old)
+    assert config.sample_jerk_mps3 == PLAYBACK_ADDED_FIELDS["sample_jerk_mps3"] == 2.0
+    assert config.accel_concentration == PLAYBACK_ADDED_FIELDS["accel_concentration"] == 2.0
+    assert PlaybackConfig.from_manifest(
+        {"playback": PlaybackConfig(sample_jerk_mps3=4.0).__dict__}
+    ) == PlaybackConfig(sample_jerk_mps3=4.0)
