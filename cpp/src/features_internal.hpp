@@ -75,7 +75,8 @@ struct FeatureContext {
   float curb_allowance{0.0f};
   float object_allowance{0.0f};
   /// The root overlaps a curb or an object: this cycle measures every step's depth, the root's
-  /// included, with the fixed cover of contact_margins (one scale for the root and its policies).
+  /// included, with the fixed cover of contact_margins (one scale for the root and its policies),
+  /// and a policy must have left the contact by its last step (footprint_step).
   bool contact_start{false};
   /// Per predicted user: 1 when a policy overlapping its predicted box is invalid; 0 for a user
   /// behind the ego's rear bumper at planning time (the follower's to avoid) or already in
@@ -325,16 +326,22 @@ template <int Stride = 1>
 
 /// The contact check of the ego's box at a step (footprint_margins): kCurbContact /
 /// kObjectContact when the box overlaps deeper than the cycle allows (touching, or, for a root
-/// already in contact, deeper than the root), kOffMap when an end circle is outside the window.
+/// already in contact, deeper than the root; at the `last` step of such a cycle, touching: a
+/// policy may keep the contact on its way out of it, not drive along it), kOffMap when an end
+/// circle is outside the window.
 template <int Stride = 1>
 [[gnu::always_inline]] inline void footprint_step(const FeatureContext& ctx,
                                                   const FeatureMaps& maps, double px, double py,
                                                   double cos_yaw, double sin_yaw, const float* ch,
-                                                  uint8_t& invalid) {
+                                                  uint8_t& invalid, bool last = false) {
   const FootprintMargins m = footprint_margins<Stride>(ctx, maps, px, py, cos_yaw, sin_yaw, ch);
   if (m.off_map) {
     invalid |= kOffMap;
     return;
+  }
+  if (last && ctx.contact_start) {
+    if (!(m.curb > 0.0f)) invalid |= kCurbContact;
+    if (!(m.object > 0.0f)) invalid |= kObjectContact;
   }
   if (m.curb <= ctx.curb_allowance) invalid |= kCurbContact;
   if (m.object <= ctx.object_allowance) invalid |= kObjectContact;

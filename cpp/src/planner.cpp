@@ -436,6 +436,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   const double L = params_.vehicle.wheelbase_m;
   const int steps = tree_.segment_steps(level);
   const int k0 = tree_.segment_begin(level);
+  const int last_step = tree_.num_steps();
   const float* ctrl = tree_.controls(level) + 2 * static_cast<size_t>(node);
   const double steer0 = from.cmd_steer, accel0 = from.cmd_accel;
   const double steer1 = ctrl[0], accel1 = ctrl[1];
@@ -491,7 +492,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     // Accumulate the step's features.
     const internal::StepKinematics kin{v, a, st.kappa, steer_rate, jerk, cy, sy, px, py};
     internal::accumulate_step(fc, k0 + j, kin, to.ch, f, invalid, s_front_prev);
-    internal::footprint_step(fc, maps_, px, py, cy, sy, to.ch, invalid);
+    internal::footprint_step(fc, maps_, px, py, cy, sy, to.ch, invalid, k0 + j == last_step);
   }
   // At standstill a braking command only holds the car: the next segment starts from zero
   // acceleration (otherwise "hold, then ramp up from the negative command" is cheaper than
@@ -527,6 +528,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
   const double L = params_.vehicle.wheelbase_m;
   const int steps = tree_.segment_steps(level);
   const int k0 = tree_.segment_begin(level);
+  const int last_step = tree_.num_steps();
   const double steer0 = from.cmd_steer, accel0 = from.cmd_accel;
   const double T = steps * dt;
 
@@ -632,7 +634,8 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
                                          hc[l], hs[l], px[l],    py[l]};
       f[kProximity * W + l] +=
           w * internal::step_proximity<W>(fc, k, kin, ch + l, invalid[l], s_front[l]);
-      internal::footprint_step<W>(fc, maps_, px[l], py[l], hc[l], hs[l], ch + l, invalid[l]);
+      internal::footprint_step<W>(fc, maps_, px[l], py[l], hc[l], hs[l], ch + l, invalid[l],
+                                  k == last_step);
     }
   }
   for (int l = 0; l < count; ++l) {

@@ -351,7 +351,8 @@ TEST(Planner, TheOptimalPolicyKeepsTheLane) {
 // valid. The root and its policies are measured on one scale (contact_margins): before, the
 // root read its centre circle's depth (a few cm) and every policy's next step, its centre clear,
 // its front circle's over the same curb (0.3 m), so every policy "deepened" the contact and the
-// car braked for good (3 of 100 NGSIM closed-loop drives, every method).
+// car braked for good (3 of 100 NGSIM closed-loop drives, every method). A policy may keep the
+// contact on its way out, but must have left it by its last step.
 TEST(Planner, AStartTouchingACurbCanDriveAwayFromIt) {
   test::StraightRoad road;
   road.curb(-1.75).curb(5.25);
@@ -380,9 +381,15 @@ TEST(Planner, AStartTouchingACurbCanDriveAwayFromIt) {
     // Never deeper than the root by more than a raster cell and the circles' over-cover.
     EXPECT_LE(depth(s, k), root + 0.2 + 0.1) << "step " << k;
   }
-  bool leaves = false;
-  for (int k = 1; k < s.rows(); ++k) leaves = leaves || depth(s, k) == 0.0;
-  EXPECT_TRUE(leaves) << "the optimal policy leaves the curb";
+  // Every valid policy has left the curb by its last step: none drives along it in contact.
+  int valid = 0;
+  for (int i = 0; i < planner.num_policies(); ++i) {
+    if (set.invalid_reason[i] != kValid) continue;
+    ++valid;
+    const RowMatrixXd p = test::policy_states(planner, i);
+    EXPECT_EQ(depth(p, static_cast<int>(p.rows()) - 1), 0.0) << "policy " << i;
+  }
+  EXPECT_EQ(valid, set.num_valid);
 }
 
 TEST(Planner, RoadUsersCanBeReplaced) {

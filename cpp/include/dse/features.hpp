@@ -37,11 +37,11 @@
 // radius width / 2 there. A policy is invalid when its footprint touches a curb or a static
 // object (its rectangle against the distance maps: the centre's clearance, then two circles
 // covering the ends beyond it, footprint.hpp end_circles, then where those touch a finer cover of
-// five circles; a start in contact may keep its depth, not deepen it: features_internal.hpp
-// contact_margins), when its box overlaps a road user's
-// predicted box (users behind the ego's rear bumper or already in contact at planning time
-// excepted), when its front crosses a stop line while the light is red, when |a_lat| exceeds
-// the vehicle's physical limit, or when it leaves the feature-map window.
+// five circles; a start in contact may keep its depth on the way out, not deepen it, and must
+// be clear by the last step: features_internal.hpp contact_margins), when its box overlaps a
+// road user's predicted box (users behind the ego's rear bumper or already in contact at
+// planning time excepted), when its front crosses a stop line while the light is red, when
+// |a_lat| exceeds the vehicle's physical limit, or when it leaves the feature-map window.
 #pragma once
 
 #include <array>
