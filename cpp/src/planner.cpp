@@ -392,9 +392,9 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
 void Planner::set_contact_allowance(const Point2& centre, double yaw, const float* ch) {
   // A root that already overlaps a curb or object (a recorded start, a map that is off by a
   // little) would make every policy invalid and the car brake for good: its policies may keep
-  // or leave that contact, not deepen it.
+  // that contact on their way out, not deepen it, and must have left it by their last step.
   // The root and its policies are measured on one scale: a root in contact switches the cycle
-  // to contact_margins' fixed cover.
+  // to contact_margins' fixed cover (four more map samples at every step of such a cycle).
   internal::FeatureContext& fc = ctx_->features;
   const double c = std::cos(yaw), s = std::sin(yaw);
   fc.contact_start = false;
