@@ -70,6 +70,10 @@ void init_reward_model(py::module_& m) {
       .def_readonly("trained_scenarios", &RewardModelInfo::trained_scenarios)
       .def_readonly("trained_policies", &RewardModelInfo::trained_policies,
                     "policies per cycle of the training buffer (0: unknown)")
+      .def_readonly("trained_sample_jerk_mps3", &RewardModelInfo::trained_sample_jerk_mps3,
+                    "the training buffer's sample_jerk_mps3 (0: unknown)")
+      .def_readonly("trained_accel_concentration", &RewardModelInfo::trained_accel_concentration,
+                    "the training buffer's accel_concentration (0: unknown)")
       .def_readonly("architecture", &RewardModelInfo::architecture, "encoder: \"conv\" or \"set\"")
       .def_readonly("subset", &RewardModelInfo::subset, "encoder: K")
       .def_readonly("history", &RewardModelInfo::history, "encoder: h")

@@ -167,6 +167,16 @@ int main(int argc, char** argv) {
             "the model was trained on policy sets of " + std::to_string(info.trained_policies) +
             " policies, the planner samples " + std::to_string(planner.num_policies()));
       }
+      if (info.trained_sample_jerk_mps3 > 0.0 &&
+          (info.trained_sample_jerk_mps3 != params.vehicle.sample_jerk_mps3 ||
+           info.trained_accel_concentration != params.tree.accel_concentration)) {
+        std::ostringstream msg;
+        msg << "the model was trained on policy sets sampled with --sample-jerk "
+            << info.trained_sample_jerk_mps3 << " --accel-concentration "
+            << info.trained_accel_concentration << ", the planner samples "
+            << params.vehicle.sample_jerk_mps3 << " / " << params.tree.accel_concentration;
+        warnings.push_back(msg.str());
+      }
       for (const auto& w : warnings) std::cerr << "dse-plan: warning: " << w << "\n";
     }
     dse::OnlineReward reward(std::move(model), theta);

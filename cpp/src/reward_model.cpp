@@ -141,6 +141,21 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
       }
     }
     if (t.contains("policies")) info.trained_policies = int_member(t, "policies", path, 0);
+    if (t.contains("sampling")) {
+      const json& m = t.at("sampling");
+      if (!m.is_object()) fail(path, "trained_on.sampling must be an object, got " + m.dump());
+      auto positive = [&](const char* key) {
+        const std::string field = std::string("trained_on.sampling.") + key;
+        if (!m.contains(key)) fail(path, "missing field \"" + field + "\"");
+        const json& v = m.at(key);
+        if (!v.is_number() || !(v.get<double>() > 0.0) || !std::isfinite(v.get<double>())) {
+          fail(path, field + " must be a positive number, got " + v.dump());
+        }
+        return v.get<double>();
+      };
+      info.trained_sample_jerk_mps3 = positive("sample_jerk_mps3");
+      info.trained_accel_concentration = positive("accel_concentration");
+    }
   }
   if (info.model == "encoder") {
     const json& e = member(doc, "encoder", path);

@@ -814,9 +814,19 @@ class RewardModelInfo:
         encoder: K
         """
     @property
+    def trained_accel_concentration(self) -> float:
+        """
+        the training buffer's accel_concentration (0: unknown)
+        """
+    @property
     def trained_policies(self) -> int:
         """
         policies per cycle of the training buffer (0: unknown)
+        """
+    @property
+    def trained_sample_jerk_mps3(self) -> float:
+        """
+        the training buffer's sample_jerk_mps3 (0: unknown)
         """
     @property
     def trained_scenarios(self) -> list[str]: ...

@@ -33,7 +33,11 @@ struct RewardModelInfo {
   std::string run_id;
   std::string dse_version;
   std::vector<std::string> trained_scenarios;
-  int trained_policies{0};   ///< policies per cycle of the training buffer (0: unknown)
+  int trained_policies{0};  ///< policies per cycle of the training buffer (0: unknown)
+  /// The training buffer's acceleration sampling (PlannerParams vehicle.sample_jerk_mps3 and
+  /// tree.accel_concentration; 0: unknown).
+  double trained_sample_jerk_mps3{0.0};
+  double trained_accel_concentration{0.0};
   std::string architecture;  ///< encoder: "conv" or "set"
   int subset{0};             ///< encoder: K
   int history{1};            ///< encoder: h

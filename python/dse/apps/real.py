@@ -134,6 +134,12 @@ class RealConfig:
         for name in ("cycle_stride", "epochs", "subset", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RealConfig.{name} must be >= 1, got {getattr(self, name)}")
+        try:  # before the import's minute, not after it
+            PlaybackConfig(
+                sample_jerk_mps3=self.sample_jerk_mps3, accel_concentration=self.accel_concentration
+            )
+        except ValueError as e:
+            raise ValueError(f"RealConfig: {e}") from None
         if self.closed_loop_drives < -1:
             raise ValueError(
                 "RealConfig.closed_loop_drives must be >= -1 (-1: no closed loop), got "

@@ -217,7 +217,8 @@ def _raw(model: RewardModel, log_theta: torch.Tensor) -> list[Any]:
 
 
 def _trained_on(buffer: str, manifest: dict[str, Any] | None) -> dict[str, Any]:
-    """``trained_on``: the buffer path, the scenario names it was played back in, its P."""
+    """``trained_on``: the buffer path, the scenario names it was played back in, its P (and
+    its acceleration sampling)."""
     if manifest is None:
         return {"buffer": buffer, "scenarios": [], "policies": 0}
     names: list[str] = []
@@ -229,7 +230,16 @@ def _trained_on(buffer: str, manifest: dict[str, Any] | None) -> dict[str, Any]:
                 names.append(name)
     elif manifest.get("scenario_name"):
         names.append(str(manifest["scenario_name"]))
-    return {"buffer": buffer, "scenarios": names, "policies": int(manifest.get("policies", 0))}
+    out = {"buffer": buffer, "scenarios": names, "policies": int(manifest.get("policies", 0))}
+    # The set's acceleration sampling, where the manifest records it (buffers since stop 30):
+    # a planner sampling another set is reported at load, as another policy count is.
+    playback = manifest.get("playback", {})
+    if "sample_jerk_mps3" in playback and "accel_concentration" in playback:
+        out["sampling"] = {
+            "sample_jerk_mps3": float(playback["sample_jerk_mps3"]),
+            "accel_concentration": float(playback["accel_concentration"]),
+        }
+    return out
 
 
 def model_metadata(model: RewardModel, meta: dict[str, Any], run_dir: Path) -> dict[str, Any]:

@@ -271,6 +271,9 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     # The buffer samples dse real's wider acceleration set, and says so.
     playback = Buffer(out / "buffer").manifest["playback"]
     assert (playback["sample_jerk_mps3"], playback["accel_concentration"]) == (4.0, 1.0)
+    # ... and so do the models trained on it (dse-plan warns of a planner sampling another).
+    model = json.loads((out / "closed_loop" / "models" / "piirl.json").read_text())
+    assert model["trained_on"]["sampling"] == {"sample_jerk_mps3": 4.0, "accel_concentration": 1.0}
     summary = json.loads((out / "real_summary.json").read_text())
     # The import named and skipped the bad input; the batch went on.
     assert summary["import"]["skipped_counts"]["file"] == {
@@ -439,6 +442,8 @@ def test_real_config_validates(tmp_path: Path) -> None:
         RealConfig(horizon_s=5.0, min_track_s=4.0)
     with pytest.raises(ValueError, match=r"RealConfig.methods must be among"):
         RealConfig(methods=("svm",))
+    with pytest.raises(ValueError, match=r"RealConfig: PlaybackConfig.sample_jerk_mps3 must be"):
+        RealConfig(sample_jerk_mps3=0.0)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         RealConfig(data=tmp_path / "absent").source_paths()
 

@@ -3,6 +3,7 @@ with, whether through the bound loop or through ``dse-plan`` (the encoders' path
 
 from __future__ import annotations
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -71,3 +72,47 @@ def test_the_sampling_is_validated_set_and_read_back_from_old_manifests() -> Non
     assert PlaybackConfig.from_manifest(
         {"playback": PlaybackConfig(sample_jerk_mps3=4.0).__dict__}
     ) == PlaybackConfig(sample_jerk_mps3=4.0)
+
+
+def _linear_model(path: Path, sampling: dict[str, float] | None) -> Path:
+    trained_on: dict[str, object] = {"buffer": "b", "scenarios": [], "policies": 256}
+    if sampling is not None:
+        trained_on["sampling"] = sampling
+    doc = {
+        "kind": "dse-reward-model",
+        "schema_version": 1,
+        "model": "linear",
+        "method": "piirl",
+        "feature_names": list(_core.FEATURE_NAMES),
+        "run_id": "piirl@epoch1",
+        "trained_on": trained_on,
+        "dse_version": "test",
+        "theta": list(_core.default_theta()),
+    }
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_a_model_names_the_set_it_was_trained_on_and_dse_plan_warns_of_another(
+    tmp_path: Path,
+) -> None:
+    wide = {"sample_jerk_mps3": 4.0, "accel_concentration": 1.0}
+    model = _linear_model(tmp_path / "wide.json", wide)
+    info = _core.OnlineReward(str(model)).model.info
+    assert (info.trained_sample_jerk_mps3, info.trained_accel_concentration) == (4.0, 1.0)
+    unknown = _core.OnlineReward(str(_linear_model(tmp_path / "old.json", None))).model.info
+    assert unknown.trained_sample_jerk_mps3 == 0.0  # an older model: not known, not checked
+    scenario = DATA / "straight.json"
+    base = [str(dse_plan_executable()), str(scenario), "--cycles", "2", "--policies", "256"]
+
+    def warnings(flags: list[str], reward: Path) -> str:
+        cmd = [*base, "--out", str(tmp_path / "out"), "--reward", str(reward), *flags]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        return proc.stderr
+
+    assert "--sample-jerk 4 --accel-concentration 1" in warnings([], model)
+    assert "sample" not in warnings(["--sample-jerk", "4", "--accel-concentration", "1"], model)
+    assert "sample" not in warnings([], tmp_path / "old.json")
+    bad = _linear_model(tmp_path / "bad.json", {"sample_jerk_mps3": -1.0})
+    with pytest.raises(ValueError, match=r"trained_on\.sampling\.sample_jerk_mps3 must be a"):
+        _core.OnlineReward(str(bad))

@@ -149,6 +149,8 @@ def test_export_writes_the_file_contract(course, stride_run, exported) -> None:
             "buffer": str(Path(buffer).resolve()),
             "scenarios": ["urban-course"],
             "policies": POLICIES,
+            # The buffer's set (the planner's default here).
+            "sampling": {"sample_jerk_mps3": 2.0, "accel_concentration": 2.0},
         }
         assert meta["dse_version"] == dse._core.__version__
         assert not path.with_name(path.name + ".tmp").exists()
