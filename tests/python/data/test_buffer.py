@@ -205,15 +205,25 @@ def test_resume_after_kill_loses_and_duplicates_nothing(course, reference, tmp_p
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     killed_mid_shard = False
-    while time.time() < deadline and proc.poll() is None:
-        shards = sorted((out / "shards").glob("*.zarr")) if (out / "shards").exists() else []
-        if len(shards) >= 2:
-            attrs = json.loads((shards[-1] / "zarr.json").read_text()).get("attributes", {})
-            if 0 < attrs.get("committed", 0) and not attrs.get("complete", False):
-                proc.send_signal(signal.SIGKILL)
-                killed_mid_shard = True
-                break
-        time.sleep(0.02)
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            shards = sorted((out / "shards").glob("*.zarr")) if (out / "shards").exists() else []
+            if len(shards) >= 2:
+                try:
+                    text = (shards[-1] / "zarr.json").read_text()
+                    attrs = json.loads(text).get("attributes", {})
+                except (FileNotFoundError, json.JSONDecodeError):
+                    # The writer has made the shard's folder, not yet its metadata (or is
+                    # writing it): look again.
+                    attrs = {}
+                if 0 < attrs.get("committed", 0) and not attrs.get("complete", False):
+                    proc.send_signal(signal.SIGKILL)
+                    killed_mid_shard = True
+                    break
+            time.sleep(0.02)
+    finally:
+        if proc.poll() is None and not killed_mid_shard:
+            proc.kill()  # never leave the build running into the next test
     proc.wait(timeout=60)
     assert killed_mid_shard, "the build finished before it could be killed mid-shard"
     partial = Buffer(out)
