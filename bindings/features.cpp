@@ -11,6 +11,7 @@ using namespace dse;
 void init_features(py::module_& m) {
   m.attr("NUM_FEATURES") = kNumFeatures;
   m.attr("FEATURE_NAMES") = feature_names();
+  m.attr("FEATURE_DEFINITION_VERSION") = kFeatureDefinitionVersion;
   m.attr("THETA_MAX") = kThetaMax;
   m.def("default_theta", &default_theta, "The hand-tuned baseline weights (15,) for raw features.");
   py::class_<FeatureParams>(m, "FeatureParams", "Constants of the 15 PI features (README).")
@@ -28,6 +29,8 @@ void init_features(py::module_& m) {
       .def_readwrite("ref_lat_accel_mps2", &FeatureParams::ref_lat_accel_mps2)
       .def_readwrite("ref_decel_mps2", &FeatureParams::ref_decel_mps2)
       .def_readwrite("ref_accel_mps2", &FeatureParams::ref_accel_mps2)
+      .def_readwrite("follow_decel_mps2", &FeatureParams::follow_decel_mps2)
+      .def_readwrite("follow_gap_m", &FeatureParams::follow_gap_m)
       .def("validate", &FeatureParams::validate)
       .def("__repr__", [](const FeatureParams& p) {
         return "FeatureParams(discount_per_s=" + format_value(p.discount_per_s) +

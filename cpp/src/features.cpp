@@ -28,6 +28,8 @@ void FeatureParams::validate() const {
   require(ref_lat_accel_mps2 > 0.0, "ref_lat_accel_mps2", "be positive", ref_lat_accel_mps2);
   require(ref_decel_mps2 > 0.0, "ref_decel_mps2", "be positive", ref_decel_mps2);
   require(ref_accel_mps2 > 0.0, "ref_accel_mps2", "be positive", ref_accel_mps2);
+  require(follow_decel_mps2 >= 0.0, "follow_decel_mps2", "be >= 0", follow_decel_mps2);
+  require(follow_gap_m >= 0.0, "follow_gap_m", "be >= 0", follow_gap_m);
 }
 
 namespace internal {
@@ -42,6 +44,9 @@ void FeatureContext::configure(const FeatureParams& features, const VehicleParam
   }
   stop_flags.assign(static_cast<size_t>(num_steps + 1) * kMaxStops, 0);
   num_stops = 0;
+  ahead_s.assign(num_steps + 1, kNothingAheadM);
+  ahead_v2.assign(num_steps + 1, 0.0f);
+  two_follow_decel = static_cast<float>(2.0 * params.follow_decel_mps2);
   half_length = static_cast<float>(0.5 * vehicle.length_m);
   radius = static_cast<float>(0.5 * vehicle.width_m);
   half_width = 0.5 * vehicle.width_m;

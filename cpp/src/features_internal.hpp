@@ -44,6 +44,9 @@ inline constexpr float kNearRouteHalfWidths = 2.0f;
 /// interpolation across opposite headings or past the rasterised route shrinks it towards 0,
 /// and the direction features skip the step instead of dividing by it.
 inline constexpr float kMinDirectionNorm = 1e-3f;
+/// FeatureContext::ahead_s where nothing is ahead: the cap on the reference speed is far above
+/// any speed limit there.
+inline constexpr float kNothingAheadM = 1.0e6f;
 
 /// Per-cycle inputs of the feature formulas, shared read-only by every rollout of a cycle. The
 /// planner sizes it once (configure) and fills the cycle's parts (stop lines, obstacles, start)
@@ -67,6 +70,12 @@ struct FeatureContext {
   /// Route s of obstacle rears (static objects and road users at the end of the horizon in the
   /// route lane), ascending.
   std::vector<float> obstacles;
+  /// Per step k: where the reference speed's cap must stop the front bumper (route s of the
+  /// nearest road user's or object's rear less follow_gap, or of a stop line whose light is
+  /// not green less stop_standoff; kNothingAheadM for none) and the square of that thing's
+  /// speed along the route (0 for objects and stop lines). Set by the planner each cycle.
+  std::vector<float> ahead_s, ahead_v2;
+  float two_follow_decel{0};            ///< 2 * follow_decel_mps2 (0: no cap)
   const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null)
   /// The footprint margin at or below which a step is in contact with a curb / an object:
   /// 0 (touching), or for a root already overlapping one, its margin less one raster cell (a
@@ -119,7 +128,7 @@ struct StepKinematics {
 /// Arithmetic without calls or loops, so that the vectorised rollout runs it across sibling
 /// policies (`Stride` lanes apart in `ch` and `f`); the scalar rollout uses Stride 1.
 template <int Stride>
-[[gnu::always_inline]] inline uint8_t accumulate_local(const FeatureContext& ctx, float w,
+[[gnu::always_inline]] inline uint8_t accumulate_local(const FeatureContext& ctx, int k, float w,
                                                        const StepKinematics& st, const float* ch,
                                                        float* f, bool live = true) {
   const double v = st.v, a = st.a, kappa = st.kappa, L = ctx.wheelbase_m;
@@ -129,7 +138,10 @@ template <int Stride>
   const double j_lat = 2.0 * v * a * kappa + v * v * st.steer_rate * (1.0 + tan_s * tan_s) / L;
   // Applied jerk is zero while standing still.
   const double j_lon = (v > 0.0 || a != 0.0) ? st.jerk : 0.0;
-  const float dv = static_cast<float>(v) - ch[kChSpeedLimit * Stride];
+  // The reference: the route's, capped by the speed that still stops behind what is ahead.
+  const float to_ahead = ctx.ahead_s[k] - (ch[kChRouteS * Stride] + ctx.half_length);
+  const float v_cap = std::sqrt(std::max(0.0f, ctx.ahead_v2[k] + ctx.two_follow_decel * to_ahead));
+  const float dv = static_cast<float>(v) - std::min(ch[kChSpeedLimit * Stride], v_cap);
   f[kLonAcceleration * Stride] += live ? w * static_cast<float>(a * a) : 0.0f;
   f[kLonJerk * Stride] += live ? w * static_cast<float>(j_lon * j_lon) : 0.0f;
   f[kLonVelocity * Stride] += live ? w * dv * dv : 0.0f;
@@ -224,7 +236,7 @@ template <int Stride = 1>
                                                    float* f, uint8_t& invalid,
                                                    float& s_front_prev) {
   const float w = ctx.weight[k];
-  invalid |= accumulate_local<1>(ctx, w, st, ch, f);
+  invalid |= accumulate_local<1>(ctx, k, w, st, ch, f);
   f[kProximity] += w * step_proximity(ctx, k, st, ch, invalid, s_front_prev);
 }
 

@@ -387,6 +387,73 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
   }
   std::sort(fc.obstacles.begin(), fc.obstacles.end());
   fc.set_min_progress(speed_limit0, params_.tree.horizon_s);
+  set_ahead();
+}
+
+void Planner::set_ahead() {
+  internal::FeatureContext& fc = ctx_->features;
+  const int N = tree_.num_steps();
+  const double dt = params_.tree.dt_s;
+  std::fill(fc.ahead_s.begin(), fc.ahead_s.end(), internal::kNothingAheadM);
+  if (!(params_.features.follow_decel_mps2 > 0.0)) {  // no cap: far above any speed limit
+    std::fill(fc.ahead_v2.begin(), fc.ahead_v2.end(), internal::kNothingAheadM);
+    return;
+  }
+  std::fill(fc.ahead_v2.begin(), fc.ahead_v2.end(), 0.0f);
+  const float gap = static_cast<float>(params_.features.follow_gap_m);
+  const float standoff = static_cast<float>(params_.features.stop_standoff_m);
+  // What is ahead is what a car driving along the route's centreline would run into: its
+  // centre's lateral offset within the two half widths (a car beside the lane, or one across
+  // its edge on a narrow lane, is not followed).
+  // Standing things: the first stop line a stop is due at, static objects.
+  float objects = internal::kNothingAheadM;
+  float ch[kNumChannels];
+  for (const StaticObject& obj : scenario_.road.objects()) {
+    if (!maps_.sample(obj.x, obj.y, ch)) continue;
+    const float rear = ch[kChRouteS] - static_cast<float>(0.5 * obj.length_m);
+    if (std::abs(ch[kChLateral]) < fc.half_width + 0.5 * obj.width_m &&
+        ch[kChRouteS] > fc.s_front0) {
+      objects = std::min(objects, rear - gap);
+    }
+  }
+  for (int k = 0; k <= N; ++k) {
+    float at = objects;
+    for (int i = 0; i < fc.num_stops; ++i) {
+      if (fc.stop_flags[k * internal::kMaxStops + i] & internal::kStopRequired) {
+        at = std::min(at, fc.stop_s[i] - standoff);
+        break;
+      }
+    }
+    fc.ahead_s[k] = at;
+  }
+  // Road users whose centre is ahead of the ego's front bumper now, where they are on the
+  // route at each step; the nearest one's rear and speed along the lane.
+  for (int u = 0; u < predictor_.num_users(); ++u) {
+    const Point2& p0 = predictor_.position(0, u);
+    if (!p0.allFinite() || !maps_.sample(p0.x(), p0.y(), ch) || !(ch[kChRouteS] > fc.s_front0)) {
+      continue;
+    }
+    const float half_length = static_cast<float>(predictor_.half_length(u));
+    const float half_width = static_cast<float>(predictor_.half_width(u));
+    for (int k = 0; k <= N; ++k) {
+      const Point2& p = predictor_.position(k, u);
+      if (!p.allFinite() || !maps_.sample(p.x(), p.y(), ch)) continue;
+      if (!(std::abs(ch[kChLateral]) < fc.half_width + half_width)) continue;
+      const float at = ch[kChRouteS] - half_length - gap;
+      if (!(at < fc.ahead_s[k])) continue;
+      // Its speed along the lane (constant-velocity prediction: any step's displacement).
+      const int k1 = k < N ? k : k - 1;
+      const Point2 step = predictor_.position(k1 + 1, u) - predictor_.position(k1, u);
+      const float dnorm = std::hypot(ch[kChDirCos], ch[kChDirSin]);
+      const float along =
+          step.allFinite() && dnorm > internal::kMinDirectionNorm
+              ? static_cast<float>((step.x() * ch[kChDirCos] + step.y() * ch[kChDirSin]) /
+                                   (dnorm * dt))
+              : 0.0f;
+      fc.ahead_s[k] = at;
+      fc.ahead_v2[k] = along > 0.0f ? along * along : 0.0f;
+    }
+  }
 }
 
 void Planner::set_contact_allowance(const Point2& centre, double yaw, const float* ch) {
@@ -626,7 +693,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     for (int l = 0; l < W; ++l) {
       const internal::StepKinematics kin{v[l],  a[l],  kappa[l], steer_rate[l], jerk[l],
                                          hc[l], hs[l], px[l],    py[l]};
-      invalid[l] |= internal::accumulate_local<W>(fc, w, kin, ch + l, f + l, live[l] != 0);
+      invalid[l] |= internal::accumulate_local<W>(fc, k, w, kin, ch + l, f + l, live[l] != 0);
     }
     for (int l = 0; l < count; ++l) {
       if (!live[l]) continue;

@@ -141,6 +141,15 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
       }
     }
     if (t.contains("policies")) info.trained_policies = int_member(t, "policies", path, 0);
+    if (t.contains("feature_definition_version")) {
+      const int version = int_member(t, "feature_definition_version", path, 1);
+      if (version != kFeatureDefinitionVersion) {
+        fail(path, "trained_on.feature_definition_version " + std::to_string(version) +
+                       " is not this planner's " + std::to_string(kFeatureDefinitionVersion) +
+                       ": the weights were learned for features this planner computes "
+                       "otherwise; retrain on a buffer built by this planner");
+      }
+    }
     if (t.contains("sampling")) {
       const json& m = t.at("sampling");
       if (!m.is_object()) fail(path, "trained_on.sampling must be an object, got " + m.dump());

@@ -11,6 +11,7 @@ from __future__ import annotations
 import pathlib
 
 from dse._core import (
+    FEATURE_DEFINITION_VERSION,
     FEATURE_NAMES,
     MAP_CHANNELS,
     NUM_ACTIONS,
@@ -85,6 +86,7 @@ def cmake_dir() -> str:
 
 
 __all__ = [
+    "FEATURE_DEFINITION_VERSION",
     "FEATURE_NAMES",
     "MAP_CHANNELS",
     "NUM_ACTIONS",

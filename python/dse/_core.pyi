@@ -10,6 +10,7 @@ import numpy
 import pybind11_stubgen.typing_ext
 
 __all__: list[str] = [
+    "FEATURE_DEFINITION_VERSION",
     "FEATURE_NAMES",
     "MAP_CHANNELS",
     "MAX_COORDINATE_M",
@@ -204,6 +205,8 @@ class FeatureParams:
 
     curb_margin_m: float
     discount_per_s: float
+    follow_decel_mps2: float
+    follow_gap_m: float
     headway_s: float
     max_route_offset_m: float
     overshoot_deadband_m: float
@@ -1279,6 +1282,7 @@ def wrap_angle(angle: float) -> float:
     Wraps an angle to (-pi, pi].
     """
 
+FEATURE_DEFINITION_VERSION: int = 2
 FEATURE_NAMES: list = [
     "lon_acceleration",
     "lon_jerk",

@@ -88,6 +88,66 @@ TEST_F(Features, LonVelocityUsesTheRouteLanesSpeedLimit) {
   EXPECT_NEAR(f(0, kLonVelocity), 9.0 * W(), tol(9.0 * W()));
 }
 
+// features.hpp: the reference is capped by sqrt(v_ahead^2 + 2 follow_decel (s_ahead - s_front)),
+// s_ahead a stop line whose light is not green less stop_standoff (v_ahead 0).
+TEST_F(Features, LonVelocityReferenceIsCappedByTheSpeedThatStopsAtARedLine) {
+  const double front = 10.0 + kCentre + kHalfLen;  // 13.6, standing
+  const VehicleState standing = state_at(10.0, 0.0, 0.0);
+  PlannerParams params = test::analytic_params();  // follow_decel 2, stop_standoff 1
+  plan(StraightRoad().stop_line(30.0).build(standing), params);
+  const double cap = std::sqrt(2.0 * 2.0 * (30.0 - 1.0 - front));  // 7.85 < v_ref 10
+  EXPECT_NEAR(f(0, kLonVelocity), cap * cap * W(), tol(cap * cap * W()));
+  // Standing at the line costs nothing; green or no cap: the speed limit again.
+  plan(StraightRoad().stop_line(front + 0.5).build(standing), params);
+  EXPECT_NEAR(f(0, kLonVelocity), 0.0, 1e-6);
+  plan(StraightRoad().stop_line(30.0, /*red=*/false).build(standing), params);
+  EXPECT_NEAR(f(0, kLonVelocity), 100.0 * W(), tol(100.0 * W()));
+  params.features.follow_decel_mps2 = 0.0;
+  plan(StraightRoad().stop_line(front + 0.5).build(standing), params);
+  EXPECT_NEAR(f(0, kLonVelocity), 100.0 * W(), tol(100.0 * W()));
+  // Green for the first 2 s, red after: the speed limit until then, capped from then on.
+  StraightRoad later;
+  later.stop_line(front + 0.5);
+  later.stop_lines[0].light->green_s = 2.0;
+  params.features.follow_decel_mps2 = 2.0;
+  plan(later.build(standing), params);
+  const double green = test::weight_sum(params, 1, 19);
+  EXPECT_NEAR(f(0, kLonVelocity), 100.0 * green, tol(100.0 * green));
+}
+
+TEST_F(Features, LonVelocityReferenceFollowsTheRoadUserAheadInTheRouteLane) {
+  // A car 4.5 m long driving at 6 m/s, its rear 10 m ahead of the ego's front bumper; the ego
+  // at 6 m/s keeps the gap: cap = sqrt(6^2 + 2 * 2 * (10 - follow_gap 2)) = 8.25 < 10.
+  const double front = 10.0 + kCentre + kHalfLen;
+  auto road_with = [&](double y, double rear_s, double v) {
+    StraightRoad road;
+    RoadUser user;
+    user.id = 1;
+    user.length_m = 4.5;
+    user.width_m = 1.8;
+    user.trajectory = {{0.0, rear_s + 2.25, y, 0.0, v}};
+    road.users.push_back(user);
+    return road.build(state_at(10.0, 0.0, 6.0));
+  };
+  const PlannerParams params = test::analytic_params();
+  plan(road_with(0.0, front + 10.0, 6.0), params);
+  const double cap = std::sqrt(36.0 + 4.0 * 8.0);
+  EXPECT_NEAR(f(0, kLonVelocity), std::pow(6.0 - cap, 2) * W(),
+              2e-2 * std::pow(6.0 - cap, 2) * W());
+  // A faster car ahead, one in the next lane, one behind: the speed limit (16 W).
+  for (const auto& [y, rear_s, v] :
+       {std::tuple{0.0, front + 10.0, 14.0}, std::tuple{3.5, front + 10.0, 6.0},
+        std::tuple{0.0, front - 20.0, 6.0}}) {
+    plan(road_with(y, rear_s, v), params);
+    EXPECT_NEAR(f(0, kLonVelocity), 16.0 * W(), tol(16.0 * W())) << y << " " << rear_s << " " << v;
+  }
+  // Standing closer than the gap behind a standing car costs no velocity.
+  StraightRoad queue;
+  queue.object(front + 1.0 + 2.25, 0.0, 4.5, 1.8);
+  plan(queue.build(state_at(10.0, 0.0, 0.0)), params);
+  EXPECT_NEAR(f(0, kLonVelocity), 0.0, 1e-3);
+}
+
 TEST_F(Features, TheWeightsAreTheDiscountOverTheStepsOfTheHorizon) {
   // f = sum_{k=1..N} gamma^(k dt) dt * g for a constant g: check the discount, the step and the
   // horizon each change the sum as documented.
@@ -743,6 +803,8 @@ TEST(FeatureParams, ValidateNamesTheField) {
   check([](FeatureParams& p) { p.stop_standoff_m = -1.0; }, "stop_standoff_m must be >= 0");
   check([](FeatureParams& p) { p.max_route_offset_m = 0.0; },
         "max_route_offset_m must be positive");
+  check([](FeatureParams& p) { p.follow_decel_mps2 = -1.0; }, "follow_decel_mps2 must be >= 0");
+  check([](FeatureParams& p) { p.follow_gap_m = NAN; }, "follow_gap_m must be >= 0");
 }
 
 }  // namespace

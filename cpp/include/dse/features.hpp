@@ -9,7 +9,16 @@
 //  2  lon_velocity       (v - v_ref)^2, v_ref = the route's reference speed: the speed limit,
 //                        lowered in curves to sqrt(ref_lat_accel / kappa) and before them at
 //                        ref_decel, rising after them at ref_accel
-//                        (Route::compute_reference_speed)               [m^2/s^2]
+//                        (Route::compute_reference_speed), and capped by what lies ahead
+//                        on the route at the step's time: v_ref <= sqrt(v_ahead^2 +
+//                        2 follow_decel (s_ahead - s_front)), s_ahead the rear of the nearest
+//                        predicted road user or static object whose centre is within the
+//                        two half widths of the route centreline (what driving along it
+//                        would run into) less follow_gap (v_ahead its speed along the route,
+//                        0 for an object), or a stop line whose light is not green less
+//                        stop_standoff (v_ahead 0): the speed from which the car could still
+//                        stop behind it. Standing in a queue or at a red light costs
+//                        nothing; follow_decel 0 turns the cap off.    [m^2/s^2]
 //  3  lat_acceleration   (v^2 kappa)^2, kappa = tan(steer) / wheelbase [m^2/s^4]
 //  4  lat_jerk           (d/dt v^2 kappa)^2 = (2 v a kappa + v^2 steer_rate / (L cos^2 steer))^2
 //  5  centerline         D_center^2, signed lateral offset to the route centreline [m^2]
@@ -52,6 +61,11 @@
 
 namespace dse {
 
+/// The version of the features' definitions, raised whenever what a feature computes changes:
+/// a buffer and a model record it, so features of another definition are never mixed with
+/// these. 2: lon_velocity's reference capped by what is ahead (follow_decel_mps2).
+inline constexpr int kFeatureDefinitionVersion = 2;
+
 struct FeatureParams {
   double discount_per_s{0.9};        ///< gamma per second, in (0, 1].
   double proximity_sigma_m{1.0};     ///< Must be positive.
@@ -66,6 +80,10 @@ struct FeatureParams {
   double ref_lat_accel_mps2{2.0};    ///< Curve speed of the reference: sqrt(this / kappa); > 0.
   double ref_decel_mps2{1.5};        ///< The reference slows before curves at this rate; > 0.
   double ref_accel_mps2{1.0};        ///< ... and speeds up after them at this rate; > 0.
+  /// The reference is capped by the speed that stops behind what is ahead at this rate
+  /// (lon_velocity above); >= 0, 0: no cap (the route's reference alone).
+  double follow_decel_mps2{2.0};
+  double follow_gap_m{2.0};  ///< Gap kept behind a road user or object ahead by the cap; >= 0.
   void validate() const;
 };
 

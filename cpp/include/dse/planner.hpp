@@ -147,6 +147,9 @@ class Planner {
   void prepare_context(double time_s, float speed_limit0);
   /// Which predicted users the contact check covers (FeatureContext::user_checked).
   void mark_checked_users();
+  /// The cap of the reference speed per step (FeatureContext::ahead_s / ahead_v2) from the
+  /// cycle's stop lines, static objects and predicted road users on the route ahead.
+  void set_ahead();
   /// How deep a policy may overlap curbs and objects (FeatureContext::curb_allowance).
   void set_contact_allowance(const Point2& centre, double yaw, const float* ch);
   void rollout(int level, int node, const Carry& from, Carry& to);

@@ -174,6 +174,7 @@ def create_or_check_manifest(
             "expert",
             "inputs",
             "situation_rule",
+            "features",
         )
         for key in keys:
             have = existing.get(key)
@@ -182,6 +183,13 @@ def create_or_check_manifest(
                     f"buffer {root} records no digests of its scenario and drives (written before "
                     "dse recorded them), so a resume cannot check that they are the same; write "
                     "to a new directory"
+                )
+            if key == "features" and have is None and full.get(key) is not None:
+                raise BufferError(
+                    f"buffer {root} records no feature definitions (written before dse recorded "
+                    "them, with definition version 1, whose lon_velocity reference ignored what "
+                    "is ahead), so its cycles cannot be resumed by this planner; write to a new "
+                    "directory"
                 )
             if defaults and key in defaults and isinstance(have, dict):
                 have = {**defaults[key], **have}

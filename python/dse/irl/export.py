@@ -231,6 +231,18 @@ def _trained_on(buffer: str, manifest: dict[str, Any] | None) -> dict[str, Any]:
     elif manifest.get("scenario_name"):
         names.append(str(manifest["scenario_name"]))
     out = {"buffer": buffer, "scenarios": names, "policies": int(manifest.get("policies", 0))}
+    # The features' definitions: a model of others would run in this planner on features it
+    # does not compute. A buffer the planner built before the entry existed holds version 1;
+    # one without a planner (written by hand, as the tests do) names none.
+    if "features" in manifest or "planner" in manifest:
+        version = int(manifest.get("features", {}).get("definition_version", 1))
+        if version != _core.FEATURE_DEFINITION_VERSION:
+            raise ValueError(
+                f"export: buffer {buffer} holds features of definition version {version}, this "
+                f"planner computes version {_core.FEATURE_DEFINITION_VERSION} (another "
+                "lon_velocity reference); rebuild the buffer and retrain before exporting"
+            )
+        out["feature_definition_version"] = version
     # The set's acceleration sampling, where the manifest records it (buffers since stop 30):
     # a planner sampling another set is reported at load, as another policy count is.
     playback = manifest.get("playback", {})

@@ -54,6 +54,7 @@ __all__ = [
     "code_version",
     "drive_digest",
     "expert_demonstration",
+    "feature_definition",
     "online_situations",
     "plan_units",
     "playback_manifest",
@@ -85,6 +86,16 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         pass
     return version
+
+
+def feature_definition(features: Any) -> dict[str, Any]:
+    """What a buffer's features were computed with: the C++ definitions' version
+    (``_core.FEATURE_DEFINITION_VERSION``) and every ``FeatureParams`` constant."""
+    names = sorted(n for n in dir(_core.FeatureParams) if not n.startswith("_") and n != "validate")
+    return {
+        "definition_version": int(_core.FEATURE_DEFINITION_VERSION),
+        "params": {n: float(getattr(features, n)) for n in names},
+    }
 
 
 def segment_splits(scenario: ScenarioDoc) -> dict[int, str]:
@@ -397,6 +408,8 @@ def playback_manifest(config: PlaybackConfig, **extra: Any) -> dict[str, Any]:
         "playback": dataclasses.asdict(config),
         "theta0": list(_core.default_theta()),
         "feature_names": list(_core.FEATURE_NAMES),
+        # What the features compute (a resume, a model's export must see the same).
+        "features": feature_definition(params.features),
         # The online rule every cycle's `situation` comes from (a resume must label alike).
         "situation_rule": repr(_core.SituationParams()),
         **extra,

@@ -131,6 +131,27 @@ def test_a_resume_with_other_drives_is_refused(course, tmp_path):
     assert inputs["scenario_sha256"] == scenario_digest(scenario)
 
 
+def test_a_buffer_of_other_feature_definitions_is_not_resumed(course, tmp_path):
+    """A buffer built before the features' definitions were recorded (version 1: lon_velocity's
+    reference was the speed limit alone) or with other FeatureParams is not resumed by this
+    planner: its cycles would mix features of two definitions."""
+    path, scenario, drives = course
+    out = tmp_path / "buffer"
+    build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    features = manifest["features"]
+    assert features["definition_version"] == dse.FEATURE_DEFINITION_VERSION
+    assert features["params"]["follow_decel_mps2"] == dse.FeatureParams().follow_decel_mps2
+    del manifest["features"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BufferError, match=r"records no feature definitions \(.* version 1,"):
+        build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+    other = {**features, "params": {**features["params"], "follow_decel_mps2": 0.0}}
+    (out / "manifest.json").write_text(json.dumps({**manifest, "features": other}))
+    with pytest.raises(BufferError, match="written with other features"):
+        build_buffer(path, scenario, drives[:1], out, CONFIG, workers=1, progress=False)
+
+
 def test_a_buffer_without_input_digests_is_not_resumed(course, tmp_path):
     path, scenario, drives = course
     out = tmp_path / "buffer"

@@ -32,6 +32,7 @@ from dse.irl.direct_search import (
 )
 from dse.irl.maths import optimal_index
 from dse.irl.registry import BASELINES, DIRECT_SEARCH, sort_methods
+from dse.sim.playback import feature_definition
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -86,6 +87,7 @@ def _write_buffer(root: Path, horizon_s: float = 1.0, seed: int = 0) -> Path:
         "playback": {"policies": P, "horizon_s": horizon_s, "dt_s": 0.1},
         "theta0": THETA0.tolist(),
         "feature_names": list(_core.FEATURE_NAMES),
+        "features": feature_definition(_core.FeatureParams()),
     }
     create_or_check_manifest(root, manifest)
     rng = np.random.default_rng(seed)

@@ -74,8 +74,8 @@ def test_the_sampling_is_validated_set_and_read_back_from_old_manifests() -> Non
     ) == PlaybackConfig(sample_jerk_mps3=4.0)
 
 
-def _linear_model(path: Path, sampling: dict[str, float] | None) -> Path:
-    trained_on: dict[str, object] = {"buffer": "b", "scenarios": [], "policies": 256}
+def _linear_model(path: Path, sampling: dict[str, float] | None, **trained: object) -> Path:
+    trained_on: dict[str, object] = {"buffer": "b", "scenarios": [], "policies": 256, **trained}
     if sampling is not None:
         trained_on["sampling"] = sampling
     doc = {
@@ -116,3 +116,14 @@ def test_a_model_names_the_set_it_was_trained_on_and_dse_plan_warns_of_another(
     bad = _linear_model(tmp_path / "bad.json", {"sample_jerk_mps3": -1.0})
     with pytest.raises(ValueError, match=r"trained_on\.sampling\.sample_jerk_mps3 must be a"):
         _core.OnlineReward(str(bad))
+
+
+def test_the_loader_refuses_a_model_of_other_feature_definitions(tmp_path: Path) -> None:
+    version = _core.FEATURE_DEFINITION_VERSION
+    same = _linear_model(tmp_path / "same.json", None, feature_definition_version=version)
+    _core.OnlineReward(str(same))  # loads
+    old = _linear_model(tmp_path / "old.json", None, feature_definition_version=version - 1)
+    with pytest.raises(
+        ValueError, match=rf"trained_on\.feature_definition_version {version - 1} is not this "
+    ):
+        _core.OnlineReward(str(old))

@@ -149,6 +149,7 @@ def test_export_writes_the_file_contract(course, stride_run, exported) -> None:
             "buffer": str(Path(buffer).resolve()),
             "scenarios": ["urban-course"],
             "policies": POLICIES,
+            "feature_definition_version": dse.FEATURE_DEFINITION_VERSION,
             # The buffer's set (the planner's default here).
             "sampling": {"sample_jerk_mps3": 2.0, "accel_concentration": 2.0},
         }
@@ -571,3 +572,19 @@ def test_export_refuses_weights_the_planner_would_refuse(method, match, tmp_path
         model.log_theta.fill_(25.0)
     with pytest.raises(ValueError, match=match):
         model_metadata(model, {"method": method}, tmp_path)
+
+
+@pytest.mark.parametrize("version", [None, 1])
+def test_export_refuses_a_buffer_of_other_feature_definitions(course, version, tmp_path):
+    """A model trained on features of another definition (a buffer without the record was
+    built with version 1) would run in this planner on features it does not compute."""
+    manifest = json.loads((course[1] / "manifest.json").read_text())
+    assert manifest["features"]["definition_version"] == dse.FEATURE_DEFINITION_VERSION
+    if version is None:
+        del manifest["features"]
+    else:
+        manifest["features"]["definition_version"] = version
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    model = build_model(TrainConfig(method="piirl"), FeatureScale(tuple([1.0] * 15)))
+    with pytest.raises(ValueError, match=r"holds features of definition version 1, this planner"):
+        model_metadata(model, {"method": "piirl", "buffer": str(tmp_path)}, tmp_path)
