@@ -369,12 +369,19 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
   // Obstacles in the route lane at the end of the horizon, in route arc length.
   predictor_.predict(scenario_.road_users, time_s, dt, N);
   mark_checked_users();
+  // Static objects, sampled once for both: min_progress's obstacles overlap the route lane;
+  // the reference's cap (set_ahead) follows the nearest one ahead that the car driving along
+  // the centreline would run into (its centre within the two half widths).
   fc.obstacles.clear();
+  float object_ahead = internal::kNothingAheadM;
   float ch[kNumChannels];
   for (const StaticObject& obj : scenario_.road.objects()) {
     if (!maps_.sample(obj.x, obj.y, ch)) continue;
-    if (std::abs(ch[kChLateral]) < ch[kChHalfWidth] + 0.5 * obj.width_m) {
-      fc.obstacles.push_back(ch[kChRouteS] - static_cast<float>(0.5 * obj.length_m));
+    const float rear = ch[kChRouteS] - static_cast<float>(0.5 * obj.length_m);
+    const float lateral = std::abs(ch[kChLateral]);
+    if (lateral < ch[kChHalfWidth] + 0.5 * obj.width_m) fc.obstacles.push_back(rear);
+    if (lateral < fc.half_width + 0.5 * obj.width_m && ch[kChRouteS] > fc.s_front0) {
+      object_ahead = std::min(object_ahead, rear);
     }
   }
   for (int u = 0; u < predictor_.num_users(); ++u) {
@@ -387,10 +394,10 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
   }
   std::sort(fc.obstacles.begin(), fc.obstacles.end());
   fc.set_min_progress(speed_limit0, params_.tree.horizon_s);
-  set_ahead();
+  set_ahead(object_ahead);
 }
 
-void Planner::set_ahead() {
+void Planner::set_ahead(float object_rear) {
   internal::FeatureContext& fc = ctx_->features;
   const int N = tree_.num_steps();
   const double dt = params_.tree.dt_s;
@@ -405,17 +412,10 @@ void Planner::set_ahead() {
   // What is ahead is what a car driving along the route's centreline would run into: its
   // centre's lateral offset within the two half widths (a car beside the lane, or one across
   // its edge on a narrow lane, is not followed).
-  // Standing things: the first stop line a stop is due at, static objects.
-  float objects = internal::kNothingAheadM;
+  // Standing things: the nearest static object, the first stop line a stop is due at.
+  const float objects =
+      object_rear < internal::kNothingAheadM ? object_rear - gap : internal::kNothingAheadM;
   float ch[kNumChannels];
-  for (const StaticObject& obj : scenario_.road.objects()) {
-    if (!maps_.sample(obj.x, obj.y, ch)) continue;
-    const float rear = ch[kChRouteS] - static_cast<float>(0.5 * obj.length_m);
-    if (std::abs(ch[kChLateral]) < fc.half_width + 0.5 * obj.width_m &&
-        ch[kChRouteS] > fc.s_front0) {
-      objects = std::min(objects, rear - gap);
-    }
-  }
   for (int k = 0; k <= N; ++k) {
     float at = objects;
     for (int i = 0; i < fc.num_stops; ++i) {

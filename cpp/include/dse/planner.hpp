@@ -148,8 +148,9 @@ class Planner {
   /// Which predicted users the contact check covers (FeatureContext::user_checked).
   void mark_checked_users();
   /// The cap of the reference speed per step (FeatureContext::ahead_s / ahead_v2) from the
-  /// cycle's stop lines, static objects and predicted road users on the route ahead.
-  void set_ahead();
+  /// cycle's stop lines, predicted road users on the route ahead and `object_rear` (route s of
+  /// the nearest static object's rear ahead; kNothingAheadM for none).
+  void set_ahead(float object_rear);
   /// How deep a policy may overlap curbs and objects (FeatureContext::curb_allowance).
   void set_contact_allowance(const Point2& centre, double yaw, const float* ch);
   void rollout(int level, int node, const Carry& from, Carry& to);

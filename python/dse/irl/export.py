@@ -217,8 +217,9 @@ def _raw(model: RewardModel, log_theta: torch.Tensor) -> list[Any]:
 
 
 def _trained_on(buffer: str, manifest: dict[str, Any] | None) -> dict[str, Any]:
-    """``trained_on``: the buffer path, the scenario names it was played back in, its P (and
-    its acceleration sampling)."""
+    """``trained_on``: the buffer path, the scenario names it was played back in, its P, its
+    feature definition version and its acceleration sampling (where the manifest records
+    them). Raises ValueError for a buffer of features this planner does not compute."""
     if manifest is None:
         return {"buffer": buffer, "scenarios": [], "policies": 0}
     names: list[str] = []
@@ -239,8 +240,9 @@ def _trained_on(buffer: str, manifest: dict[str, Any] | None) -> dict[str, Any]:
         if version != _core.FEATURE_DEFINITION_VERSION:
             raise ValueError(
                 f"export: buffer {buffer} holds features of definition version {version}, this "
-                f"planner computes version {_core.FEATURE_DEFINITION_VERSION} (another "
-                "lon_velocity reference); rebuild the buffer and retrain before exporting"
+                f"planner computes version {_core.FEATURE_DEFINITION_VERSION} (features.hpp's "
+                "kFeatureDefinitionVersion says what changed); rebuild the buffer and retrain "
+                "before exporting"
             )
         out["feature_definition_version"] = version
     # The set's acceleration sampling, where the manifest records it (buffers since stop 30):
