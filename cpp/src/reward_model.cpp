@@ -38,24 +38,28 @@ Eigen::VectorXd read_weights(const json& value, const std::string& path, const s
   return theta;
 }
 
-const json& member(const json& doc, const std::string& key, const std::string& path) {
-  if (!doc.contains(key)) fail(path, "missing field \"" + key + "\"");
+// `prefix` names the object `doc` is in the file ("encoder.", "trained_on."; "" at the top),
+// so that a message names the field as the file spells it.
+const json& member(const json& doc, const std::string& key, const std::string& path,
+                   const std::string& prefix = "") {
+  if (!doc.contains(key)) fail(path, "missing field \"" + prefix + key + "\"");
   return doc.at(key);
 }
 
-std::string string_member(const json& doc, const std::string& key, const std::string& path) {
-  const json& v = member(doc, key, path);
-  if (!v.is_string()) fail(path, key + " must be a string, got " + v.dump());
+std::string string_member(const json& doc, const std::string& key, const std::string& path,
+                          const std::string& prefix = "") {
+  const json& v = member(doc, key, path, prefix);
+  if (!v.is_string()) fail(path, prefix + key + " must be a string, got " + v.dump());
   return v.get<std::string>();
 }
 
 // `hi` bounds what the model's buffers are sized by (a corrupt 2e9 must not end in bad_alloc).
-int int_member(const json& doc, const std::string& key, const std::string& path, int lo,
-               int hi = std::numeric_limits<int>::max()) {
-  const json& v = member(doc, key, path);
+int int_member(const json& doc, const std::string& key, const std::string& path,
+               const std::string& prefix, int lo, int hi = std::numeric_limits<int>::max()) {
+  const json& v = member(doc, key, path, prefix);
   if (!v.is_number_integer() || v.get<int64_t>() < lo || v.get<int64_t>() > hi) {
     const bool capped = hi < std::numeric_limits<int>::max();
-    fail(path, key + " must be an integer >= " + std::to_string(lo) +
+    fail(path, prefix + key + " must be an integer >= " + std::to_string(lo) +
                    (capped ? " and <= " + std::to_string(hi) : "") + ", got " + v.dump());
   }
   return v.get<int>();
@@ -140,9 +144,10 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
         info.trained_scenarios.push_back(name.get<std::string>());
       }
     }
-    if (t.contains("policies")) info.trained_policies = int_member(t, "policies", path, 0);
+    if (t.contains("policies"))
+      info.trained_policies = int_member(t, "policies", path, "trained_on.", 0);
     if (t.contains("feature_definition_version")) {
-      const int version = int_member(t, "feature_definition_version", path, 1);
+      const int version = int_member(t, "feature_definition_version", path, "trained_on.", 1);
       if (version != kFeatureDefinitionVersion) {
         fail(path, "trained_on.feature_definition_version " + std::to_string(version) +
                        " is not this planner's " + std::to_string(kFeatureDefinitionVersion) +
@@ -169,11 +174,10 @@ RewardModelInfo parse_reward_meta(const std::string& json_text, const std::strin
   if (info.model == "encoder") {
     const json& e = member(doc, "encoder", path);
     if (!e.is_object()) fail(path, "encoder must be an object, got " + e.dump());
-    const std::string where = path;
-    info.architecture = string_member(e, "architecture", where);
-    info.subset = int_member(e, "subset", where, 1, kMaxPolicies);
-    info.history = int_member(e, "history", where, 1, kMaxEncoderHistory);
-    const std::string rule = string_member(e, "subset_rule", where);
+    info.architecture = string_member(e, "architecture", path, "encoder.");
+    info.subset = int_member(e, "subset", path, "encoder.", 1, kMaxPolicies);
+    info.history = int_member(e, "history", path, "encoder.", 1, kMaxEncoderHistory);
+    const std::string rule = string_member(e, "subset_rule", path, "encoder.");
     if (rule != "stride") fail(path, "encoder.subset_rule \"" + rule + "\" is not supported");
   }
   return info;

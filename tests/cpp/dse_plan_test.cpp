@@ -328,9 +328,9 @@ TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
   if (DSE_WITH_TORCH_BUILD) {
     // Sizes the encoder's buffers are made from: a limit, not std::bad_alloc.
     cases.push_back({test_encoder("huge_history"),
-                     "history must be an integer >= 1 and <= 1000, got 2000000000"});
+                     "encoder.history must be an integer >= 1 and <= 1000, got 2000000000"});
     cases.push_back({test_encoder("huge_subset"),
-                     "subset must be an integer >= 1 and <= 4194304, got 2000000000"});
+                     "encoder.subset must be an integer >= 1 and <= 4194304, got 2000000000"});
     cases.push_back({test_encoder("truncated"), "is damaged: truncated"});
     cases.push_back({test_encoder("bitflip"), "does not match its CRC-32"});
     const std::string packages = DSE_TEST_ENCODER_DIR;

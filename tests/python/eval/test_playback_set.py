@@ -127,3 +127,22 @@ def test_the_loader_refuses_a_model_of_other_feature_definitions(tmp_path: Path)
         ValueError, match=rf"trained_on\.feature_definition_version {version - 1} is not this "
     ):
         _core.OnlineReward(str(old))
+
+
+@pytest.mark.parametrize(
+    ("trained", "message"),
+    [
+        ({"policies": -1}, r"trained_on\.policies must be an integer >= 0, got -1"),
+        ({"policies": 1.5}, r"trained_on\.policies must be an integer >= 0, got 1\.5"),
+        (
+            {"feature_definition_version": "2"},
+            r'trained_on\.feature_definition_version must be an integer >= 1, got "2"',
+        ),
+    ],
+)
+def test_a_bad_trained_on_field_is_named_with_its_object(
+    tmp_path: Path, trained: dict[str, object], message: str
+) -> None:
+    bad = _linear_model(tmp_path / "bad.json", None, **trained)
+    with pytest.raises(ValueError, match=rf"bad\.json: {message}"):
+        _core.OnlineReward(str(bad))
