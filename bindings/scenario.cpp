@@ -17,7 +17,8 @@ void init_scenario(py::module_& m) {
 
   py::enum_<PredictionMode>(m, "PredictionMode")
       .value("CONSTANT_VELOCITY", PredictionMode::kConstantVelocity)
-      .value("ORACLE", PredictionMode::kOracle);
+      .value("ORACLE", PredictionMode::kOracle)
+      .value("CONSTANT_ACCELERATION", PredictionMode::kConstantAcceleration);
 
   py::class_<RoadUser>(m, "RoadUser", "Another road user: a box with a recorded trajectory.")
       .def(py::init([](int id, double length_m, double width_m, const py::handle& trajectory) {
@@ -41,7 +42,10 @@ void init_scenario(py::module_& m) {
            "trajectory: (M, 5) rows (t, x, y, yaw, v), t strictly increasing.")
       .def_readonly("id", &RoadUser::id)
       .def_readonly("length_m", &RoadUser::length_m)
-      .def_readonly("width_m", &RoadUser::width_m);
+      .def_readonly("width_m", &RoadUser::width_m)
+      .def("past_acceleration", &RoadUser::past_acceleration, py::arg("t"),
+           "The acceleration at time t read from the recorded past only (Theil-Sen over the "
+           "second before t, clamped): what the constant-acceleration predictor extrapolates.");
 
   py::class_<Segment>(m, "Segment", "A situation label over a route interval.")
       .def(py::init([](int id, double s0, double s1, int situation) {

@@ -114,6 +114,11 @@ int main(int argc, char** argv) {
                  "rollout kernel: auto (the widest this CPU runs), scalar (the reference), sse2 or "
                  "avx2; all give the same policy sets")
       ->check(CLI::IsMember({"auto", "scalar", "sse2", "avx2"}));
+  std::string predictor = "constant_velocity";
+  app.add_option("--predictor", predictor,
+                 "the other road users' future: constant_velocity, constant_acceleration (the "
+                 "acceleration of their recorded past second) or oracle (their recorded future)")
+      ->check(CLI::IsMember({"constant_velocity", "constant_acceleration", "oracle"}));
   app.add_flag("--realtime", realtime,
                "run the cycles at the 10 Hz wall-clock rate of the vehicle, not back to back");
   CLI11_PARSE(app, argc, argv);
@@ -134,6 +139,10 @@ int main(int argc, char** argv) {
     params.num_threads = threads;
     params.deadline_ms = deadline_ms;
     params.prefetch_maps = !no_prefetch;
+    params.prediction = predictor == "oracle" ? dse::PredictionMode::kOracle
+                        : predictor == "constant_acceleration"
+                            ? dse::PredictionMode::kConstantAcceleration
+                            : dse::PredictionMode::kConstantVelocity;
     for (const auto k : {dse::RolloutKernel::kAuto, dse::RolloutKernel::kScalar,
                          dse::RolloutKernel::kSse2, dse::RolloutKernel::kAvx2}) {
       if (rollout == dse::to_string(k)) params.rollout = k;
@@ -202,6 +211,7 @@ int main(int argc, char** argv) {
         {"deadline_ms", deadline_ms},
         {"map_prefetch", params.prefetch_maps},
         {"rollout_kernel", dse::to_string(planner.rollout_kernel())},
+        {"predictor", predictor},
         {"realtime", realtime},
         {"reward",
          {{"path", reward_path.empty() ? "" : std::filesystem::absolute(reward_path).string()},

@@ -441,7 +441,7 @@ void Planner::set_ahead(float object_rear) {
       if (!(std::abs(ch[kChLateral]) < fc.half_width + half_width)) continue;
       const float at = ch[kChRouteS] - half_length - gap;
       if (!(at < fc.ahead_s[k])) continue;
-      // Its speed along the lane (constant-velocity prediction: any step's displacement).
+      // Its speed along the lane at step k (the predicted step's displacement).
       const int k1 = k < N ? k : k - 1;
       const Point2 step = predictor_.position(k1 + 1, u) - predictor_.position(k1, u);
       const float dnorm = std::hypot(ch[kChDirCos], ch[kChDirSin]);

@@ -1,5 +1,7 @@
 #include "dse/predictor.hpp"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -29,6 +31,34 @@ bool RoadUser::state_at(double t, RoadUserSample* out) const {
   return true;
 }
 
+double RoadUser::past_acceleration(double t) const {
+  if (trajectory.size() < 2) return 0.0;
+  constexpr int kMax = static_cast<int>(kPastAccelWindowS / kPastAccelSpacingS + 0.5) + 1;
+  std::array<double, kMax> ts{}, vs{};
+  int n = 0;
+  RoadUserSample s;
+  for (int j = 0; j < kMax; ++j) {
+    const double tj = t - j * kPastAccelSpacingS;
+    if (tj < trajectory.front().t - 1e-9 || !state_at(std::max(tj, trajectory.front().t), &s)) {
+      break;
+    }
+    ts[n] = tj;
+    vs[n] = s.v;
+    ++n;
+  }
+  if (n < 2) return 0.0;
+  std::array<double, kMax*(kMax - 1) / 2> slopes{};
+  int m = 0;
+  for (int i = 0; i < n; ++i) {
+    for (int j = i + 1; j < n; ++j) slopes[m++] = (vs[i] - vs[j]) / (ts[i] - ts[j]);
+  }
+  const auto mid = slopes.begin() + m / 2;
+  std::nth_element(slopes.begin(), mid, slopes.begin() + m);
+  double a = *mid;
+  if (m % 2 == 0) a = 0.5 * (a + *std::max_element(slopes.begin(), mid));
+  return std::clamp(a, -kPredictionMaxDecel, kPredictionMaxAccel);
+}
+
 void Predictor::predict(const std::vector<RoadUser>& users, double t0, double dt, int steps) {
   num_users_ = 0;
   steps_ = steps;
@@ -50,6 +80,10 @@ void Predictor::predict(const std::vector<RoadUser>& users, double t0, double dt
     half_extents_.emplace_back(0.5 * user.length_m, 0.5 * user.width_m);
     box_radii_.push_back(0.5 * std::hypot(user.length_m, user.width_m));
     const Point2 heading_now(std::cos(now.yaw), std::sin(now.yaw));
+    const double accel =
+        mode_ == PredictionMode::kConstantAcceleration ? user.past_acceleration(t0) : 0.0;
+    // A braking user stands still from tau_stop on (never reverses).
+    const double tau_stop = accel < 0.0 ? std::max(0.0, now.v) / -accel : 0.0;
     for (int k = 0; k <= steps; ++k) {
       const double t = t0 + k * dt;
       Point2& p = positions_[k * num_users_ + u];
@@ -57,6 +91,11 @@ void Predictor::predict(const std::vector<RoadUser>& users, double t0, double dt
       if (mode_ == PredictionMode::kConstantVelocity) {
         const double tau = t - t0;
         p = {now.x + now.v * heading_now.x() * tau, now.y + now.v * heading_now.y() * tau};
+        h = heading_now;
+      } else if (mode_ == PredictionMode::kConstantAcceleration) {
+        const double tau = accel < 0.0 ? std::min(t - t0, tau_stop) : t - t0;
+        const double d = now.v * tau + 0.5 * accel * tau * tau;
+        p = {now.x + d * heading_now.x(), now.y + d * heading_now.y()};
         h = heading_now;
       } else {
         RoadUserSample future;

@@ -708,15 +708,20 @@ class PredictionMode:
       CONSTANT_VELOCITY
 
       ORACLE
+
+      CONSTANT_ACCELERATION
     """
 
+    CONSTANT_ACCELERATION: typing.ClassVar[
+        PredictionMode
+    ]  # value = <PredictionMode.CONSTANT_ACCELERATION: 2>
     CONSTANT_VELOCITY: typing.ClassVar[
         PredictionMode
     ]  # value = <PredictionMode.CONSTANT_VELOCITY: 0>
     ORACLE: typing.ClassVar[PredictionMode]  # value = <PredictionMode.ORACLE: 1>
     __members__: typing.ClassVar[
         dict[str, PredictionMode]
-    ]  # value = {'CONSTANT_VELOCITY': <PredictionMode.CONSTANT_VELOCITY: 0>, 'ORACLE': <PredictionMode.ORACLE: 1>}
+    ]  # value = {'CONSTANT_VELOCITY': <PredictionMode.CONSTANT_VELOCITY: 0>, 'ORACLE': <PredictionMode.ORACLE: 1>, 'CONSTANT_ACCELERATION': <PredictionMode.CONSTANT_ACCELERATION: 2>}
     def __eq__(self, other: typing.Any) -> bool: ...
     def __getstate__(self) -> int: ...
     def __hash__(self) -> int: ...
@@ -906,6 +911,10 @@ class RoadUser:
     def __init__(self, id: int, length_m: float, width_m: float, trajectory: typing.Any) -> None:
         """
         trajectory: (M, 5) rows (t, x, y, yaw, v), t strictly increasing.
+        """
+    def past_acceleration(self, t: float) -> float:
+        """
+        The acceleration at time t read from the recorded past only (Theil-Sen over the second before t, clamped): what the constant-acceleration predictor extrapolates.
         """
     @property
     def id(self) -> int: ...

@@ -21,12 +21,30 @@ struct RoadUser {
   /// State at time t, interpolated; false if the user is not present at t (before the first
   /// sample, or after the last of a multi-sample trajectory).
   bool state_at(double t, RoadUserSample* out) const;
+  /// The acceleration at time t from the recorded past only (samples at or before t): the
+  /// Theil-Sen slope (median of the pairwise slopes) of the speed at t, t - 0.1, ... over the
+  /// kPastAccelWindowS before t that the recording covers, clamped to the prediction limits.
+  /// A median reads neither a short recorded speed dip nor a one-sample glitch, which a
+  /// two-point difference would extrapolate over the horizon. 0 without a past (the first
+  /// sample, a single-sample trajectory). Allocation-free.
+  double past_acceleration(double t) const;
 };
 
 enum class PredictionMode : int {
   kConstantVelocity = 0,  ///< extrapolate the state at planning time
   kOracle = 1,            ///< follow the recorded future (playback studies)
+  /// Extrapolate the state at planning time along its heading with the acceleration of the
+  /// recorded past (RoadUser::past_acceleration); a braking user stops and stays stopped.
+  kConstantAcceleration = 2,
 };
+
+/// The constant-acceleration prediction reads the past this long (s), at this spacing (s).
+inline constexpr double kPastAccelWindowS = 1.0;
+inline constexpr double kPastAccelSpacingS = 0.1;
+/// ... and clamps what it reads to [-kPredictionMaxDecel, kPredictionMaxAccel] (m/s^2): beyond
+/// these a car's recorded speed is noise, not what it will do for the next seconds.
+inline constexpr double kPredictionMaxDecel = 6.0;
+inline constexpr double kPredictionMaxAccel = 2.0;
 
 /// Predicted circles of the road users present at planning time, per step of the horizon.
 /// `position(k, u)` is the centre of user u at time t0 + k * dt; `radius(u)` is the radius of the

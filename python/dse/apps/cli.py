@@ -11,6 +11,10 @@ from pathlib import Path
 
 from dse.util.workers import TaskFailedError
 
+#: The other road users' future (dse.sim.playback_config.PREDICTORS; kept literal here so that
+#: parsing the command line loads no extension: a test checks the two agree).
+PREDICTOR_CHOICES = ("constant_velocity", "constant_acceleration", "oracle")
+
 #: The ``dse`` command's sub-command table.
 SubParsers = argparse._SubParsersAction
 
@@ -99,9 +103,7 @@ def _add_buffer(sub: SubParsers) -> None:
     build.add_argument("--horizon-s", type=float, default=None, help="planning horizon (5 s)")
     build.add_argument("--stride", type=int, default=None, help="plan every k-th sample (1)")
     _sampling_arguments(build, "the planner's 2")
-    build.add_argument(
-        "--predictor", choices=["constant_velocity", "oracle"], default="constant_velocity"
-    )
+    build.add_argument("--predictor", choices=PREDICTOR_CHOICES, default="constant_velocity")
     build.add_argument(
         "--expert-demonstrations",
         choices=["projected", "optimal", "boltzmann"],
@@ -355,7 +357,7 @@ def _add_real(sub: SubParsers) -> None:
     real.add_argument(
         "--max-cycles-per-file", type=int, default=None, help="cap per recording (400; 0: none)"
     )
-    real.add_argument("--predictor", choices=["constant_velocity", "oracle"], default=None)
+    real.add_argument("--predictor", choices=PREDICTOR_CHOICES, default=None)
     real.add_argument("--epochs", type=int, default=None, help="per method (8)")
     real.add_argument("--methods", nargs="+", default=None, help="default: all five")
     real.add_argument(
@@ -388,6 +390,12 @@ def _add_closed_loop(sub: SubParsers) -> None:
     cl.add_argument("--max-drives", type=int, default=None, help="cap, round-robin (100; 0: all)")
     cl.add_argument("--workers", type=int, default=None, help="processes (0: all cores)")
     _executor_arguments(cl)
+    cl.add_argument(
+        "--predictor",
+        choices=[p for p in PREDICTOR_CHOICES if p != "oracle"],
+        default=None,
+        help="how every method predicts the replayed vehicles (default: the runs' buffer's)",
+    )
     cl.add_argument("--no-animations", action="store_true", help="pictures without GIFs")
     cl.add_argument("--no-progress", action="store_true", help="no progress bars")
     cl.set_defaults(func="cmd_closed_loop")

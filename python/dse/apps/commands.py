@@ -212,6 +212,7 @@ def cmd_closed_loop(args: argparse.Namespace) -> int:
         workers=args.workers,
         executor=args.executor,
         ray_address=args.ray_address,
+        predictor=args.predictor,
         animations=False if args.no_animations else None,
         progress=False if args.no_progress else None,
     )

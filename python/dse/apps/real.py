@@ -49,7 +49,7 @@ from dse.irl.registry import DIRECT_SEARCH, TRAINABLE
 from dse.irl.train import TrainConfig, train
 from dse.report.real import write_real_report
 from dse.sim.multi_playback import SelectionConfig, build_multi_buffer, find_drive_sources
-from dse.sim.playback import PlaybackConfig
+from dse.sim.playback import PREDICTORS, PlaybackConfig
 from dse.util.config import load_config, to_jsonable, write_config
 from dse.util.workers import Executor
 
@@ -94,7 +94,8 @@ class RealConfig:
     sample_jerk_mps3: float = 4.0
     accel_concentration: float = 1.0
     max_cycles_per_file: int = 400  #: Cap per recording (whole drives kept); 0: no cap.
-    predictor: str = "constant_velocity"  #: Other road users' future: or "oracle".
+    #: Other road users' future (PlaybackConfig.predictor): or "constant_acceleration", "oracle".
+    predictor: str = "constant_velocity"
     epochs: int = 8  #: Per method (EM iterations for pilirl).
     #: Share of the training files held out to select each method's kept epoch (TrainConfig);
     #: 0: fit every training file and keep the last epoch.
@@ -156,10 +157,9 @@ class RealConfig:
         bad = [m for m in self.methods if m not in TRAINABLE]
         if bad or not self.methods:
             raise ValueError(f"RealConfig.methods must be among {list(TRAINABLE)}, got {bad}")
-        if self.predictor not in ("constant_velocity", "oracle"):
+        if self.predictor not in PREDICTORS:
             raise ValueError(
-                "RealConfig.predictor must be 'constant_velocity' or 'oracle', "
-                f"got {self.predictor!r}"
+                f"RealConfig.predictor must be one of {sorted(PREDICTORS)}, got {self.predictor!r}"
             )
 
     def build_executor(self) -> Executor:

@@ -9,10 +9,12 @@ map, the human's route and the other recorded vehicles, and the human's odometry
 speed, and the acceleration and steering estimated from that past second only (Theil-Sen
 slopes, :func:`start_controls`; scenario format version 2 carries them).
 It runs at 10 Hz for the rest of the human's drive (or until the route's end), the other vehicles
-replayed as recorded (non-reactive) and predicted by the planner's predictor (constant
-velocity). The drive runs in C++: the bound closed loop (``_core.drive_closed_loop``) for
-theta0 and the JSON models, ``dse-plan --reward`` for the exported encoders (the extension has
-no libtorch); both are the same ``drive_closed_loop``. Python only orchestrates and scores.
+replayed as recorded (non-reactive) and predicted by the planner's predictor (the buffer's:
+constant velocity by default, or constant acceleration; ``TrafficLoopConfig.predictor`` drives
+every method with another). The drive runs in C++: the bound closed loop
+(``_core.drive_closed_loop``) for theta0 and the JSON models, ``dse-plan --reward`` for the
+exported encoders (the extension has no libtorch); both are the same ``drive_closed_loop``.
+Python only orchestrates and scores.
 
 **Methods.** The log replay (the human, scored by the same checks), theta0 (``baseline``), and
 every run given: the direct-search fixed theta and each learned method through its exported
@@ -41,7 +43,7 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +84,9 @@ __all__ = [
     "start_index",
 ]
 
+#: The predictors a planner can drive with among recorded traffic (PlaybackConfig.predictor):
+#: both read only the replayed vehicles' present and past.
+ONLINE_PREDICTORS = ("constant_velocity", "constant_acceleration")
 #: Where a drive stops before the route's end (the C++ ClosedLoopParams default).
 STOP_BEFORE_END_M = _core.ClosedLoopParams().stop_before_end_m
 #: The modules a stored drive result comes from (their digests key the resume).
@@ -112,8 +117,18 @@ class TrafficLoopConfig:
     #: results); ray_address "": start a local Ray.
     executor: str = "local"
     ray_address: str = ""
+    #: How the planner predicts the replayed vehicles: "" the buffer's predictor (what the runs
+    #: were trained with), or "constant_velocity" / "constant_acceleration" for every method
+    #: (a deployment question: the learned weights then see another prediction than in
+    #: training). Never "oracle": the planner cannot read the replayed vehicles' future.
+    predictor: str = ""
 
     def __post_init__(self) -> None:
+        if self.predictor and self.predictor not in ONLINE_PREDICTORS:
+            raise ValueError(
+                f"TrafficLoopConfig.predictor must be '' (the buffer's) or one of "
+                f"{list(ONLINE_PREDICTORS)}, got {self.predictor!r}"
+            )
         if self.split not in SPLITS:
             raise ValueError(
                 f"TrafficLoopConfig.split must be one of {sorted(SPLITS)}, got {self.split!r}"
@@ -373,7 +388,9 @@ def _export(
     return models, digests
 
 
-def _playback(by_name: dict[str, Path]) -> tuple[Path, PlaybackConfig]:
+def _playback(by_name: dict[str, Path], predictor: str = "") -> tuple[Path, PlaybackConfig]:
+    """The runs' buffer and the playback its models drive with (``predictor``: "" the
+    buffer's, else this one; see TrafficLoopConfig.predictor)."""
     buffers = {str(load_model(r)[1]["buffer"]) for r in by_name.values()}
     if len(buffers) != 1:
         raise ValueError(
@@ -382,11 +399,14 @@ def _playback(by_name: dict[str, Path]) -> tuple[Path, PlaybackConfig]:
         )
     buffer = Buffer(buffers.pop())
     playback = PlaybackConfig.from_manifest(buffer.manifest)
-    if playback.predictor != "constant_velocity":
+    if predictor:
+        playback = replace(playback, predictor=predictor)
+    elif playback.predictor not in ONLINE_PREDICTORS:
         raise ValueError(
             f"closed loop: buffer {buffer.root} was built with the {playback.predictor!r} "
-            "predictor; among recorded traffic the planner predicts with constant velocity "
-            "(it cannot read the replayed vehicles' future)"
+            f"predictor; among recorded traffic the planner predicts with one of "
+            f"{list(ONLINE_PREDICTORS)} (it cannot read the replayed vehicles' future): "
+            "choose one with TrafficLoopConfig.predictor"
         )
     return Path(buffer.root), playback
 
@@ -492,7 +512,7 @@ def evaluate_traffic(
     by_name = named_runs([Path(r) for r in runs])
     if not by_name:
         raise ValueError(f"closed loop: no training run below {[str(r) for r in runs]}")
-    buffer, playback = _playback(by_name)
+    buffer, playback = _playback(by_name, config.predictor)
     chosen = select_drives(
         find_drive_sources(imported), config.split, config.max_drives, config.min_duration_s
     )

@@ -15,6 +15,7 @@ __all__ = ["DEMONSTRATIONS", "PLAYBACK_ADDED_FIELDS", "PREDICTORS", "PlaybackCon
 PREDICTORS = {
     "constant_velocity": _core.PredictionMode.CONSTANT_VELOCITY,
     "oracle": _core.PredictionMode.ORACLE,
+    "constant_acceleration": _core.PredictionMode.CONSTANT_ACCELERATION,
 }
 _VEHICLE_DEFAULTS = _core.VehicleParams()
 _TREE_DEFAULTS = _core.PolicyTreeParams()
@@ -50,7 +51,9 @@ class PlaybackConfig:
     weight_lon: float = 1.0
     weight_lat: float = 1.0
     weight_yaw: float = 1.0
-    #: Future of the other road users: "constant_velocity" (default) or "oracle" (recorded).
+    #: Future of the other road users (PREDICTORS): "constant_velocity" (default),
+    #: "constant_acceleration" (the acceleration of each user's recorded past second, Theil-Sen,
+    #: extrapolated; a braking user stops) or "oracle" (the recorded future).
     predictor: str = "constant_velocity"
     #: One of DEMONSTRATIONS. "optimal" / "boltzmann" need an expert drive (its hidden theta*
     #: lands in the manifest under "expert"): the demonstration is then the expert's choice from
@@ -129,6 +132,8 @@ class PlaybackConfig:
             repr(self.sample_jerk_mps3),
             "--accel-concentration",
             repr(self.accel_concentration),
+            "--predictor",
+            self.predictor,
         ]
 
     @classmethod

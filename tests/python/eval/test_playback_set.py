@@ -146,3 +146,63 @@ def test_a_bad_trained_on_field_is_named_with_its_object(
     bad = _linear_model(tmp_path / "bad.json", None, **trained)
     with pytest.raises(ValueError, match=rf"bad\.json: {message}"):
         _core.OnlineReward(str(bad))
+
+
+def _braking_leader_scenario(path: Path) -> Path:
+    """straight.json with a car ahead in the ego's lane braking at 3 m/s^2 from t = 0 (12 m/s)
+    to a stop: from t = 1 s its recorded past says it brakes; constant velocity says it does
+    not."""
+    doc = json.loads((DATA / "straight.json").read_text())
+    t = np.round(np.arange(0.0, 10.01, 0.1), 1)
+    v = np.maximum(0.0, 12.0 - 3.0 * t)
+    x = 30.0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * 0.1)])
+    rows = np.column_stack([t, x, np.zeros_like(t), np.zeros_like(t), v]).round(6)
+    doc["road_users"] = [
+        {"id": 9, "type": "car", "length_m": 4.5, "width_m": 1.9, "trajectory": rows.tolist()}
+    ]
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_the_constant_acceleration_predictor_drives_the_same_in_dse_plan_and_the_bound_loop(
+    tmp_path: Path,
+) -> None:
+    scenario = _braking_leader_scenario(tmp_path / "leader.json")
+    user = _core.Scenario.load(str(scenario)).road_users[0]
+    assert user.past_acceleration(1.0) == pytest.approx(-3.0)
+    assert user.past_acceleration(0.0) == 0.0  # no past at the first sample
+    drives = {}
+    for predictor in ("constant_velocity", "constant_acceleration"):
+        playback = PlaybackConfig(
+            policies=256, horizon_s=3.0, min_future_s=3.0, predictor=predictor
+        )
+        assert playback.dse_plan_flags()[-2:] == ["--predictor", predictor]
+        core = _core.Scenario.load(str(scenario))
+        planner = _core.Planner(core, playback.planner_params(threads=1))
+        loop = _core.ClosedLoopParams()
+        loop.cycles, loop.start_time_s = CYCLES, 1.0
+        rec = _core.drive_closed_loop(planner, core.ego, _core.default_theta(), loop)
+        bound = np.asarray(rec["state"])[:, :4]
+        out = tmp_path / predictor
+        flags = [*playback.dse_plan_flags(), "--start-time", "1.0"]
+        planned = _dse_plan(scenario, out, flags)
+        n = min(len(bound), len(planned))
+        assert n >= CYCLES - 1
+        np.testing.assert_allclose(planned[:n], bound[:n], atol=1e-4)
+        assert json.loads((out / "config.json").read_text())["predictor"] == predictor
+        drives[predictor] = bound[:n]
+    # The prediction decides: seeing the leader brake, the car slows down earlier.
+    cv, ca = drives["constant_velocity"], drives["constant_acceleration"]
+    assert ca[10, 3] < cv[10, 3] - 0.1
+
+
+def test_the_predictor_choices_agree_and_the_closed_loop_refuses_the_oracle() -> None:
+    from dse.apps.cli import PREDICTOR_CHOICES
+    from dse.eval.traffic_loop import ONLINE_PREDICTORS, TrafficLoopConfig
+    from dse.sim.playback import PREDICTORS
+
+    assert set(PREDICTOR_CHOICES) == set(PREDICTORS)
+    assert set(ONLINE_PREDICTORS) == set(PREDICTORS) - {"oracle"}
+    assert TrafficLoopConfig(predictor="constant_acceleration").predictor
+    with pytest.raises(ValueError, match=r"TrafficLoopConfig\.predictor must be '' \(the buff"):
+        TrafficLoopConfig(predictor="oracle")
