@@ -70,6 +70,7 @@ __all__ = [
     "ClosedLoopConfig",
     "ClosedLoopError",
     "Pictures",
+    "drive_playback",
     "evaluate_closed_loop",
     "human_drives",
     "run_dse_plan",
@@ -246,6 +247,15 @@ class _Setup:
     course: Course
 
 
+def drive_playback(playback: PlaybackConfig, policies: int) -> PlaybackConfig:
+    """What the closed-loop drives of a buffer with ``playback`` plan with: its policy set at
+    ``policies``, and its predictor, except that a planner driving on its own never reads the
+    other road users' recorded future: an oracle buffer's drives predict at constant velocity
+    (what dse-plan did for every buffer before it took ``--predictor``)."""
+    predictor = "constant_velocity" if playback.predictor == "oracle" else playback.predictor
+    return dataclasses.replace(playback, policies=policies, predictor=predictor)
+
+
 def _setup(root: Path, config: ClosedLoopConfig, by_name: dict[str, Path]) -> _Setup:
     buffers = {str(load_model(r)[1]["buffer"]) for r in by_name.values()}
     if len(buffers) != 1:
@@ -273,9 +283,8 @@ def _setup(root: Path, config: ClosedLoopConfig, by_name: dict[str, Path]) -> _S
         buffer=buffer,
         scenario_path=Path(scenario_path),
         scenario=scenario,
-        playback=dataclasses.replace(
-            PlaybackConfig.from_manifest(buffer.manifest),
-            policies=config.policies or buffer.policies,
+        playback=drive_playback(
+            PlaybackConfig.from_manifest(buffer.manifest), config.policies or buffer.policies
         ),
         exe=config.dse_plan or dse_plan_executable(),
         out=out,

@@ -206,3 +206,16 @@ def test_the_predictor_choices_agree_and_the_closed_loop_refuses_the_oracle() ->
     assert TrafficLoopConfig(predictor="constant_acceleration").predictor
     with pytest.raises(ValueError, match=r"TrafficLoopConfig\.predictor must be '' \(the buff"):
         TrafficLoopConfig(predictor="oracle")
+
+
+def test_the_synthetic_closed_loop_never_drives_with_the_oracle() -> None:
+    from dse.eval.closed_loop import drive_playback
+
+    for predictor, driven in (
+        ("constant_velocity", "constant_velocity"),
+        ("constant_acceleration", "constant_acceleration"),
+        ("oracle", "constant_velocity"),
+    ):
+        playback = drive_playback(PlaybackConfig(policies=256, predictor=predictor), 64)
+        assert (playback.predictor, playback.policies) == (driven, 64)
+        assert playback.dse_plan_flags()[-1] == driven
