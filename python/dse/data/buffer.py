@@ -194,14 +194,37 @@ def create_or_check_manifest(
             if defaults and key in defaults and isinstance(have, dict):
                 have = {**defaults[key], **have}
             if have != full.get(key):
+                where, old, new = first_difference(have, full.get(key), key)
                 raise BufferError(
-                    f"buffer {root} was written with other {key} "
-                    f"({existing.get(key)!r} != {full.get(key)!r}); write to a new directory"
+                    f"buffer {root} was written with other {key} (first difference at {where}: "
+                    f"{_short(old)} != {_short(new)}); write to a new directory"
                 )
         return existing
     (root / "shards").mkdir(exist_ok=True)
     atomic_write_json(path, full)
     return full
+
+
+def first_difference(a: Any, b: Any, path: str) -> tuple[str, Any, Any]:
+    """The first place where the JSON values ``a`` (the manifest's) and ``b`` (this build's)
+    differ: (its path, as ``key.field[3].field``, a's value there, b's value there)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b), key=str):
+            if k not in a or k not in b or a[k] != b[k]:
+                return first_difference(a.get(k, "<absent>"), b.get(k, "<absent>"), f"{path}.{k}")
+    if isinstance(a, list) and isinstance(b, list):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
+            if x != y:
+                return first_difference(x, y, f"{path}[{i}]")
+        if len(a) != len(b):
+            return f"{path} (length)", f"{len(a)} entries", f"{len(b)} entries"
+    return path, a, b
+
+
+def _short(value: Any, limit: int = 160) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a manifest entry can be a list of drives)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 #: Why a buffer of an old schema version cannot be read.

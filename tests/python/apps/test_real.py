@@ -174,8 +174,10 @@ def test_rebuild_is_idempotent_and_other_selection_refused(
         progress=False,
     )
     assert again["cycles"] == 0 and again["skipped"] == []
-    with pytest.raises(BufferError, match="written with other scenarios"):
+    with pytest.raises(BufferError, match="written with other scenarios") as err:
         build_multi_buffer(multi["sources"][:3], multi["out"], SMALL, workers=1, progress=False)
+    # The message names the first difference, not both lists of every drive.
+    assert "first difference at scenarios" in str(err.value) and len(str(err.value)) < 600
 
 
 def test_selection_skips_and_caps_with_counts(

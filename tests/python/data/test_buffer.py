@@ -20,6 +20,7 @@ from dse.data.buffer import (
     Buffer,
     BufferError,
     ShardWriter,
+    first_difference,
 )
 from dse.data.odometry import ODOMETRY_COLUMNS, Odometry
 from dse.data.scenario import write_scenario
@@ -102,6 +103,14 @@ def test_rebuild_is_idempotent(course, reference, tmp_path):
     path, scenario, drives = course
     summary = build_buffer(path, scenario, drives, reference, CONFIG, workers=1, progress=False)
     assert summary["cycles"] == 0  # every shard complete: nothing replanned
+
+
+def test_a_refusal_names_the_first_difference_of_the_manifests():
+    a = {"planner": {"policies": 512, "steps": 30}, "drives": [{"name": "a"}, {"name": "b"}]}
+    b = {"planner": {"policies": 512, "steps": 30}, "drives": [{"name": "a"}, {"name": "c"}]}
+    assert first_difference(a, b, "m") == ("m.drives[1].name", "b", "c")
+    assert first_difference({"x": 1}, {"x": 1, "y": 2}, "m") == ("m.y", "<absent>", 2)
+    assert first_difference([1, 2], [1, 2, 3], "d") == ("d (length)", "2 entries", "3 entries")
 
 
 def test_other_parameters_are_refused(course, reference):
