@@ -149,6 +149,16 @@ def _add_method_options(trn: argparse.ArgumentParser) -> None:
         help="pilirl: the mixture while driving (default situation: the training posterior of "
         "the cycle's online label; paper: from the previous optimal policy)",
     )
+    trn.add_argument(
+        "--split-epoch",
+        type=int,
+        default=None,
+        help="pilirl: the clusters start as one (PIIRL) and split before this epoch + 1 "
+        "(default 2; 0: each starts apart at random, the paper's start)",
+    )
+    trn.add_argument(
+        "--split-std", type=float, default=None, help="pilirl: the split's noise in log theta"
+    )
     trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
     trn.add_argument(
         "--subset-rule",

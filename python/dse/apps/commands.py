@@ -86,6 +86,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "clusters": args.clusters,
         "online_rule": args.online_rule,
+        "split_epoch": args.split_epoch,
+        "split_std": args.split_std,
         "subset": args.subset,
         "subset_rule": args.subset_rule,
         "kernel": args.kernel,

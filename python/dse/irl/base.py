@@ -58,6 +58,11 @@ class RewardModel(nn.Module):
         when iterated): PILIRL's E-step. Returns extra metrics for the epoch."""
         return {}
 
+    def fresh_optimizer(self) -> bool:
+        """Whether the optimiser's moments restart after :meth:`begin_epoch` (it moved the
+        parameters: PILIRL's split); asked once per epoch."""
+        return False
+
     def begin_window(self, k: int, data: CycleData) -> None:
         """Called before the mini-batches of window ``k`` (``data``) of the epoch."""
 

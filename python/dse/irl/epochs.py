@@ -38,6 +38,8 @@ def run_epoch(
     else:
         extra = model.begin_epoch([data])
         order, counts = [0], [len(data.target_indices)]
+    if model.fresh_optimizer():
+        optimizer.state.clear()  # Adam's moments of the parameters before the jump
     bar = tqdm(
         total=sum(-(-c // batch_size) for c in counts),
         desc=desc,

@@ -20,10 +20,22 @@ the latent model's own policy distribution ``sum_c beta_c p(pi | theta_c)``:
   policy of the previous cycle under the reward used there (the priors at a drive start or a
   gap). The evidence is the planner's own choice, so the rule can only confirm the mixture it
   started from; :meth:`score` reports its figures beside the chosen rule's (``*_paper``).
+
+EM from a random start is local: with the clusters drawn apart at random (the paper's start,
+``split_epoch`` 0), the mixture on the real buffer ended worse than one global reward (validation
+d(zeta, pi*) 1.14 m against PIIRL's 1.07 m). The default grows the mixture from the global
+reward instead, as mixtures are grown by splitting (Linde, Buzo and Gray's vector quantiser,
+HTK's mixing-up): the N clusters start as one, at PIIRL's start, and stay one for ``split_epoch``
+epochs (identical clusters get identical responsibilities, so the tied model *is* PIIRL: same
+weights, same steps); then every cluster is moved by Gaussian noise of ``split_std`` in log theta
+and Adam's moments restart, and EM separates them. The epochs before the split are candidates of
+the validation selection like any other, so on validation the mixture can only match or beat
+the global reward it grew from.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from typing import Any, ClassVar
 
@@ -42,12 +54,19 @@ N_SITUATIONS = 4
 #: Pseudo-cycles of ``psi`` mixed into each situation's mean posterior (a rare label stays near
 #: the global priors).
 SITUATION_PRIOR_CYCLES = 10.0
+#: The split's defaults (module docstring): chosen on the real buffer's validation files among
+#: splits after 2 and 4 epochs with noise 0.3 and 1.0 (0.3 after 2: 1.04 m, the others 1.05-1.08).
+SPLIT_EPOCH = 2
+SPLIT_STD = 0.3
 
 
 class PILIRL(RewardModel):
     """``log_theta`` (N, 15) parameters; ``psi`` (N,) a buffer (the M-step sets it in closed
-    form). The cluster weights start at Gaussian noise of ``init_std`` around 0 (a wider spread
-    than PIIRL, so that the clusters can separate)."""
+    form). With ``split_epoch`` k >= 1 the N clusters start as one, at Gaussian noise of
+    ``init_std`` around 0 (PIIRL's start for the same seed and spread), and are split by noise of
+    ``split_std`` before epoch k + 1 (module docstring); with k = 0 each starts at noise of its
+    own (the paper's random start). ``epochs_begun`` counts the E-steps (saved with the model,
+    so a resumed run splits at the same epoch)."""
 
     method: ClassVar[str] = "pilirl"
     score_extras: ClassVar[tuple[str, ...]] = (
@@ -58,6 +77,7 @@ class PILIRL(RewardModel):
     )
     psi: torch.Tensor
     psi_by_situation: torch.Tensor
+    epochs_begun: torch.Tensor
 
     def __init__(
         self,
@@ -66,19 +86,32 @@ class PILIRL(RewardModel):
         init_std: float = 1.0,
         seed: int = 0,
         online_rule: str = "situation",
+        split_epoch: int = SPLIT_EPOCH,
+        split_std: float = SPLIT_STD,
     ):
         super().__init__(feature_scale)
         if clusters < 1:
             raise ValueError(f"PILIRL: clusters must be >= 1, got {clusters}")
+        if isinstance(split_epoch, bool) or not isinstance(split_epoch, int) or split_epoch < 0:
+            raise ValueError(f"PILIRL: split_epoch must be an integer >= 0, got {split_epoch!r}")
+        if not (isinstance(split_std, (int, float)) and math.isfinite(split_std)):
+            raise ValueError(f"PILIRL: split_std must be a finite number, got {split_std!r}")
+        if split_std <= 0 and split_epoch > 0 and clusters > 1:
+            raise ValueError(
+                f"PILIRL: split_std must be > 0 to split the clusters, got {split_std!r}"
+            )
         if online_rule not in ONLINE_RULES:
             raise ValueError(
                 f"PILIRL: online_rule must be one of {list(ONLINE_RULES)}, got {online_rule!r}"
             )
         self.online_rule = online_rule
+        self.split_epoch, self.split_std, self._seed = split_epoch, float(split_std), seed
         gen = torch.Generator().manual_seed(seed)
-        self.log_theta = nn.Parameter(
-            init_std * torch.randn((clusters, NUM_FEATURES), generator=gen)
-        )
+        rows = 1 if split_epoch > 0 else clusters
+        init = init_std * torch.randn((rows, NUM_FEATURES), generator=gen)
+        self.log_theta = nn.Parameter(init.expand(clusters, -1).clone())
+        self.register_buffer("epochs_begun", torch.zeros((), dtype=torch.int64))
+        self._fresh_optimizer = False
         self.register_buffer("psi", torch.full((clusters,), 1.0 / clusters))
         self.register_buffer("psi_by_situation", torch.full((N_SITUATIONS, clusters), 1 / clusters))
         self._beta: torch.Tensor | None = None
@@ -86,10 +119,13 @@ class PILIRL(RewardModel):
 
     def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
         """As torch's; a model saved before ``psi_by_situation`` existed gets ``psi`` in every
-        row (its online rule is then "paper", the only one it had: see TrainConfig)."""
+        row (its online rule is then "paper", the only one it had: see TrainConfig), and one
+        saved before ``epochs_begun`` existed never splits (it started apart: split_epoch 0)."""
+        state_dict = dict(state_dict)
         if "psi" in state_dict and "psi_by_situation" not in state_dict:
-            state_dict = dict(state_dict)
             state_dict["psi_by_situation"] = state_dict["psi"].expand(N_SITUATIONS, -1).clone()
+        if "log_theta" in state_dict and "epochs_begun" not in state_dict:
+            state_dict["epochs_begun"] = torch.tensor(self.split_epoch + 1, dtype=torch.int64)
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     @property
@@ -133,9 +169,27 @@ class PILIRL(RewardModel):
         """The EM objective (mean over target cycles, nats); rises over EM iterations."""
         return self.e_step(data)[1]
 
+    def fresh_optimizer(self) -> bool:
+        """True once after the epoch whose :meth:`begin_epoch` split the clusters."""
+        fresh, self._fresh_optimizer = self._fresh_optimizer, False
+        return fresh
+
+    @torch.no_grad()
+    def _split(self) -> None:
+        """Moves every cluster by noise of ``split_std`` (the same draw in every process of a
+        data-parallel group: a generator of the model's seed)."""
+        gen = torch.Generator().manual_seed(self._seed + 1)
+        noise = torch.randn(self.log_theta.shape, generator=gen)
+        self.log_theta.add_(self.split_std * noise)
+        self._fresh_optimizer = True
+
     def begin_epoch(self, windows: Iterable[CycleData]) -> dict[str, float]:
-        """The E-step over every window (the responsibilities of all target cycles, kept per
-        window for :meth:`batch_loss`), then psi and the per-situation priors from them."""
+        """The split where its epoch has come (class docstring), then the E-step over every
+        window (the responsibilities of all target cycles, kept per window for
+        :meth:`batch_loss`), then psi and the per-situation priors from them."""
+        if self.split_epoch > 0 and int(self.epochs_begun) == self.split_epoch:
+            self._split()
+        self.epochs_begun += 1
         betas, target_beta, target_situation = [], [], []
         total, count = 0.0, 0
         for data in windows:

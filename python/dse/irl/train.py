@@ -244,12 +244,15 @@ def _check_resumable(
     payload: dict[str, Any], config: TrainConfig, buffer: str | Path, out: Path
 ) -> None:
     """Raises ValueError unless the checkpoint ``payload`` of ``out`` was made with the same
-    options as ``config`` (but for :data:`RESUMABLE_CHANGES`) on the same buffer."""
+    options as ``config`` (but for :data:`RESUMABLE_CHANGES` and the fields its method does not
+    read) on the same buffer."""
     saved = _saved_config(payload)
     diff = [
         f.name
         for f in dataclasses.fields(TrainConfig)
-        if f.name not in RESUMABLE_CHANGES and getattr(saved, f.name) != getattr(config, f.name)
+        if f.name not in RESUMABLE_CHANGES
+        and config.reads(f.name)
+        and getattr(saved, f.name) != getattr(config, f.name)
     ]
     if diff:
         raise ValueError(

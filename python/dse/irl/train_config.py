@@ -16,15 +16,21 @@ from dse.irl.data import SUBSET_RULES
 from dse.irl.maths import NUM_ACTIONS, FeatureScale
 from dse.irl.pidirl import KERNELS, PIDIRL, PIDIRLSet
 from dse.irl.piirl import PIIRL, PIIRLSituation
-from dse.irl.pilirl import ONLINE_RULES, PILIRL
+from dse.irl.pilirl import ONLINE_RULES, PILIRL, SPLIT_EPOCH, SPLIT_STD
 from dse.irl.registry import METHODS
 from dse.irl.selection import LR_SCHEDULES, SELECT_METRICS
 
 DEFAULT_LR = {"piirl": 0.05, "piirl-situation": 0.05, "pilirl": 0.05, "pidirl": 1e-3}
 DEFAULT_LR["pidirl-set"] = DEFAULT_LR["pidirl"]
-DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 1.0}
+# PILIRL grows its clusters from PIIRL's start (dse.irl.pilirl), so it shares PIIRL's spread.
+DEFAULT_INIT_STD = {"piirl": 0.5, "piirl-situation": 0.5, "pilirl": 0.5}
 # Fields that may differ between a checkpoint and a resumed run.
 RESUMABLE_CHANGES = ("epochs", "patience", "progress", "refit", "tensorboard", "threads")
+# Fields only some methods read (a resume compares a field only for a method that reads it).
+METHOD_FIELDS: dict[str, tuple[str, ...]] = {
+    **{k: ("pilirl",) for k in ("clusters", "online_rule", "split_epoch", "split_std")},
+    **{k: ("pidirl", "pidirl-set") for k in ("subset", "subset_rule", "kernel", "history")},
+}
 # What a checkpoint written before a field existed meant by it (it fitted the whole train split,
 # its encoder read the stride subset through kernel-3 convolutions).
 LEGACY_FIELDS: dict[str, Any] = {
@@ -32,6 +38,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "subset_rule": "stride",
     "kernel": 3,
     "online_rule": "paper",
+    "split_epoch": 0,
 }
 
 
@@ -50,6 +57,10 @@ class TrainConfig:
     # dse.irl.pilirl): "situation", the training posterior of the cycle's online label, or
     # "paper", the paper's rule from the previous optimal policy (both are reported).
     online_rule: str = "situation"
+    # pilirl: the clusters start as one (PIIRL) and are split by noise of split_std in log theta
+    # before epoch split_epoch + 1 (dse.irl.pilirl); 0: each cluster starts apart at random.
+    split_epoch: int = SPLIT_EPOCH
+    split_std: float = SPLIT_STD
     init_std: float | None = None  # linear methods: spread of the random log theta init
     subset: int = 256  # pidirl: K policies of the encoder input (a multiple of 32)
     # pidirl: which K policies (dse.irl.data.subset_indices): "stride" (every P/K-th) sees only
@@ -101,6 +112,14 @@ class TrainConfig:
                 f"TrainConfig.online_rule must be one of {list(ONLINE_RULES)}, "
                 f"got {self.online_rule!r}"
             )
+        e = self.split_epoch
+        if isinstance(e, bool) or not isinstance(e, int) or e < 0:
+            raise ValueError(f"TrainConfig.split_epoch must be an integer >= 0, got {e!r}")
+        sd = self.split_std
+        if isinstance(sd, bool) or not (
+            isinstance(sd, (int, float)) and math.isfinite(sd) and sd > 0
+        ):
+            raise ValueError(f"TrainConfig.split_std must be a number > 0, got {sd!r}")
         if self.subset_rule not in SUBSET_RULES:
             raise ValueError(
                 f"TrainConfig.subset_rule must be one of {list(SUBSET_RULES)}, "
@@ -164,6 +183,10 @@ class TrainConfig:
         init = self.init_std if self.init_std is not None else DEFAULT_INIT_STD.get(self.method)
         return dataclasses.replace(self, lr=lr, init_std=init)
 
+    def reads(self, name: str) -> bool:
+        """Whether this config's method reads the field ``name`` (:data:`METHOD_FIELDS`)."""
+        return self.method in METHOD_FIELDS.get(name, (self.method,))
+
     @property
     def deep(self) -> bool:
         return self.method.startswith("pidirl")
@@ -190,6 +213,8 @@ def build_model(
             init_std=init,
             seed=c.seed,
             online_rule=c.online_rule,
+            split_epoch=c.split_epoch,
+            split_std=float(c.split_std),
         )
     scale_a = actions if actions is not None else torch.ones(NUM_ACTIONS)
     cls = PIDIRLSet if c.method == "pidirl-set" else PIDIRL

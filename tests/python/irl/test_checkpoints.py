@@ -316,3 +316,28 @@ def test_a_flipped_exported_torchscript_model_is_refused(buffer: Path, tmp_path:
         ValueError, match=rf"{re.escape(str(exported))} is damaged: CRC mismatch in member"
     ):
         load_exported(exported)
+
+
+def _drop_config_field(run: Path, name: str) -> None:
+    """Every checkpoint of ``run`` as written before the field ``name`` existed."""
+    for ckpt in checkpoints(run):
+        payload = torch.load(ckpt, weights_only=True)
+        del payload["config"][name]
+        torch.save(payload, ckpt)
+
+
+def test_a_resume_compares_only_the_options_its_method_reads(buffer: Path, tmp_path) -> None:
+    """A piirl checkpoint written before PILIRL's split options existed resumes (piirl never
+    reads them), whereas a pilirl one is refused by name: its clusters started apart
+    (split_epoch 0), which the default start (2) would not continue."""
+    piirl = train(buffer, _config(epochs=1), tmp_path / "piirl").run_dir
+    _drop_config_field(piirl, "split_epoch")
+    resumed = train(buffer, _config(epochs=2, clusters=7), piirl, resume=True)
+    assert [r["epoch"] for r in resumed.metrics] == [0, 1, 2]
+    with pytest.raises(ValueError, match=r"the options \['lr'\] differ from its checkpoint"):
+        train(buffer, _config(epochs=3, lr=0.2), piirl, resume=True)
+    pilirl = train(buffer, _config(method="pilirl", epochs=1), tmp_path / "pilirl").run_dir
+    _drop_config_field(pilirl, "split_epoch")
+    with pytest.raises(ValueError, match=r"\['split_epoch'\] differ .*saved \[0\], given \[2\]"):
+        train(buffer, _config(method="pilirl", epochs=2), pilirl, resume=True)
+    train(buffer, _config(method="pilirl", epochs=2, split_epoch=0), pilirl, resume=True)

@@ -81,6 +81,7 @@ def course(tmp_path_factory) -> tuple[Path, Path, dict[str, Path]]:
             epochs=1,
             subset=SUBSET,
             subset_rule="stratified",  # the encoders gather their subset inside the module
+            split_epoch=0,  # pilirl's clusters start apart: after one epoch they differ
             batch_size=16,
             progress=False,
             threads=1,

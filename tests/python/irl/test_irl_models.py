@@ -82,6 +82,56 @@ def test_em_raises_the_likelihood_on_a_two_style_mixture() -> None:
     np.testing.assert_allclose(float(model.psi.sum()), 1.0, rtol=1e-5)
 
 
+def test_pilirl_grows_from_piirl_and_splits_at_its_epoch() -> None:
+    """The default start: the clusters are PIIRL (same start, same steps) for split_epoch
+    epochs, then move apart by the split's noise with Adam's moments restarted; a resumed model
+    splits at the same epoch; a model saved before the split existed never splits."""
+    from dse.irl.train import make_optimizer, run_epoch
+
+    rng = np.random.default_rng(3)
+    data, _, _ = _data(2, [_true_theta(rng, 1.0), _true_theta(rng, 1.0)], cycles=300)
+    scale = FeatureScale.from_features(data.features, data.valid)
+    model, single = PILIRL(scale, clusters=3, init_std=0.5, seed=4), PIIRL(scale, seed=4)
+    opt, opt1 = make_optimizer(model, 0.05), make_optimizer(single, 0.05)
+    torch.testing.assert_close(model.log_theta, single.log_theta.expand(3, -1))
+    batches = -(-int(data.target.sum()) // 32)
+    for e in range(2):
+        run_epoch(model, opt, data, 32, seed=e)
+        run_epoch(single, opt1, data, 32, seed=e)
+        for c in range(3):  # the tied clusters take PIIRL's steps
+            torch.testing.assert_close(model.log_theta[c], single.log_theta[0], atol=1e-5, rtol=0)
+    before = model.log_theta.detach().clone()
+    saved = {k: v.clone() for k, v in model.state_dict().items()}
+    run_epoch(model, opt, data, 32, seed=2)
+    spread = float(model.log_theta.detach().std(0).mean())
+    assert spread > 0.1, spread  # split: the clusters differ
+    # Adam restarted at the split: its step count is this epoch's batches, not three epochs'.
+    assert int(opt.state[model.log_theta]["step"]) == batches
+    assert int(model.epochs_begun) == 3
+    # Resumed from the state before epoch 3, the model splits the same way.
+    again = PILIRL(scale, clusters=3, init_std=0.5, seed=4)
+    again.load_state_dict(saved)
+    torch.testing.assert_close(again.log_theta, before)
+    run_epoch(again, make_optimizer(again, 0.05), data, 32, seed=2)
+    torch.testing.assert_close(again.log_theta, model.log_theta)
+    # A state saved before epochs_begun existed (its clusters started apart) never splits.
+    legacy = {k: v for k, v in saved.items() if k != "epochs_begun"}
+    old = PILIRL(scale, clusters=3, init_std=0.5, seed=4)
+    old.load_state_dict(legacy)
+    run_epoch(old, make_optimizer(old, 0.05), data, 32, seed=2)
+    never = PILIRL(scale, clusters=3, init_std=0.5, seed=4, split_epoch=0)
+    never.load_state_dict(saved)
+    run_epoch(never, make_optimizer(never, 0.05), data, 32, seed=2)
+    torch.testing.assert_close(old.log_theta, never.log_theta)
+    # split_epoch 0: the paper's start, every cluster apart from the first draw.
+    apart = PILIRL(scale, clusters=3, init_std=0.5, seed=4, split_epoch=0)
+    assert float(apart.log_theta.detach().std(0).mean()) > 0.1
+    with pytest.raises(ValueError, match="split_epoch must be an integer >= 0, got -1"):
+        PILIRL(scale, split_epoch=-1)
+    with pytest.raises(ValueError, match="split_std must be > 0 to split the clusters"):
+        PILIRL(scale, split_std=0.0)
+
+
 def test_pilirl_situation_rule_takes_the_posterior_of_the_online_label() -> None:
     """The default online rule: the mean training posterior of each label (shrunk towards psi),
     which on two styles labelled 1 and 2 finds them, and drives better than the paper's rule."""

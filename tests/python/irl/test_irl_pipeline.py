@@ -293,6 +293,10 @@ def test_bad_input_raises_clear_errors(buffer: Path, tmp_path: Path) -> None:
         TrainConfig(method="gail")
     with pytest.raises(ValueError, match=r"TrainConfig\.subset must be a multiple of 32"):
         TrainConfig(method="pidirl", subset=48)
+    with pytest.raises(ValueError, match=r"TrainConfig\.split_epoch must be an integer >= 0"):
+        TrainConfig(method="pilirl", split_epoch=-2)
+    with pytest.raises(ValueError, match=r"TrainConfig\.split_std must be a number > 0, got nan"):
+        TrainConfig(method="pilirl", split_std=float("nan"))
 
     run = tmp_path / "run"
     train(buffer, TrainConfig(epochs=1, progress=False), run)
