@@ -11,6 +11,8 @@ rates, Adam / AdamW for the encoders), nothing is written but the results.
 
 Usage: python benchmarks/leave_one_location_out.py BUFFER [--methods piirl pidirl-set]
            [--seeds 0 1] [--epochs 8] [--out runs/lolo]
+A method may carry TrainConfig options of its own, ``METHOD:FIELD=VALUE[,FIELD=VALUE]`` (for
+example ``pilirl:split_epoch=0``, the paper's random start); the column is named as given.
 Not a test. Writes OUT/lolo.{json,md,png} and the resolved configuration OUT/config.json;
 prints the table of moving cycles per situation, with counts.
 """
@@ -130,11 +132,30 @@ def fold(
     out["direct-search"] = _scores(torch.tensor(ds.theta), test, moving["test"])
     for method in methods:
         for seed in seeds:
-            config = TrainConfig(method=method, epochs=epochs, seed=seed, progress=False)
+            config = method_config(method, epochs, seed)
             model, epoch = _fit(config, fit, val, moving["val"])
             scores = _scores(model.score(test)["theta_raw"], test, moving["test"])
             out[f"{method} seed {seed}"] = {**scores, "epoch": epoch}
     return out
+
+
+def method_config(spec: str, epochs: int, seed: int) -> TrainConfig:
+    """The TrainConfig of a ``--methods`` entry ``METHOD[:FIELD=VALUE,...]`` (values as JSON,
+    else strings); ValueError naming the entry for a malformed one."""
+    method, _, options = spec.partition(":")
+    kw: dict[str, Any] = {}
+    for item in filter(None, options.split(",")):
+        key, eq, raw = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--methods {spec!r}: expected METHOD:FIELD=VALUE, got {item!r}")
+        try:
+            kw[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            kw[key] = raw
+    try:
+        return TrainConfig(method=method, epochs=epochs, seed=seed, progress=False, **kw)
+    except TypeError as err:
+        raise ValueError(f"--methods {spec!r}: {err}") from None
 
 
 def _markdown(results: dict[str, dict[str, Any]]) -> str:
@@ -170,7 +191,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/lolo"))
     args = parser.parse_args()
     for method in args.methods:
-        TrainConfig(method=method)  # refuses an unknown method by name
+        method_config(method, args.epochs, 0)  # refuses an unknown method or option by name
     torch.set_num_threads(args.threads)
     write_config(vars(args), args.out)
     buf = Buffer(args.buffer)
