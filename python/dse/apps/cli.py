@@ -157,7 +157,10 @@ def _add_method_options(trn: argparse.ArgumentParser) -> None:
         "(default 2; 0: each starts apart at random, the paper's start)",
     )
     trn.add_argument(
-        "--split-std", type=float, default=None, help="pilirl: the split's noise in log theta"
+        "--split-std",
+        type=float,
+        default=None,
+        help="pilirl: the split's Gaussian noise in log theta (default 0.3)",
     )
     trn.add_argument("--subset", type=int, default=None, help="pidirl: K input policies")
     trn.add_argument(

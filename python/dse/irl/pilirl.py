@@ -83,7 +83,7 @@ class PILIRL(RewardModel):
         self,
         feature_scale: FeatureScale,
         clusters: int = 4,
-        init_std: float = 1.0,
+        init_std: float = 0.5,
         seed: int = 0,
         online_rule: str = "situation",
         split_epoch: int = SPLIT_EPOCH,
@@ -187,7 +187,11 @@ class PILIRL(RewardModel):
         """The split where its epoch has come (class docstring), then the E-step over every
         window (the responsibilities of all target cycles, kept per window for
         :meth:`batch_loss`), then psi and the per-situation priors from them."""
-        if self.split_epoch > 0 and int(self.epochs_begun) == self.split_epoch:
+        if (
+            self.clusters > 1
+            and self.split_epoch > 0
+            and int(self.epochs_begun) == self.split_epoch
+        ):
             self._split()
         self.epochs_begun += 1
         betas, target_beta, target_situation = [], [], []

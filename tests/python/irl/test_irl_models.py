@@ -123,6 +123,13 @@ def test_pilirl_grows_from_piirl_and_splits_at_its_epoch() -> None:
     never.load_state_dict(saved)
     run_epoch(never, make_optimizer(never, 0.05), data, 32, seed=2)
     torch.testing.assert_close(old.log_theta, never.log_theta)
+    # One cluster is never split: it stays PIIRL past the split epoch.
+    one, ref = PILIRL(scale, clusters=1, seed=4), PIIRL(scale, seed=4)
+    o1, o2 = make_optimizer(one, 0.05), make_optimizer(ref, 0.05)
+    for e in range(3):
+        run_epoch(one, o1, data, 32, seed=e)
+        run_epoch(ref, o2, data, 32, seed=e)
+    torch.testing.assert_close(one.log_theta, ref.log_theta, atol=1e-5, rtol=0)
     # split_epoch 0: the paper's start, every cluster apart from the first draw.
     apart = PILIRL(scale, clusters=3, init_std=0.5, seed=4, split_epoch=0)
     assert float(apart.log_theta.detach().std(0).mean()) > 0.1
