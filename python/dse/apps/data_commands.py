@@ -14,7 +14,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from dse.data.buffer import Buffer
+from dse.data.buffer import INDEX_FILE, Buffer
 from dse.data.buffer_verify import verify_buffer
 from dse.data.odometry import Odometry
 from dse.data.scenario import read_scenario, write_scenario
@@ -199,10 +199,14 @@ def cmd_buffer_verify(args: argparse.Namespace) -> int:
     result = verify_buffer(args.buffer, report=lambda line: print(line, file=sys.stderr))
     print(json.dumps(result, indent=2))
     if result["damaged"]:
-        print(
-            f"{args.buffer}: {len(result['damaged'])} of {result['shards']} shards damaged",
-            file=sys.stderr,
-        )
+        shards = [n for n in result["damaged"] if n != INDEX_FILE]
+        what = f"{len(shards)} of {result['shards']} shards damaged" if shards else ""
+        if INDEX_FILE in result["damaged"]:
+            what += (" and " if what else "") + (
+                f"the sealed index {INDEX_FILE} damaged (a rerun of the build into the buffer "
+                "writes it again)"
+            )
+        print(f"{args.buffer}: {what}", file=sys.stderr)
         return 1
     return 0
 

@@ -24,6 +24,13 @@ field and chunk (:mod:`dse.data.chunks`). A finished shard records the SHA-256 o
 open; :func:`dse.data.buffer_verify.verify_buffer` (``dse buffer verify``) decodes every chunk and
 compares every digest.
 
+The sealed index: :func:`seal` also writes ``index.npz``, the :data:`INDEXED` per-cycle fields of
+every shard in one file, with its SHA-256 and the shards and cycles it covers in the manifest
+(``"index"``). :class:`Buffer` reads it instead of decoding those fields shard by shard (a
+734-shard buffer opened in 20 s, most of it per-array overhead, and every export, evaluation and
+training run opens it); an index that does not match its digest or the listed shards is not
+used (a warning names it) and the fields are decoded from the shards.
+
 Why Zarr and not HDF5: every chunk is its own file and the shard's progress (`committed`) is a
 tiny JSON attribute written after the chunks it covers, so a run killed at any instant leaves a
 store whose first `committed` cycles are intact; HDF5 keeps one file with internal metadata that a
@@ -36,6 +43,7 @@ from __future__ import annotations
 import errno
 import json
 import threading
+import warnings
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -45,6 +53,7 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
+from dse.data.buffer_index import INDEX_FILE, read_index, write_index
 from dse.data.chunks import ChunkError, check_chunks, shard_digest
 from dse.util.io import atomic_write_json
 
@@ -54,6 +63,7 @@ __all__ = [
     "CHUNK_CYCLES",
     "FIELDS",
     "INDEXED",
+    "INDEX_FILE",
     "PER_CYCLE",
     "PER_POLICY",
     "SITUATIONS",
@@ -348,6 +358,11 @@ def seal(root: str | Path) -> dict[str, Any]:
             raise BufferError(f"buffer {root}: shard {path.name} is not complete; rerun the build")
         listed[path.name] = {"cycles": _int_attr_of(attrs, "committed"), "sha256": attrs["sha256"]}
     manifest["shards"] = listed
+    manifest.pop("index", None)
+    buffer = Buffer(root, manifest=manifest)  # no index listed: the fields from the shards
+    counts = np.bincount(buffer.index["shard"], minlength=len(buffer.shards)).tolist()
+    names = [p.name for p in buffer.shard_paths]
+    manifest["index"] = write_index(root, {k: buffer.index[k] for k in INDEXED}, names, counts)
     atomic_write_json(root / "manifest.json", manifest)
     return manifest
 
@@ -357,26 +372,48 @@ class Buffer:
     (:data:`INDEXED`: split, situation, situation_hindsight, segment, drive, filtered). Big
     arrays stay on disk until asked for."""
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, manifest: dict[str, Any] | None = None):
+        """Opens the buffer at ``root`` (``manifest``: the one to check it against, default the
+        one on disk; :func:`seal` passes the listing it is about to write, with no index)."""
         self.root = Path(root)
-        self.manifest = read_manifest(self.root)
+        self.manifest = read_manifest(self.root) if manifest is None else manifest
         shard_dir = self.root / "shards"
         self.shard_paths = sorted(p for p in shard_dir.glob("*.zarr")) if shard_dir.exists() else []
         self._check_listed()
         self.shards = [zarr.open_group(str(p), mode="r") for p in self.shard_paths]
         self._arrays: OrderedDict[tuple[int, str], zarr.Array] = OrderedDict()
         self._arrays_lock = threading.Lock()
-        index: dict[str, list[np.ndarray]] = {k: [] for k in ("shard", "row", *INDEXED)}
+        counts = []
         for i, g in enumerate(self.shards):
-            n = _int_attr(g, "committed")
-            self._check_shard(i, n)
+            counts.append(_int_attr(g, "committed"))
+            self._check_shard(i, counts[-1])
+        sealed = self._sealed_index(counts)
+        index: dict[str, list[np.ndarray]] = {"shard": [], "row": []}
+        for i, n in enumerate(counts):
             index["shard"].append(np.full(n, i, dtype=np.int32))
             index["row"].append(np.arange(n, dtype=np.int32))
-            for k in INDEXED:
-                index[k].append(self._decode(i, k, slice(0, n)))
+            for k in INDEXED if sealed is None else ():
+                index.setdefault(k, []).append(self._decode(i, k, slice(0, n)))
         self.index = {
             k: (np.concatenate(v) if v else np.zeros(0, dtype=np.int32)) for k, v in index.items()
         }
+        for k in INDEXED:
+            self.index.setdefault(k, np.zeros(0, dtype=np.int32))
+        self.index.update(sealed or {})
+
+    def _sealed_index(self, counts: list[int]) -> dict[str, np.ndarray] | None:
+        """The INDEXED fields from the sealed index (:func:`seal`), or None when the manifest
+        lists none, or (with a warning naming the file) when it cannot be used."""
+        names = [p.name for p in self.shard_paths]
+        arrays, why = read_index(self.root, self.manifest.get("index"), names, counts, INDEXED)
+        if why:
+            warnings.warn(
+                f"buffer {self.root}: the sealed index {self.root / INDEX_FILE} is not used "
+                f"({why}); reading the per-cycle fields from the shards (slower; `dse buffer "
+                "verify` checks the shards)",
+                stacklevel=3,
+            )
+        return arrays
 
     def _check_listed(self) -> None:
         """A sealed build's shards (manifest ``"shards"``) are exactly the ones on disk."""

@@ -1,9 +1,10 @@
 """``dse buffer verify``: every chunk of every shard decoded (its zstd checksum checked) and every
 shard's digest compared with the one its build recorded (shard ``sha256`` and the manifest's
-``"shards"`` list)."""
+``"shards"`` list), and the sealed index (``index.npz``) compared with the fields it copies."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,9 @@ from tqdm import tqdm
 from dse.data.buffer import (
     CHUNK_CYCLES,
     FIELDS,
+    INDEX_FILE,
+    INDEXED,
+    Buffer,
     BufferError,
     field_dims,
     read_manifest,
@@ -70,6 +74,23 @@ def _shard_problems(path: Path, listed: dict[str, Any] | None) -> list[str]:
     return problems
 
 
+def _index_problems(root: Path, manifest: dict[str, Any]) -> list[str]:
+    """What is wrong with the sealed index of the buffer at ``root``: not readable as listed
+    (the reason Buffer would warn with), or fields that differ from the shards' own."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sealed = Buffer(root, manifest=manifest)
+    if caught:
+        return [str(w.message) for w in caught]
+    decoded = Buffer(root, manifest={k: v for k, v in manifest.items() if k != "index"})
+    return [
+        f"field {k!r} differs from the shards' ({int(np.sum(sealed.index[k] != decoded.index[k]))}"
+        " cycles)"
+        for k in INDEXED
+        if not np.array_equal(sealed.index[k], decoded.index[k])
+    ]
+
+
 def verify_buffer(
     root: str | Path, progress: bool = True, report: Callable[[str], None] | None = None
 ) -> dict[str, Any]:
@@ -97,6 +118,12 @@ def verify_buffer(
                 report(f"{path.name}: {'; '.join(problems)}")
     if not paths and listed_all is None:
         raise BufferError(f"{root}: the buffer holds no shards")
+    if isinstance(manifest.get("index"), dict) and not damaged:
+        problems = _index_problems(root, manifest)
+        if problems:
+            damaged[INDEX_FILE] = problems
+            if report is not None:
+                report(f"{INDEX_FILE}: {'; '.join(problems)}")
     return {
         "buffer": str(root),
         "shards": len(paths),

@@ -3,6 +3,8 @@ shards missing from a sealed build, ``dse buffer verify``."""
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import shutil
 import subprocess
@@ -11,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from dse.data.buffer import CHUNK_CYCLES, Buffer, BufferError, field_dims
+from dse.data.buffer import CHUNK_CYCLES, INDEX_FILE, INDEXED, Buffer, BufferError, field_dims
 from dse.data.buffer_verify import verify_buffer
 from dse.data.chunks import chunk_files
 from dse.data.scenario import write_scenario
@@ -147,3 +149,76 @@ def test_dse_buffer_verify_exits_1_naming_the_damaged_shard(buffer):
     assert bad.returncode == 1
     assert shard.name in bad.stderr and "1 of" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def _decoded_index(buffer):
+    """The per-cycle index decoded from the shards (the manifest's sealed index left out)."""
+    manifest = json.loads((buffer / "manifest.json").read_text())
+    return Buffer(buffer, manifest={k: v for k, v in manifest.items() if k != "index"}).index
+
+
+def test_the_sealed_index_holds_the_shards_fields_and_is_what_a_buffer_reads(buffer, monkeypatch):
+    manifest = json.loads((buffer / "manifest.json").read_text())
+    assert manifest["index"]["file"] == INDEX_FILE and (buffer / INDEX_FILE).is_file()
+    assert manifest["index"]["shards"] == sorted(manifest["shards"])
+    decoded = _decoded_index(buffer)
+    # Opening a sealed buffer decodes none of the indexed fields shard by shard.
+    decodes = []
+    real = Buffer._decode
+    monkeypatch.setattr(
+        Buffer, "_decode", lambda self, i, k, rows: decodes.append(k) or real(self, i, k, rows)
+    )
+    sealed = Buffer(buffer)
+    assert decodes == []
+    assert set(sealed.index) == set(decoded)
+    for k in decoded:
+        np.testing.assert_array_equal(sealed.index[k], decoded[k])
+        assert sealed.index[k].dtype == decoded[k].dtype, k
+
+
+@pytest.mark.parametrize("damage", ["bytes", "missing", "cycles"])
+def test_a_damaged_sealed_index_is_not_used_and_verify_names_it(buffer, damage):
+    manifest_path = buffer / "manifest.json"
+    if damage == "bytes":
+        data = bytearray((buffer / INDEX_FILE).read_bytes())
+        data[len(data) // 2] ^= 0x01
+        (buffer / INDEX_FILE).write_bytes(bytes(data))
+        why = "SHA-256 differs"
+    elif damage == "missing":
+        (buffer / INDEX_FILE).unlink()
+        why = "file is missing"
+    else:  # an index of another build's cycles
+        manifest = json.loads(manifest_path.read_text())
+        manifest["index"]["cycles"][0] += 1
+        manifest_path.write_text(json.dumps(manifest))
+        why = "other shards or cycles"
+    with pytest.warns(UserWarning, match=rf"{INDEX_FILE} is not used \(.*{why}"):
+        opened = Buffer(buffer)
+    decoded = _decoded_index(buffer)
+    for k in INDEXED:  # the fields come from the shards instead: nothing silently wrong
+        np.testing.assert_array_equal(opened.index[k], decoded[k])
+    result = verify_buffer(buffer, progress=False)
+    assert list(result["damaged"]) == [INDEX_FILE]
+    assert why in result["damaged"][INDEX_FILE][0]
+    if damage == "bytes":
+        cmd = [sys.executable, "-m", "dse.apps.cli", "buffer", "verify", str(buffer)]
+        bad = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert bad.returncode == 1
+        assert f"the sealed index {INDEX_FILE} damaged" in bad.stderr and "0 of" not in bad.stderr
+
+
+def test_verify_finds_a_sealed_index_that_disagrees_with_the_shards(buffer):
+    """An index rewritten with a consistent digest but other labels (the digest only proves the
+    file is the one sealed): verify compares it with the shards' own fields."""
+    with np.load(buffer / INDEX_FILE) as npz:
+        arrays = {k: np.array(npz[k]) for k in npz.files}
+    arrays["situation"][0] = (arrays["situation"][0] % 4) + 1
+    data = io.BytesIO()
+    np.savez(data, **arrays)
+    (buffer / INDEX_FILE).write_bytes(data.getvalue())
+    manifest = json.loads((buffer / "manifest.json").read_text())
+    manifest["index"]["sha256"] = hashlib.sha256(data.getvalue()).hexdigest()
+    (buffer / "manifest.json").write_text(json.dumps(manifest))
+    result = verify_buffer(buffer, progress=False)
+    why = "field 'situation' differs from the shards' (1 cycles)"
+    assert result["damaged"] == {INDEX_FILE: [why]}
