@@ -270,6 +270,9 @@ class _Job:
     playback: dict[str, Any]
     seed: int
     exe: str
+    #: The planner's map prefetch thread: only where a core is left over by the workers (the
+    #: same drives either way; PlaybackConfig.planner_params).
+    prefetch: bool
 
 
 def _drive_method(
@@ -280,13 +283,14 @@ def _drive_method(
     if model is not None and model.endswith((".pt", ".pt2")):
         with tempfile.TemporaryDirectory(dir=job.out) as tmp:
             cmd = [job.exe, str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
-            cmd += [*playback.dse_plan_flags(), "--seed", str(job.seed), "--threads", "1"]
+            cmd += [*playback.dse_plan_flags(job.prefetch), "--seed", str(job.seed)]
+            cmd += ["--threads", "1"]
             cmd += ["--reward", model, "--inference-threads", "1", "--start-time", repr(t0)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-2000:]}")
             return planner_drive(Path(tmp), 0.0)
-    planner = _core.Planner(core, playback.planner_params(threads=1))
+    planner = _core.Planner(core, playback.planner_params(threads=1, prefetch=job.prefetch))
     loop = _core.ClosedLoopParams()
     loop.cycles = cycles
     loop.start_time_s = t0
@@ -419,6 +423,8 @@ def _jobs(
     config: TrafficLoopConfig,
 ) -> list[_Job]:
     exe = str(config.dse_plan or dse_plan_executable())
+    cores = os.cpu_count() or 1
+    prefetch = config.executor == "local" and _workers(config, len(chosen)) < cores
     jobs = []
     for src in chosen:
         folder = out / "drives" / slug(src.name)
@@ -433,9 +439,15 @@ def _jobs(
                 playback=asdict(playback),
                 seed=config.seed,
                 exe=exe,
+                prefetch=prefetch,
             )
         )
     return jobs
+
+
+def _workers(config: TrafficLoopConfig, drives: int) -> int:
+    """The processes that drive ``drives`` drives (one planner thread each)."""
+    return min(config.workers or os.cpu_count() or 1, max(1, drives))
 
 
 def _run_indexed(item: tuple[int, _Job]) -> tuple[int, dict[str, Any]]:
@@ -455,7 +467,7 @@ def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, An
     )
     executor = Executor.of(config.executor, config.ray_address, "TrafficLoopConfig")
     names = [j.name for j in todo]
-    workers = min(config.workers or os.cpu_count() or 1, max(1, len(todo)))
+    workers = _workers(config, len(todo))
     indexed = list(enumerate(todo))
     for k, result in executor.imap_unordered(_run_indexed, indexed, workers, names, "closed loop"):
         atomic_write_json(Path(todo[k].out) / "result.json", to_jsonable(result))

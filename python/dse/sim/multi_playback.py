@@ -26,6 +26,7 @@ from dse.sim.playback import (
     plan_units,
     playback_manifest,
     run_jobs,
+    worker_threads,
 )
 from dse.util.workers import Executor
 
@@ -204,7 +205,7 @@ def _plan_jobs(
     drives_table = []
     units: list[Unit] = []
     jobs: list[tuple[Any, ...]] = []
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads, prefetch = worker_threads(workers)
     for drive_id, (src, scenario, odo, _n) in enumerate(loaded):
         drive_units = plan_units(scenario, [odo], config)
         drives_table.append(
@@ -234,7 +235,8 @@ def _plan_jobs(
                 "group": src.group,
                 "local_segment_id": u.segment_id,
             }
-            jobs.append((len(units), src.scenario, odo, unit, str(out), config, threads, attrs))
+            job = (len(units), src.scenario, odo, unit, str(out), config, threads, attrs)
+            jobs.append((*job, None, prefetch))
             units.append(unit)
     return drives_table, units, jobs
 

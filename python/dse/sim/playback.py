@@ -284,11 +284,13 @@ def run_unit(
     threads: int = 1,
     attrs: dict[str, Any] | None = None,
     theta_star: dict[int, np.ndarray] | None = None,
+    prefetch: bool = True,
 ) -> dict[str, Any]:
     """Plays back one unit into its shard (resuming a partial shard). Returns counts.
     ``attrs``: extra shard attributes (a multi-scenario buffer records the scenario here).
     ``theta_star``: the expert's hidden weights per situation, needed (only) by
-    ``config.demonstrations`` "optimal" and "boltzmann" (see :func:`expert_demonstration`)."""
+    ``config.demonstrations`` "optimal" and "boltzmann" (see :func:`expert_demonstration`).
+    ``prefetch``: the planner's map prefetch thread (:func:`worker_threads`; the same cycles)."""
     if config.demonstrations != "projected" and theta_star is None:
         raise ValueError(
             f"run_unit(): demonstrations={config.demonstrations!r} needs the expert's theta_star"
@@ -297,7 +299,7 @@ def run_unit(
     if writer.complete:
         return {"cycles": 0, "skipped": len(unit.samples), "filtered": 0}
     scenario = _core.Scenario.load(scenario_path)
-    params = config.planner_params(threads)
+    params = config.planner_params(threads, prefetch=prefetch)
     planner = _core.Planner(scenario, params)
     demo = _core.Demonstration(config.demonstration_params())
     theta0 = np.asarray(_core.default_theta())
@@ -376,6 +378,16 @@ def expert_demonstration(
     logits = beta * value
     p = np.exp(logits - logits.max())
     return int((rng or np.random.default_rng()).choice(ok, p=p / p.sum()))
+
+
+def worker_threads(workers: int) -> tuple[int, bool]:
+    """Planner threads per worker when ``workers`` processes share this machine's cores, and
+    whether a map prefetch thread has a core to itself (False when the planners' threads fill
+    every core: its guesses would take CPU from the other workers, PlaybackConfig.planner_params).
+    """
+    cores = os.cpu_count() or 1
+    threads = max(1, cores // workers)
+    return threads, workers * threads < cores
 
 
 def _run_unit_star(args: tuple[Any, ...]) -> tuple[int, dict[str, Any]]:
@@ -511,9 +523,20 @@ def build_buffer(
     # A resumed build uses the truth its first part was built with (the manifest check above
     # refuses another one).
     truth = theta_star_from_manifest(manifest)
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads, prefetch = worker_threads(workers)
     jobs = [
-        (k, str(scenario_path), drives[u.drive_id], u, str(out), config, threads, None, truth)
+        (
+            k,
+            str(scenario_path),
+            drives[u.drive_id],
+            u,
+            str(out),
+            config,
+            threads,
+            None,
+            truth,
+            prefetch,
+        )
         for k, u in enumerate(units)
     ]
     sizes, names = [len(u.samples) for u in units], [u.name for u in units]

@@ -107,7 +107,12 @@ class PlaybackConfig:
                 f"got {self.min_future_s}"
             )
 
-    def planner_params(self, threads: int = 1) -> _core.PlannerParams:
+    def planner_params(self, threads: int = 1, prefetch: bool = True) -> _core.PlannerParams:
+        """The planner that samples this policy set, with ``threads`` threads. ``prefetch``
+        False: no map prefetch thread (PlannerParams.prefetch_maps; the same results). A batch
+        job whose workers already fill every core turns it off: the thread's guesses then take
+        CPU from the other workers (a fifth to a third of a closed-loop drive's CPU time on
+        NGSIM, benchmarks/closed_loop_cpu.py), and latency is nobody's concern there."""
         params = _core.PlannerParams()
         params.tree.branching = _core.PolicyTreeParams.branching_for(self.policies)
         params.tree.horizon_s = self.horizon_s
@@ -117,11 +122,14 @@ class PlaybackConfig:
         params.vehicle.sample_jerk_mps3 = self.sample_jerk_mps3
         params.prediction = PREDICTORS[self.predictor]
         params.num_threads = threads
+        params.prefetch_maps = prefetch
         return params
 
-    def dse_plan_flags(self) -> list[str]:
-        """The ``dse-plan`` options that sample this policy set."""
+    def dse_plan_flags(self, prefetch: bool = True) -> list[str]:
+        """The ``dse-plan`` options that sample this policy set (``prefetch``: as in
+        :meth:`planner_params`)."""
         return [
+            *([] if prefetch else ["--no-map-prefetch"]),
             "--policies",
             str(self.policies),
             "--horizon",

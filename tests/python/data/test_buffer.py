@@ -105,6 +105,29 @@ def test_rebuild_is_idempotent(course, reference, tmp_path):
     assert summary["cycles"] == 0  # every shard complete: nothing replanned
 
 
+def test_the_map_prefetch_thread_runs_only_on_a_spare_core_and_changes_no_cycle(
+    course, reference, tmp_path, monkeypatch
+):
+    import dse.sim.playback as playback
+
+    monkeypatch.setattr(playback.os, "cpu_count", lambda: 3)
+    assert playback.worker_threads(1) == (3, False)  # its threads fill the cores
+    assert playback.worker_threads(2) == (1, True)  # one core left over
+    assert playback.worker_threads(3) == (1, False)
+    assert playback.worker_threads(4) == (1, False)
+    monkeypatch.undo()
+    assert not CONFIG.planner_params(prefetch=False).prefetch_maps
+    assert "--no-map-prefetch" in CONFIG.dse_plan_flags(prefetch=False)
+    assert "--no-map-prefetch" not in CONFIG.dse_plan_flags()
+    # The reference was built by one worker whose threads fill the cores (no prefetch thread);
+    # the same build with one gives the same cycles.
+    monkeypatch.setattr(playback, "worker_threads", lambda workers: (1, True))
+    path, scenario, drives = course
+    out = tmp_path / "prefetched"
+    build_buffer(path, scenario, drives, out, CONFIG, workers=1, progress=False)
+    _assert_same_buffers(reference, out)
+
+
 def test_a_refusal_names_the_first_difference_of_the_manifests():
     a = {"planner": {"policies": 512, "steps": 30}, "drives": [{"name": "a"}, {"name": "b"}]}
     b = {"planner": {"policies": 512, "steps": 30}, "drives": [{"name": "a"}, {"name": "c"}]}
