@@ -307,6 +307,45 @@ TEST_P(DsePlanEncoder, ALearnedEncoderDrivesAndLogsItsWeightsAndTiming) {
   EXPECT_EQ(config.at("reward").at("history"), 2);
 }
 
+TEST_P(DsePlanEncoder, ServeDrivesEachRequestAsItsOwnCallWouldAndAnswersEveryLine) {
+  if (!DSE_WITH_TORCH_BUILD) GTEST_SKIP() << "this build has no libtorch";
+  const std::string model =
+      GetParam() == "aoti" ? std::string(DSE_TEST_ENCODER_DIR) + "/good.pt2" : test_encoder("good");
+  const Result alone = run_straight("--reward '" + model + "'");
+  ASSERT_EQ(alone.exit_code, 0) << alone.err;
+  const auto reference = drive_columns(dir_ / "out" / "trajectory.csv");
+  ASSERT_EQ(reference.size(), 3u);
+  auto request = [&](const std::string& out, const std::string& scenario) {
+    return json({scenario, "--cycles", "3", "--policies", "1024", "--out", (dir_ / out).string(),
+                 "--reward", model})
+        .dump();
+  };
+  const std::string requests =
+      write("requests.jsonl", request("a", test::data_path("straight.json")) + "\n" +
+                                  request("b", (dir_ / "missing.json").string()) + "\n" +
+                                  "not json\n" + R"(["--cycles", "0"])" + "\n" +
+                                  request("c", test::data_path("straight.json")) + "\n");
+  const Result r = run("--serve < '" + requests + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::vector<json> replies;
+  std::stringstream lines(r.out);
+  for (std::string line; std::getline(lines, line);) replies.push_back(json::parse(line));
+  ASSERT_EQ(replies.size(), 5u) << r.out;
+  EXPECT_EQ(replies[0], json({{"ok", true}}));
+  EXPECT_EQ(replies[1].at("ok"), false);
+  EXPECT_THAT(replies[1].at("error").get<std::string>(), HasSubstr("missing.json"));
+  EXPECT_EQ(replies[2].at("ok"), false);  // not JSON: answered, and the server goes on
+  EXPECT_EQ(replies[3].at("ok"), false);
+  EXPECT_THAT(replies[3].at("error").get<std::string>(),
+              HasSubstr("--cycles: Value 0 not in range 1 to 100000"));
+  EXPECT_EQ(replies[4], json({{"ok", true}}));
+  // Each drive is the drive of a call of its own (the model loaded again: no state carried).
+  EXPECT_EQ(drive_columns(dir_ / "a" / "trajectory.csv"), reference);
+  EXPECT_EQ(drive_columns(dir_ / "c" / "trajectory.csv"), reference);
+  EXPECT_EQ(json::parse(read_text(dir_ / "c" / "summary.json")).at("reward_inferences"), 3);
+  EXPECT_THAT(r.err, Not(HasSubstr("dse-plan: cycle")));  // no progress lines in serve mode
+}
+
 TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
   std::vector<std::pair<std::string, std::string>> cases = {
       {(dir_ / "missing.pt").string(), "cannot read the file"},

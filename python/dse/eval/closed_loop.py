@@ -59,7 +59,7 @@ from dse.irl.registry import BASELINE, HUMAN, named_runs
 from dse.irl.train import load_model
 from dse.sim.playback import PlaybackConfig
 from dse.util.config import write_config
-from dse.util.executables import dse_plan_executable
+from dse.util.executables import PlanServer, dse_plan_executable
 from dse.util.fmt import slug
 from dse.util.io import atomic_write_json
 
@@ -202,15 +202,23 @@ def run_dse_plan(
     playback: PlaybackConfig,
     config: ClosedLoopConfig,
     reward: Path | None = None,
+    server: PlanServer | None = None,
 ) -> Path:
     """Runs ``dse-plan`` (``--reward`` when given) into ``out`` with the policy set of
-    ``playback`` (a buffer's); raises ClosedLoopError with its message on failure. Returns
-    ``out``."""
-    cmd = [str(exe), str(scenario), "--out", str(out), "--cycles", str(cycles)]
-    cmd += [*playback.dse_plan_flags(), "--threads", str(config.threads)]
-    cmd += ["--seed", str(config.seed)]
+    ``playback`` (a buffer's), in ``server`` when given (the same drive; one process for many
+    drives); raises ClosedLoopError with its message on failure. Returns ``out``."""
+    args = [str(scenario), "--out", str(out), "--cycles", str(cycles)]
+    args += [*playback.dse_plan_flags(), "--threads", str(config.threads)]
+    args += ["--seed", str(config.seed)]
     if reward is not None:
-        cmd += ["--reward", str(reward), "--inference-threads", str(config.inference_threads)]
+        args += ["--reward", str(reward), "--inference-threads", str(config.inference_threads)]
+    if server is not None:
+        try:
+            server.drive(args)
+        except RuntimeError as err:
+            raise ClosedLoopError(str(err)) from None
+        return out
+    cmd = [str(exe), *args]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise ClosedLoopError(
@@ -325,19 +333,30 @@ def _drive_all(
         samples[HUMAN][seg] = drive_samples(course, seg, human, human, is_human=True)
     jobs = [(name, seg) for name in models for seg in humans]
     bar = tqdm(jobs, desc="closed loop", unit="drive", disable=not config.progress)
-    for name, seg in bar:
-        bar.set_postfix_str(f"{name} segment {seg}", refresh=False)
-        human = humans[seg]
-        duration = float(human.t[-1] - human.t[0])
-        cycles = math.ceil((config.time_factor * duration + config.extra_s) * 10)
-        run_out = out / "drives" / slug(name) / f"segment_{seg:02d}"
-        run_dse_plan(
-            setup.exe, seg_scenarios[seg], run_out, cycles, setup.playback, config, models[name]
-        )
-        d = planner_drive(run_out, float(human.t[0]))
-        drives.setdefault(name, {})[seg] = d
-        samples.setdefault(name, {})[seg] = drive_samples(course, seg, d, human)
-    bar.close()
+    server = PlanServer(setup.exe)  # one dse-plan for every drive: libtorch loads once
+    try:
+        for name, seg in bar:
+            bar.set_postfix_str(f"{name} segment {seg}", refresh=False)
+            human = humans[seg]
+            duration = float(human.t[-1] - human.t[0])
+            cycles = math.ceil((config.time_factor * duration + config.extra_s) * 10)
+            run_out = out / "drives" / slug(name) / f"segment_{seg:02d}"
+            run_dse_plan(
+                setup.exe,
+                seg_scenarios[seg],
+                run_out,
+                cycles,
+                setup.playback,
+                config,
+                models[name],
+                server,
+            )
+            d = planner_drive(run_out, float(human.t[0]))
+            drives.setdefault(name, {})[seg] = d
+            samples.setdefault(name, {})[seg] = drive_samples(course, seg, d, human)
+    finally:
+        server.close()
+        bar.close()
     return drives, samples
 
 

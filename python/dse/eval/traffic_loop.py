@@ -14,7 +14,8 @@ constant velocity by default, or constant acceleration; ``TrafficLoopConfig.pred
 every method with another). The drive runs in C++: the bound closed loop
 (``_core.drive_closed_loop``) for theta0 and the JSON models, ``dse-plan --reward`` for the
 exported encoders (the extension has no libtorch); both are the same ``drive_closed_loop``.
-Python only orchestrates and scores.
+Each worker keeps one ``dse-plan --serve`` (:class:`dse.util.executables.PlanServer`) for every
+encoder drive, so libtorch loads once per worker. Python only orchestrates and scores.
 
 **Methods.** The log replay (the human, scored by the same checks), theta0 (``baseline``), and
 every run given: the direct-search fixed theta and each learned method through its exported
@@ -34,12 +35,12 @@ the other vehicles), the exported models and the drives' scenarios.
 
 from __future__ import annotations
 
+import atexit
 import copy
 import hashlib
 import json
 import math
 import os
-import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -67,7 +68,7 @@ from dse.sim.multi_playback import DriveSource, find_drive_sources
 from dse.sim.playback import PlaybackConfig, online_situations
 from dse.util import polyline as pl
 from dse.util.config import to_jsonable, write_config
-from dse.util.executables import dse_plan_executable
+from dse.util.executables import PlanServer, dse_plan_executable
 from dse.util.fmt import slug
 from dse.util.io import atomic_write_json, file_digest, read_json
 from dse.util.series import robust_slope
@@ -275,6 +276,19 @@ class _Job:
     prefetch: bool
 
 
+#: This process's ``dse-plan --serve`` per executable: a worker drives every encoder through
+#: one (the libtorch runtime loads once per worker, not once per drive and encoder).
+_PLAN_SERVERS: dict[str, PlanServer] = {}
+
+
+def _plan_server(exe: str) -> PlanServer:
+    server = _PLAN_SERVERS.get(exe)
+    if server is None:
+        server = _PLAN_SERVERS[exe] = PlanServer(Path(exe))
+        atexit.register(server.close)
+    return server
+
+
 def _drive_method(
     job: _Job, core: Any, scenario_path: Path, model: str | None, cycles: int, t0: float
 ) -> Drive:
@@ -282,13 +296,10 @@ def _drive_method(
     playback = PlaybackConfig(**{**job.playback, "seed": job.seed})
     if model is not None and model.endswith((".pt", ".pt2")):
         with tempfile.TemporaryDirectory(dir=job.out) as tmp:
-            cmd = [job.exe, str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
-            cmd += [*playback.dse_plan_flags(job.prefetch), "--seed", str(job.seed)]
-            cmd += ["--threads", "1"]
-            cmd += ["--reward", model, "--inference-threads", "1", "--start-time", repr(t0)]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-2000:]}")
+            args = [str(scenario_path), "--out", tmp, "--cycles", str(cycles)]
+            args += [*playback.dse_plan_flags(job.prefetch), "--seed", str(job.seed)]
+            args += ["--threads", "1", "--reward", model, "--inference-threads", "1"]
+            _plan_server(job.exe).drive([*args, "--start-time", repr(t0)])
             return planner_drive(Path(tmp), 0.0)
     planner = _core.Planner(core, playback.planner_params(threads=1, prefetch=job.prefetch))
     loop = _core.ClosedLoopParams()

@@ -13,6 +13,7 @@ import os
 import re
 from collections.abc import Iterator
 from contextlib import contextmanager
+from itertools import accumulate
 from pathlib import Path
 from typing import IO, Any
 
@@ -35,7 +36,8 @@ MAX_JSON_DEPTH = 64
 
 # A JSON string (its escapes included) and the brackets outside strings: the depth check.
 _STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')
-_BRACKET = re.compile(r"[\[\]{}]")
+_NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+_NESTING = {"[": 1, "{": 1, "]": -1, "}": -1}
 
 
 def temporary_path(path: str | os.PathLike[str], suffix: str = "") -> Path:
@@ -127,13 +129,11 @@ def parse_json_text(data: bytes | str, where: str) -> Any:
     and objects deeper than :data:`MAX_JSON_DEPTH`, is malformed, or repeats a key in an
     object (``json.loads`` keeps the last one silently)."""
     text = decode_utf8(data, where) if isinstance(data, bytes) else data
-    depth = 0
-    for bracket in _BRACKET.finditer(_STRING.sub("", text)):
-        depth += 1 if bracket.group() in "[{" else -1
-        if depth > MAX_JSON_DEPTH:
-            raise ValueError(
-                f"{where}: arrays and objects nest deeper than {MAX_JSON_DEPTH} levels"
-            )
+    # The nesting depth after each bracket outside strings (running sums in C: a scenario's
+    # trajectories hold thousands of brackets).
+    brackets = _NOT_BRACKET.sub("", _STRING.sub("", text))
+    if max(accumulate(map(_NESTING.__getitem__, brackets)), default=0) > MAX_JSON_DEPTH:
+        raise ValueError(f"{where}: arrays and objects nest deeper than {MAX_JSON_DEPTH} levels")
 
     def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
         out: dict[str, Any] = {}
