@@ -18,7 +18,7 @@ import torch
 import zarr
 
 from dse.apps.cli import main
-from dse.data.buffer import Buffer, create_or_check_manifest
+from dse.data.buffer import Buffer, create_or_check_manifest, seal
 from dse.data.scenario import write_scenario
 from dse.eval.open_loop import EvaluateConfig, expert_metrics
 from dse.irl import PIDIRL, PIIRL, FeatureScale, load_cycles, load_model
@@ -56,6 +56,7 @@ def buffer(tmp_path_factory) -> Path:
             with every_chunk():
                 split = group["split"]
                 split[:] = 1
+    seal(out)  # the sealed index copies the split: an edit after sealing is sealed again
     return out
 
 
@@ -265,6 +266,7 @@ def test_bad_input_raises_clear_errors(buffer: Path, tmp_path: Path) -> None:
         with every_chunk():
             split = group["split"]
             split[:] = 0
+    seal(broken)
     with pytest.raises(ValueError, match="no cycles in split 'test'"):
         train(broken, TrainConfig(epochs=1, progress=False), tmp_path / "run0")
     for shard in shards:
@@ -272,6 +274,7 @@ def test_bad_input_raises_clear_errors(buffer: Path, tmp_path: Path) -> None:
         with every_chunk():
             filtered = group["filtered"]
             filtered[:] = True
+    seal(broken)
     with pytest.raises(ValueError, match="no valid demonstration"):
         load_cycles(broken, "train")
 
