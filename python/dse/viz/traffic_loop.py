@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from io import BytesIO
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -20,7 +19,6 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np
 from matplotlib import colormaps
-from matplotlib.animation import PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.colors import same_color
@@ -33,6 +31,7 @@ from dse import _core
 from dse.data.scenario import ScenarioDoc, validate_scenario
 from dse.data.trajectory import Drive
 from dse.irl.registry import HUMAN
+from dse.util.io import atomic_path
 from dse.viz.course import _box_corners, _draw_lanes, _draw_objects_and_stop_lines
 from dse.viz.style import METHOD_COLORS
 
@@ -442,6 +441,10 @@ class _Frame:
     egos: list[tuple[Line2D, Polygon, Drive, _Track]]
     clock: Any
 
+    def artists(self) -> list[Any]:
+        """Every artist a frame moves."""
+        return [self.others, self.clock, *(a for line, box, _, _ in self.egos for a in (line, box))]
+
     def update(self, scene: _Scene, time_s: float) -> None:
         """Moves every artist to ``time_s`` (an ego's box is hidden outside its drive)."""
         self.others.set_verts(list(_boxes_at(scene.others, time_s)))
@@ -486,26 +489,29 @@ def _frame_artists(ax: Any, scene: _Scene) -> _Frame:
     return _Frame(others=others, egos=egos, clock=clock)
 
 
-class _GifWriter(PillowWriter):
-    """PillowWriter that turns each frame into 256 colours as it comes (Pillow's fast octree)
-    instead of all frames by median cut when the file is saved: about 3x faster in all, a third
-    of the memory, a smaller file; the pictures hold few colours, so nothing visible is lost."""
-
-    def setup(self, fig: Any, outfile: Any, dpi: float | None = None) -> None:
-        super().setup(fig, outfile, dpi=dpi)
-        self._paletted: list[Image.Image] = []
-
-    def grab_frame(self, **savefig_kwargs: Any) -> None:
-        buf = BytesIO()
-        self.fig.savefig(buf, **{**savefig_kwargs, "format": "rgba", "dpi": self.dpi})
-        rgba = Image.frombuffer("RGBA", self.frame_size, buf.getbuffer(), "raw", "RGBA", 0, 1)
-        self._paletted.append(rgba.convert("RGB").quantize(method=Image.Quantize.FASTOCTREE))
-
-    def finish(self) -> None:
-        first, *rest = self._paletted
-        first.save(
-            self.outfile, save_all=True, append_images=rest, duration=int(1000 / self.fps), loop=0
-        )
+def _blitted_frames(
+    fig: Figure, ax: Any, scene: _Scene, frame: _Frame, times: np.ndarray
+) -> list[Image.Image]:
+    """The frames at ``times``, each in 256 colours (Pillow's fast octree: the pictures hold few
+    colours). The map, the axes and the legend do not move: they are drawn once, and each frame
+    restores that background and draws only the moving artists over it, in their z-order (all of
+    them lie above the map), about 4x faster than redrawing the whole figure per frame."""
+    moving = sorted(frame.artists(), key=lambda a: a.get_zorder())
+    for artist in moving:
+        artist.set_animated(True)  # left out of the background
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)  # _map_axes's: blitting needs Agg's buffers
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    for time_s in times:
+        frame.update(scene, float(time_s))
+        canvas.restore_region(background)
+        for artist in moving:
+            ax.draw_artist(artist)
+        rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+        frames.append(rgb.quantize(method=Image.Quantize.FASTOCTREE))
+    return frames
 
 
 def animate_traffic_drive(
@@ -544,9 +550,8 @@ def animate_traffic_drive(
     )
     _lay_out(fig, ax, scene)
     out = Path(path)
-    writer = _GifWriter(fps=fps)
-    with writer.saving(fig, str(out), dpi=fig.dpi):
-        for time_s in _frame_times(np.asarray(human.t, dtype=float), max_frames):
-            frame.update(scene, float(time_s))
-            writer.grab_frame()
+    times = _frame_times(np.asarray(human.t, dtype=float), max_frames)
+    first, *rest = _blitted_frames(fig, ax, scene, frame, times)
+    with atomic_path(out, suffix=".gif") as tmp:
+        first.save(tmp, save_all=True, append_images=rest, duration=int(1000 / fps), loop=0)
     return out

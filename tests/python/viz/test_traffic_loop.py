@@ -173,6 +173,36 @@ def test_the_animation_has_one_frame_per_human_time_stamp(
         assert gif.info["duration"] == 200
 
 
+def test_a_blitted_frame_is_the_frame_a_full_redraw_gives(scenario: ScenarioDoc) -> None:
+    """The animation draws the map once and only the moving artists per frame: each frame must
+    look as the whole figure redrawn at that time does (the GIF's palette aside)."""
+    from io import BytesIO
+
+    from dse.viz import traffic_loop as tl
+
+    human, drives = _drive(12), {"pidirl": _drive(10, y_m=1.0), "piirl": _drive(12, y_m=-1.0)}
+    scene = tl._scene(scenario, human, drives, None, "test")
+    fig, ax = tl._map_axes(scene, long_in=8.0, dpi=100, title="t")
+    frame = tl._frame_artists(ax, scene)
+    tl._lay_out(fig, ax, scene)
+    times = np.asarray(human.t)[[0, 5, 11]]
+    blitted = tl._blitted_frames(fig, ax, scene, frame, times)
+    for artist in frame.artists():
+        artist.set_animated(False)
+    for time_s, image in zip(times, blitted, strict=True):
+        frame.update(scene, float(time_s))
+        buf = BytesIO()
+        fig.savefig(buf, format="rgba", dpi=fig.dpi)
+        w, h = fig.canvas.get_width_height()
+        full = np.frombuffer(buf.getvalue(), np.uint8).reshape(h, w, 4)[..., :3].astype(int)
+        got = np.asarray(image.convert("RGB")).astype(int)
+        assert got.shape == full.shape
+        off = np.abs(got - full).max(axis=2)
+        assert (off > 40).mean() < 1e-3, (time_s, (off > 40).mean())  # palette rounding only
+    frame.update(scene, float(times[-1]))
+    assert any(box.get_visible() for _, box, _, _ in frame.egos)
+
+
 def test_the_animation_honours_max_frames(tmp_path: Path, scenario: ScenarioDoc) -> None:
     out = animate_traffic_drive(
         scenario, _drive(30), {"pidirl": _drive(30, y_m=1.0)}, tmp_path / "d.gif", max_frames=7
