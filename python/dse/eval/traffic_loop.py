@@ -469,6 +469,9 @@ def _drive_all(jobs: list[_Job], config: TrafficLoopConfig) -> list[dict[str, An
     """Runs the jobs whose result is not on disk yet (resume), on the configured executor (a
     result is written as its drive finishes)."""
     todo = [j for j in jobs if not (Path(j.out) / "result.json").exists()]
+    # Longest first (the recording's size: its road users times its length), so that the last
+    # drives to finish are short ones and no worker idles long at the end.
+    todo.sort(key=lambda j: -Path(j.scenario).stat().st_size)
     bar = tqdm(
         total=len(jobs),
         initial=len(jobs) - len(todo),
