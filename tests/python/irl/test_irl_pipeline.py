@@ -104,6 +104,34 @@ def test_pidirl_overfits_a_tiny_buffer(buffer: Path) -> None:
     assert best < linear_loss  # one linear reward cannot fit every cycle; the encoder can
 
 
+def _check_synthetic_closed_loop(runs: Path) -> None:
+    """The course's test segment driven by theta0, a linear and an encoder run, every drive in
+    one ``dse-plan --serve``: each is the drive of its own ``dse-plan`` call."""
+    from dse.data.trajectory import planner_drive
+    from dse.eval.closed_loop import ClosedLoopConfig, evaluate_closed_loop, run_dse_plan
+    from dse.sim.playback_config import PlaybackConfig
+    from dse.util.executables import dse_plan_executable
+
+    config = ClosedLoopConfig(plots=False, progress=False, segments=(1,), threads=1)
+    chosen = [runs / "piirl", runs / "pidirl"]
+    summary = evaluate_closed_loop(runs, config, runs=chosen)
+    assert set(summary["methods"]) >= {"baseline", "piirl", "pidirl"}, summary["methods"].keys()
+    out = runs / "closed_loop"
+    manifest = json.loads(
+        (Path(load_model(runs / "pidirl")[1]["buffer"]) / "manifest.json").read_text()
+    )
+    playback = PlaybackConfig.from_manifest(manifest)
+    for method, model in (("baseline", None), ("pidirl", out / "models" / "pidirl.pt")):
+        served = out / "drives" / method / "segment_01"
+        cycles = json.loads((served / "config.json").read_text())["cycles"]
+        alone = runs / "alone" / method
+        scenario = out / "scenarios" / "segment_01.json"
+        run_dse_plan(dse_plan_executable(), scenario, alone, cycles, playback, config, model)
+        a, b = planner_drive(served, 0.0), planner_drive(alone, 0.0)
+        for field in ("t", "x", "y", "yaw", "v", "a", "steer"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=method)
+
+
 def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
     runs = tmp_path / "runs"
     for method in METHODS:
@@ -148,6 +176,7 @@ def test_commands_run_end_to_end(buffer: Path, tmp_path: Path, capsys) -> None:
     assert (
         "--workers, --executor and --ray-address are for the open-loop" in capsys.readouterr().err
     )
+    _check_synthetic_closed_loop(runs)
     summary = json.loads((runs / "pidirl" / "evaluation" / "summary.json").read_text())
     assert summary["cycles"] == int(load_cycles(buffer, "test").target.sum())
     assert summary["per_segment"]["1"]["situation"] == 4
