@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -52,10 +53,15 @@ class PlanServer:
         )
         return self._proc
 
-    def _stderr_tail(self) -> str:
+    def _stderr_size(self) -> int:
+        return os.fstat(self._stderr.fileno()).st_size if self._stderr is not None else 0
+
+    def _stderr_since(self, mark: int) -> str:
+        """What the server wrote to stderr since it was ``mark`` bytes long (this request's
+        warnings and errors, not those of the drives before), cut to its last 2,000 characters."""
         if self._stderr is None:
             return ""
-        self._stderr.seek(0)
+        self._stderr.seek(mark)
         return self._stderr.read()[-2000:].strip()
 
     def drive(self, args: list[str]) -> None:
@@ -65,6 +71,7 @@ class PlanServer:
         proc = proc or self._start()
         assert proc.stdin is not None and proc.stdout is not None
         where = f"{self.exe} --serve: {' '.join([str(self.exe), *args])}"
+        mark = self._stderr_size()
         try:
             proc.stdin.write(json.dumps(args) + "\n")
             proc.stdin.flush()
@@ -74,12 +81,12 @@ class PlanServer:
         if not line:
             status = proc.wait()
             raise RuntimeError(
-                f"{where} failed: the server exited ({status}): {self._stderr_tail()}"
+                f"{where} failed: the server exited ({status}): {self._stderr_since(mark)}"
             )
         reply = json.loads(line)
         if not reply.get("ok"):
             raise RuntimeError(
-                f"{where} failed: {reply.get('error')} {self._stderr_tail()}".strip()
+                f"{where} failed: {reply.get('error')} {self._stderr_since(mark)}".strip()
             )
 
     def close(self) -> None:

@@ -53,3 +53,20 @@ def test_a_server_that_cannot_start_serving_names_its_stderr(tmp_path: Path) -> 
     with pytest.raises(RuntimeError, match=r"the server exited \(3\): no libtorch here"):
         server.drive(_args(tmp_path / "out"))
     server.close()
+
+
+def test_a_failed_drive_reports_only_its_own_stderr(tmp_path: Path) -> None:
+    fake = tmp_path / "dse-plan"
+    fake.write_text(
+        '#!/bin/sh\nn=0\nwhile read line; do n=$((n+1)); echo "warning $n" >&2;'
+        ' echo \'{"ok": false, "error": "no"}\'; done\n'
+    )
+    fake.chmod(0o755)
+    server = PlanServer(fake)
+    try:
+        with pytest.raises(RuntimeError, match=r"failed: no warning 1$"):
+            server.drive(["a"])
+        with pytest.raises(RuntimeError, match=r"failed: no warning 2$"):
+            server.drive(["b"])  # not the first drive's warning
+    finally:
+        server.close()
