@@ -58,6 +58,9 @@ void init_planner(py::module_& m) {
       .def_readwrite("prediction", &PlannerParams::prediction)
       .def_readwrite("prefetch_maps", &PlannerParams::prefetch_maps,
                      "build the next feature-map window ahead, on a background thread")
+      .def_readwrite("cull_users", &PlannerParams::cull_users,
+                     "each rollout segment looks only at the road users it can come near "
+                     "(identical features; False: all of them, the reference)")
       .def_readwrite("rollout", &PlannerParams::rollout,
                      "the rollout kernel (RolloutKernel; AUTO: the widest this CPU runs)")
       .def("validate", &PlannerParams::validate)

@@ -57,7 +57,19 @@ void FeatureContext::configure(const FeatureParams& features, const VehicleParam
   inv_sigma = static_cast<float>(1.0 / params.proximity_sigma_m);
   inv_sigma_stop = static_cast<float>(1.0 / params.stop_sigma_m);
   curb_margin = static_cast<float>(params.curb_margin_m);
-  object_cutoff_m = kObjectCutoffSigmas * params.proximity_sigma_m;
+  proximity_cutoff_m = kProximityCutoffSigmas * params.proximity_sigma_m;
+}
+
+void FeatureContext::set_users(const Predictor* users) {
+  predictor = users;
+  const int n = users != nullptr ? users->num_users() : 0;
+  user_reach2.resize(n);
+  for (int u = 0; u < n; ++u) {
+    const double cutoff = users->radius(u) + radius + proximity_cutoff_m;
+    const double contact = box_radius + users->box_radius(u);
+    const double reach = std::max(cutoff, contact);
+    user_reach2[u] = reach * reach;
+  }
 }
 
 void FeatureContext::set_start(float route_s, float lateral) {

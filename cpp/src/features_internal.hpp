@@ -27,15 +27,12 @@ inline constexpr int kMaxStops = 4;
 inline constexpr uint8_t kStopRequired = 1;  ///< the light is not green: a stop is due
 inline constexpr uint8_t kStopRed = 2;       ///< the light is red: crossing is invalid
 
-/// A static object adds to proximity only while its clearance is below this many
-/// proximity_sigma_m: beyond it exp(-c / sigma) < e^-8 ~ 3e-4, and skipping the exp there is
-/// most of what the feature costs in open road.
-inline constexpr double kObjectCutoffSigmas = 8.0;
-/// A road user adds to proximity only while its centre is within this distance of the ego's
-/// centre (compared squared, so most users cost one multiply-add): at the default 1 m sigma the
-/// skipped terms are below e^-45. Absolute, not in sigmas: a sigma above ~5 m truncates the tail.
-inline constexpr double kRoadUserCutoffM = 50.0;
-inline constexpr double kRoadUserCutoffM2 = kRoadUserCutoffM * kRoadUserCutoffM;
+/// A static object or a road user adds to proximity only while its clearance is below this
+/// many proximity_sigma_m: beyond it exp(-c / sigma) < e^-8 ~ 3e-4, and skipping the exp (and,
+/// for a road user, the square root) there is most of what the feature costs: in open road for
+/// objects, among recorded traffic for road users (feature definition 3; before it a road user
+/// counted out to 50 m between centres, and its terms were two thirds of a cycle on NGSIM).
+inline constexpr double kProximityCutoffSigmas = 8.0;
 /// Stop lines and route obstacles concern a state within this many route-lane half widths of
 /// the centreline (the route lane and the near half of a neighbour): a car in the next lane over
 /// neither stops at the route's line nor waits behind the route's obstacle.
@@ -62,7 +59,7 @@ struct FeatureContext {
   double wheelbase_m{0};
   float max_lat_accel{0};  ///< |a_lat| above this is invalid, m/s^2
   float inv_sigma{0}, inv_sigma_stop{0}, curb_margin{0};
-  double object_cutoff_m{0};  ///< kObjectCutoffSigmas * proximity_sigma_m
+  double proximity_cutoff_m{0};  ///< kProximityCutoffSigmas * proximity_sigma_m
   // The cycle's stop lines ahead (ascending route s) and their light per step.
   std::array<float, kMaxStops> stop_s{};
   int num_stops{0};
@@ -76,7 +73,11 @@ struct FeatureContext {
   /// speed along the route (0 for objects and stop lines). Set by the planner each cycle.
   std::vector<float> ahead_s, ahead_v2;
   float two_follow_decel{0};            ///< 2 * follow_decel_mps2 (0: no cap)
-  const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null)
+  const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null; set_users)
+  /// Per predicted user: the squared distance between centres below which step_proximity looks
+  /// at it, the larger of its proximity cutoff (clearance proximity_cutoff_m) and its contact
+  /// reach (the two boxes' half diagonals). set_users.
+  std::vector<double> user_reach2;
   /// The footprint margin at or below which a step is in contact with a curb / an object:
   /// 0 (touching), or for a root already overlapping one, its margin less one raster cell (a
   /// policy may leave the contact or keep it, not deepen it; the same contact reads up to a
@@ -101,6 +102,8 @@ struct FeatureContext {
   /// Throws std::invalid_argument for invalid params (FeatureParams::validate).
   void configure(const FeatureParams& features, const VehicleParams& vehicle, double dt_s,
                  int num_steps);
+  /// The cycle's predicted road users (null: none): sets predictor and user_reach2.
+  void set_users(const Predictor* users);
   /// The root: its vehicle centre's route s and lateral offset (sets s0, s_front0, side).
   void set_start(float route_s, float lateral);
   /// min_progress's target p_min = progress_fraction * v_ref * horizon, capped at the stop lines
@@ -175,21 +178,27 @@ template <int Stride>
 /// kRedLight bits to `invalid`. `ch`: the feature-map sample at the vehicle centre (kNumChannels,
 /// MapChannel order). `s_front_prev`: the front bumper's route s after the previous step,
 /// updated to this step's (a red stop line is crossed between two steps). `Stride`: channel c
-/// is ch[c * Stride] (the vectorised rollout's channel-major lanes).
+/// is ch[c * Stride] (the vectorised rollout's channel-major lanes). `users`: the predicted
+/// users to look at, ascending indices, `num_users` of them (the planner's per-segment list of
+/// those that can come within their user_reach2, Planner::near_users); null: all of them. A
+/// user left out adds nothing here that it would have added in the list.
 template <int Stride = 1>
 [[gnu::always_inline]] inline float step_proximity(const FeatureContext& ctx, int k,
                                                    const StepKinematics& st, const float* ch,
-                                                   uint8_t& invalid, float& s_front_prev) {
+                                                   uint8_t& invalid, float& s_front_prev,
+                                                   const int* users = nullptr, int num_users = 0) {
   float prox = 0.0f;
   const float c_obj = ch[kChObject * Stride] - ctx.radius;
-  if (c_obj < ctx.object_cutoff_m) prox += std::exp(-std::max(0.0f, c_obj) * ctx.inv_sigma);
+  if (c_obj < ctx.proximity_cutoff_m) prox += std::exp(-std::max(0.0f, c_obj) * ctx.inv_sigma);
   if (ctx.predictor != nullptr) {
     const Predictor& pred = *ctx.predictor;
-    for (int u = 0; u < pred.num_users(); ++u) {
+    const int n = users != nullptr ? num_users : pred.num_users();
+    for (int i = 0; i < n; ++i) {
+      const int u = users != nullptr ? users[i] : i;
       const Point2& q = pred.position(k, u);
       const double dx = q.x() - st.px, dy = q.y() - st.py;  // NaN where the user has left
       const double d2 = dx * dx + dy * dy;
-      if (!(d2 < kRoadUserCutoffM2)) continue;
+      if (!(d2 < ctx.user_reach2[u])) continue;
       const float c_user = static_cast<float>(std::sqrt(d2) - pred.radius(u)) - ctx.radius;
       prox += std::exp(-std::max(0.0f, c_user) * ctx.inv_sigma);
       // Contact: the ego's box against the user's predicted box (near ones only).
@@ -233,11 +242,11 @@ template <int Stride = 1>
 /// invalid and s_front_prev through memory is measurable in the rollout loop.
 [[gnu::always_inline]] inline void accumulate_step(const FeatureContext& ctx, int k,
                                                    const StepKinematics& st, const float* ch,
-                                                   float* f, uint8_t& invalid,
-                                                   float& s_front_prev) {
+                                                   float* f, uint8_t& invalid, float& s_front_prev,
+                                                   const int* users = nullptr, int num_users = 0) {
   const float w = ctx.weight[k];
   invalid |= accumulate_local<1>(ctx, k, w, st, ch, f);
-  f[kProximity] += w * step_proximity(ctx, k, st, ch, invalid, s_front_prev);
+  f[kProximity] += w * step_proximity(ctx, k, st, ch, invalid, s_front_prev, users, num_users);
 }
 
 /// How deep the ego's box (centre (px, py), heading (cos_yaw, sin_yaw)) overlaps curbs and

@@ -123,6 +123,15 @@ struct Planner::Context {
   bool has_deadline{false};
   Clock::time_point deadline;
   std::atomic<bool> deadline_hit{false};
+  /// Per level and predicted user (level-major): the centre of the circle around the user's
+  /// finite predicted centres over the level's segment steps, and `pad`, that circle's radius
+  /// plus the user's reach (FeatureContext::user_reach2); pad < 0: none finite (bound_users).
+  struct Extent {
+    double x{0}, y{0}, pad{-1};
+  };
+  std::vector<Extent> user_extents;
+  /// near_users' lists: per pool thread and level, room for every predicted user.
+  std::vector<int> near;
 };
 
 Planner::Planner(const Scenario& scenario, const PlannerParams& params)
@@ -150,7 +159,6 @@ Planner::Planner(const Scenario& scenario, const PlannerParams& params)
   fc.configure(params_.features, params_.vehicle, params_.tree.dt_s, N);
   fc.obstacles.reserve(scenario_.road.objects().size() + kReservedUserObstacles);
   fc.user_checked.reserve(kReservedUserObstacles);
-  fc.predictor = &predictor_;
   ctx_->center_offset = static_cast<float>(params_.vehicle.center_offset_m());
   kernel_ = params_.rollout;
   if (kernel_ == RolloutKernel::kAuto) {
@@ -317,12 +325,14 @@ const PolicySet& Planner::plan(const VehicleState& state,
   const auto rollout_start = Clock::now();
   tree_.sample_children(0, 0, root.cmd_steer, root.cmd_accel, root.v, ctx_->cycle_key);
   for (int n = 0; n < tree_.level_size(0); ++n) {
-    rollout(0, n, root, level0_[n]);
+    int num_near = 0;
+    const int* near = near_users(0, n, 1, root, 0, num_near);
+    rollout(0, n, root, level0_[n], near, num_near);
     tree_.sample_children(1, n, level0_[n].cmd_steer, level0_[n].cmd_accel, level0_[n].v,
                           ctx_->cycle_key);
   }
   ctx_->deadline_hit.store(false);
-  auto job = [this](int unit, int /*thread*/) { evaluate_unit(unit); };
+  auto job = [this](int unit, int thread) { evaluate_unit(unit, thread); };
   pool_->parallel_for(tree_.level_size(1), job);
   r.timing.rollout_ms = ms_since(rollout_start);
 
@@ -368,7 +378,9 @@ void Planner::prepare_context(double time_s, float speed_limit0) {
 
   // Obstacles in the route lane at the end of the horizon, in route arc length.
   predictor_.predict(scenario_.road_users, time_s, dt, N);
+  fc.set_users(&predictor_);
   mark_checked_users();
+  bound_users();
   // Static objects, sampled once for both: min_progress's obstacles overlap the route lane;
   // the reference's cap (set_ahead) follows the nearest one ahead that the car driving along
   // the centreline would run into (its centre within the two half widths).
@@ -496,7 +508,73 @@ void Planner::mark_checked_users() {
   }
 }
 
-void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
+void Planner::bound_users() {
+  Context& ctx = *ctx_;
+  const int users = predictor_.num_users();
+  ctx.user_extents.resize(static_cast<size_t>(kNumControlPoints) * users);
+  ctx.near.resize(static_cast<size_t>(pool_->num_threads()) * kNumControlPoints * users);
+  for (int level = 0; level < kNumControlPoints; ++level) {
+    const int k0 = tree_.segment_begin(level), k1 = k0 + tree_.segment_steps(level);
+    for (int u = 0; u < users; ++u) {
+      double x0 = std::numeric_limits<double>::infinity(), y0 = x0, x1 = -x0, y1 = -x0;
+      for (int k = k0; k < k1; ++k) {  // the steps rollout() looks the users up at
+        const Point2& p = predictor_.position(k, u);
+        if (!p.allFinite()) continue;
+        x0 = std::min(x0, p.x());
+        x1 = std::max(x1, p.x());
+        y0 = std::min(y0, p.y());
+        y1 = std::max(y1, p.y());
+      }
+      Context::Extent& e = ctx.user_extents[static_cast<size_t>(level) * users + u];
+      const double reach = std::sqrt(ctx.features.user_reach2[u]);
+      e = x0 <= x1 ? Context::Extent{0.5 * (x0 + x1), 0.5 * (y0 + y1),
+                                     0.5 * std::hypot(x1 - x0, y1 - y0) + reach}
+                   : Context::Extent{};
+    }
+  }
+}
+
+const int* Planner::near_users(int level, int first, int count, const Carry& from, int thread,
+                               int& n) {
+  // A step's vehicle centre is within R of the segment's first centre c0: the rear axle
+  // travels at most T * V (|ds| <= dt * max(|v|, |v'|) per step, step_travel, and a chord is
+  // no longer than its arc), and the centre offset turns by at most twice its length. A user
+  // whose extent circle (m, r) has |m - c0| >= reach + R + r is farther than its reach at every
+  // step of the segment (FeatureContext::user_reach2), so step_proximity would skip it there.
+  // 1 m covers rounding.
+  if (!params_.cull_users) {
+    n = 0;
+    return nullptr;  // step_proximity: all of them
+  }
+  Context& ctx = *ctx_;
+  const int users = predictor_.num_users();
+  int* out = ctx.near.data() + (static_cast<size_t>(thread) * kNumControlPoints + level) * users;
+  const double T = tree_.segment_steps(level) * params_.tree.dt_s;
+  const float* ctrl = tree_.controls(level) + 2 * static_cast<size_t>(first);
+  double up = std::max(0.0, from.cmd_accel), mag = std::abs(from.cmd_accel);
+  for (int i = 0; i < count; ++i) {
+    up = std::max(up, static_cast<double>(ctrl[2 * i + 1]));
+    mag = std::max(mag, std::abs(static_cast<double>(ctrl[2 * i + 1])));
+  }
+  // From a non-negative speed it stays in [0, v + up * T] (step_travel stops at zero).
+  const double V = from.v >= 0.0 ? from.v + up * T : std::abs(from.v) + mag * T;
+  const double offset = std::abs(ctx.center_offset);
+  const double travel = T * V + 2.0 * offset + 1.0;
+  const double cx = from.x + ctx.center_offset * from.heading.cos;
+  const double cy = from.y + ctx.center_offset * from.heading.sin;
+  const Context::Extent* e = ctx.user_extents.data() + static_cast<size_t>(level) * users;
+  n = 0;
+  for (int u = 0; u < users; ++u) {
+    if (e[u].pad < 0.0) continue;
+    const double lim = travel + e[u].pad;
+    const double dx = e[u].x - cx, dy = e[u].y - cy;
+    if (dx * dx + dy * dy < lim * lim) out[n++] = u;
+  }
+  return out;
+}
+
+void Planner::rollout(int level, int node, const Carry& from, Carry& to, const int* users,
+                      int num_users) {
   const internal::FeatureContext& fc = ctx_->features;
   const double center_offset = ctx_->center_offset;
   const double dt = params_.tree.dt_s;
@@ -558,7 +636,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
     }
     // Accumulate the step's features.
     const internal::StepKinematics kin{v, a, st.kappa, steer_rate, jerk, cy, sy, px, py};
-    internal::accumulate_step(fc, k0 + j, kin, to.ch, f, invalid, s_front_prev);
+    internal::accumulate_step(fc, k0 + j, kin, to.ch, f, invalid, s_front_prev, users, num_users);
     internal::footprint_step(fc, maps_, px, py, cy, sy, to.ch, invalid, k0 + j == last_step);
   }
   // At standstill a braking command only holds the car: the next segment starts from zero
@@ -587,7 +665,8 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
 // loops, exps and extra lookups vary by lane. Lanes past `count` repeat the last sibling and
 // are dropped.
 [[gnu::always_inline]] inline void Planner::rollout_block(int level, int first, int count,
-                                                          const Carry& from, Carry* to) {
+                                                          const Carry& from, Carry* to,
+                                                          const int* users, int num_users) {
   constexpr int W = kRolloutLanes;
   const internal::FeatureContext& fc = ctx_->features;
   const double center_offset = ctx_->center_offset;
@@ -699,8 +778,8 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
       if (!live[l]) continue;
       const internal::StepKinematics kin{v[l],  a[l],  kappa[l], steer_rate[l], jerk[l],
                                          hc[l], hs[l], px[l],    py[l]};
-      f[kProximity * W + l] +=
-          w * internal::step_proximity<W>(fc, k, kin, ch + l, invalid[l], s_front[l]);
+      f[kProximity * W + l] += w * internal::step_proximity<W>(fc, k, kin, ch + l, invalid[l],
+                                                               s_front[l], users, num_users);
       internal::footprint_step<W>(fc, maps_, px[l], py[l], hc[l], hs[l], ch + l, invalid[l],
                                   k == last_step);
     }
@@ -728,27 +807,32 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to) {
 
 // The kernel compiled for each instruction set (the ISA is the caller's: rollout_block and
 // what it calls are inlined into each).
-void Planner::rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to) {
-  rollout_block(level, first, count, from, to);
+void Planner::rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to,
+                                 const int* users, int num_users) {
+  rollout_block(level, first, count, from, to, users, num_users);
 }
 
 [[gnu::target("avx2")]] void Planner::rollout_block_avx2(int level, int first, int count,
-                                                         const Carry& from, Carry* to) {
-  rollout_block(level, first, count, from, to);
+                                                         const Carry& from, Carry* to,
+                                                         const int* users, int num_users) {
+  rollout_block(level, first, count, from, to, users, num_users);
 }
 
 // The tree walk below the serial level 0: rolls out `count` sibling nodes of `level` from `first`
 // (one kernel call, or rollout() node by node for the scalar kernel), then, depth first, samples
 // each one's children and descends into them block by block, finishing the leaves. Works for any
 // number of levels; `carries` holds kRolloutLanes carries per level.
-void Planner::descend_block(int level, int first, int count, const Carry& parent, Carry* carries) {
+void Planner::descend_block(int level, int first, int count, const Carry& parent, Carry* carries,
+                            int thread) {
   Carry* c = carries + static_cast<size_t>(level) * kRolloutLanes;
+  int num_near = 0;
+  const int* near = near_users(level, first, count, parent, thread, num_near);
   if (kernel_ == RolloutKernel::kAvx2) {
-    rollout_block_avx2(level, first, count, parent, c);
+    rollout_block_avx2(level, first, count, parent, c, near, num_near);
   } else if (kernel_ == RolloutKernel::kSse2) {
-    rollout_block_sse2(level, first, count, parent, c);
+    rollout_block_sse2(level, first, count, parent, c, near, num_near);
   } else {
-    for (int i = 0; i < count; ++i) rollout(level, first + i, parent, c[i]);
+    for (int i = 0; i < count; ++i) rollout(level, first + i, parent, c[i], near, num_near);
   }
   for (int i = 0; i < count; ++i) {
     const int node = first + i;
@@ -760,7 +844,7 @@ void Planner::descend_block(int level, int first, int count, const Carry& parent
     const int b = tree_.params().branching[level + 1];
     for (int child = node * b; child < (node + 1) * b; child += kRolloutLanes) {
       descend_block(level + 1, child, std::min(kRolloutLanes, (node + 1) * b - child), c[i],
-                    carries);
+                    carries, thread);
     }
   }
 }
@@ -780,7 +864,7 @@ void Planner::finish_leaf(int leaf, const Carry& carry) {
   r.value[leaf] = value;
 }
 
-void Planner::evaluate_unit(int unit) {
+void Planner::evaluate_unit(int unit, int thread) {
   static_assert(kNumControlPoints >= 2, "the parallel units are level-1 subtrees");
   // A unit is level-1 node `unit` and its subtree: a contiguous block of leaves.
   const int leaves = tree_.num_policies() / tree_.level_size(1);
@@ -797,7 +881,7 @@ void Planner::evaluate_unit(int unit) {
     return;
   }
   std::array<Carry, kNumControlPoints * kRolloutLanes> carries;
-  descend_block(1, unit, 1, level0_[tree_.parent(1, unit)], carries.data());
+  descend_block(1, unit, 1, level0_[tree_.parent(1, unit)], carries.data(), thread);
 }
 
 void Planner::select() {

@@ -541,6 +541,13 @@ class PlannerParams:
     def __repr__(self) -> str: ...
     def validate(self) -> None: ...
     @property
+    def cull_users(self) -> bool:
+        """
+        each rollout segment looks only at the road users it can come near (identical features; False: all of them, the reference)
+        """
+    @cull_users.setter
+    def cull_users(self, arg0: bool) -> None: ...
+    @property
     def deadline_ms(self) -> float:
         """
         0 = no deadline

@@ -79,7 +79,7 @@ TEST_F(FeatureUnit, ConfigureDerivesTheDiscountWeightsAndTheVehicleConstants) {
   EXPECT_FLOAT_EQ(ctx_.radius, 0.9f);
   EXPECT_FLOAT_EQ(ctx_.half_length, 2.25f);
   EXPECT_EQ(ctx_.stop_flags.size(), static_cast<size_t>(kSteps + 1) * kMaxStops);
-  EXPECT_DOUBLE_EQ(ctx_.object_cutoff_m, kObjectCutoffSigmas * 1.0);
+  EXPECT_DOUBLE_EQ(ctx_.proximity_cutoff_m, kProximityCutoffSigmas * 1.0);
 }
 
 TEST_F(FeatureUnit, ABenignStepCostsNothingAndIsValid) {
@@ -193,9 +193,9 @@ TEST_F(FeatureUnit, ProximityToAStaticObjectIsExpOfMinusTheCircleClearance) {
 }
 
 TEST_F(FeatureUnit, ProximityIgnoresObjectsBeyondTheCutoffAndTouchingOneIsInvalid) {
-  ch_[kChObject] = 0.9f + static_cast<float>(kObjectCutoffSigmas) + 0.01f;
+  ch_[kChObject] = 0.9f + static_cast<float>(kProximityCutoffSigmas) + 0.01f;
   EXPECT_EQ(step()[kProximity], 0.0f);
-  ch_[kChObject] = 0.9f + static_cast<float>(kObjectCutoffSigmas) - 0.01f;
+  ch_[kChObject] = 0.9f + static_cast<float>(kProximityCutoffSigmas) - 0.01f;
   EXPECT_GT(step()[kProximity], 0.0f);
   ch_[kChObject] = 0.5f;  // inside the circle: clearance clamped at 0, exp(0) = 1
   EXPECT_FLOAT_EQ(step()[kProximity], w());
@@ -203,20 +203,50 @@ TEST_F(FeatureUnit, ProximityIgnoresObjectsBeyondTheCutoffAndTouchingOneIsInvali
   EXPECT_EQ(invalid_, kValid);
 }
 
-TEST_F(FeatureUnit, ProximityToARoadUserAtTheSameStepIsExpOfMinusItsClearance) {
-  // One user standing 6 m left of the ego's centre: its circle has radius 0.9 + 4.5 / 4.
+// One user standing 6 m left of the ego's centre (x = 0, y = 6), predicted over the horizon.
+Predictor standing_user_6m_left() {
   RoadUser user;
   user.trajectory = {{0.0, 0.0, 6.0, 0.0, 0.0}};
   Predictor predictor;
   predictor.predict({user}, 0.0, kDt, kSteps);
-  ctx_.predictor = &predictor;
+  return predictor;
+}
+
+TEST_F(FeatureUnit, ProximityToARoadUserAtTheSameStepIsExpOfMinusItsClearance) {
+  // Its circle has radius 0.9 + 4.5 / 4.
+  const Predictor predictor = standing_user_6m_left();
+  ctx_.set_users(&predictor);
   const double r_user = 0.9 + 4.5 / 4.0;
   ASSERT_DOUBLE_EQ(predictor.radius(0), r_user);
   const float clearance = static_cast<float>(6.0 - r_user) - 0.9f;
   EXPECT_FLOAT_EQ(step()[kProximity], w() * std::exp(-clearance));
-  // Beyond the cutoff the user adds nothing.
-  kin_.py = -(kRoadUserCutoffM - 6.0) - 0.1;
+  // Up to a clearance of kProximityCutoffSigmas sigmas (1 m) it counts, beyond it not.
+  const double edge = r_user + 0.9 + kProximityCutoffSigmas;  // between the centres
+  kin_.py = 6.0 - (edge - 0.01);
+  EXPECT_FLOAT_EQ(step()[kProximity],
+                  w() * std::exp(-static_cast<float>(kProximityCutoffSigmas - 0.01)));
+  kin_.py = 6.0 - (edge + 0.01);
   EXPECT_EQ(step()[kProximity], 0.0f);
+}
+
+TEST_F(FeatureUnit, ARoadUserIsLookedAtWithinTheLargerOfItsCutoffAndItsContactReach) {
+  const Predictor predictor = standing_user_6m_left();
+  ctx_.set_users(&predictor);
+  ASSERT_EQ(ctx_.user_reach2.size(), 1u);
+  const double cutoff = predictor.radius(0) + ctx_.radius + kProximityCutoffSigmas;
+  EXPECT_DOUBLE_EQ(ctx_.user_reach2[0], cutoff * cutoff);
+  // A sigma so small that the cutoff ends inside the boxes' reach: the contact check still
+  // sees a user whose box the ego's could touch.
+  FeatureParams sharp;
+  sharp.proximity_sigma_m = 0.05;
+  ctx_.configure(sharp, VehicleParams{}, kDt, kSteps);
+  ctx_.set_users(&predictor);
+  const double contact = ctx_.box_radius + predictor.box_radius(0);
+  ASSERT_GT(contact, predictor.radius(0) + ctx_.radius + kProximityCutoffSigmas * 0.05);
+  EXPECT_DOUBLE_EQ(ctx_.user_reach2[0], contact * contact);
+  ctx_.set_users(nullptr);
+  EXPECT_TRUE(ctx_.user_reach2.empty());
+  EXPECT_EQ(ctx_.predictor, nullptr);
 }
 
 TEST_F(FeatureUnit, ProximityToTheNextStopLineAheadWhileItsLightIsNotGreen) {

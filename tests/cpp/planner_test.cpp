@@ -659,6 +659,72 @@ TEST(Planner, VectorisedRolloutsGiveTheScalarSetBitForBit) {
   }
 }
 
+TEST(Planner, CullingTheRoadUsersPerSegmentChangesNoFeature) {
+  // Road users in the band the culling decides on: 12-90 m from the ego, standing or driving
+  // towards it, across or away, one of them leaving the recording mid-horizon (the oracle's
+  // NaN). Nothing else is near, so a user that a policy passes at the edge of its cutoff is
+  // all the proximity there is: a user culled that comes within its reach changes the feature.
+  test::StraightRoad road;
+  road.length_m = 500.0;
+  std::mt19937 rng(5);
+  auto uniform = [&](double lo, double hi) {
+    return std::uniform_real_distribution<>(lo, hi)(rng);
+  };
+  for (int u = 0; u < 40; ++u) {
+    const double bearing = uniform(-M_PI, M_PI), dist = uniform(12.0, 90.0);
+    const double x = 200.0 + dist * std::cos(bearing), y = dist * std::sin(bearing);
+    const double speed = u % 3 == 0 ? 0.0 : uniform(0.0, 20.0);
+    const double yaw = u % 2 == 0 ? bearing + M_PI + uniform(-0.5, 0.5) : uniform(-M_PI, M_PI);
+    RoadUser user;
+    user.id = u + 1;
+    const double end = u == 7 ? 2.0 : 20.0;  // user 8 leaves after 2 s
+    user.trajectory = {
+        {0.0, x, y, yaw, speed},
+        {end, x + speed * end * std::cos(yaw), y + speed * end * std::sin(yaw), yaw, speed}};
+    road.users.push_back(user);
+  }
+  const Scenario sc = road.build(test::state_at(200.0, 0.0, 10.0));
+  int tails = 0;
+  for (const PredictionMode mode : {PredictionMode::kConstantVelocity, PredictionMode::kOracle}) {
+    for (const RolloutKernel kernel : {RolloutKernel::kScalar, RolloutKernel::kSse2}) {
+      PlannerParams params = small_params(4096, 2, 1);
+      params.prediction = mode;
+      params.rollout = kernel;
+      params.cull_users = false;
+      Planner all(sc, params);
+      params.cull_users = true;
+      Planner culled(sc, params);
+      for (int i = 0; i < 5; ++i) {
+        VehicleState s = sc.ego;
+        s.v = i == 0 ? 0.0 : uniform(0.0, 25.0);
+        s.a = uniform(-6.0, 3.0);
+        s.steer = uniform(-0.3, 0.3);
+        s.yaw = uniform(-0.2, 0.2);
+        const double t = 0.1 * i;
+        all.reset();
+        culled.reset();
+        const PolicySet ref = all.plan(s, test::theta_default(), t);
+        ASSERT_TRUE(ref.status == PlanStatus::kOk || ref.status == PlanStatus::kNoValidPolicy)
+            << ref.message;
+        const PolicySet& got = culled.plan(s, test::theta_default(), t);
+        EXPECT_EQ(got.status, ref.status);
+        const std::string where = std::string(to_string(kernel)) + ", mode " +
+                                  std::to_string(static_cast<int>(mode)) + ", state " +
+                                  std::to_string(i);
+        EXPECT_EQ(got.features, ref.features) << where;
+        EXPECT_EQ(got.invalid_reason, ref.invalid_reason) << where;
+        EXPECT_EQ(got.optimal_index, ref.optimal_index) << where;
+        for (int p = 0; p < ref.features.rows(); ++p) {
+          const float prox = ref.features(p, kProximity);
+          tails += prox > 0.0f && prox < 1e-4f ? 1 : 0;
+        }
+      }
+    }
+  }
+  // The band was exercised: policies whose only proximity is a user at the edge of its cutoff.
+  EXPECT_GT(tails, 100);
+}
+
 TEST(Planner, ARolloutKernelTheCpuCannotRunIsRefusedByName) {
   PlannerParams params = small_params();
   params.rollout = static_cast<RolloutKernel>(9);

@@ -63,8 +63,10 @@ namespace dse {
 
 /// The version of the features' definitions, raised whenever what a feature computes changes:
 /// a buffer and a model record it, so features of another definition are never mixed with
-/// these. 2: lon_velocity's reference capped by what is ahead (follow_decel_mps2).
-inline constexpr int kFeatureDefinitionVersion = 2;
+/// these. 2: lon_velocity's reference capped by what is ahead (follow_decel_mps2). 3: a road
+/// user's proximity cut off where its clearance passes 8 proximity sigmas, as a static object's
+/// (it was 50 m between centres).
+inline constexpr int kFeatureDefinitionVersion = 3;
 
 struct FeatureParams {
   double discount_per_s{0.9};        ///< gamma per second, in (0, 1].

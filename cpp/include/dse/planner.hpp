@@ -53,6 +53,11 @@ struct PlannerParams {
   /// instead of rasterising (PolicySet::map_prefetched). The features are identical either way
   /// (a window is a function of its placement); only where the time goes changes.
   bool prefetch_maps{true};
+  /// Each rollout segment looks only at the predicted road users it can come within the
+  /// proximity cutoff of (a bound on the ego's travel against each user's extent over the
+  /// segment), not at every user at every step. The features are identical either way; false
+  /// is the reference that tests and benchmarks compare with.
+  bool cull_users{true};
   /// How the tree is rolled out (RolloutKernel): kAuto is the vectorised kernel for the widest
   /// instruction set this CPU has.
   RolloutKernel rollout{RolloutKernel::kAuto};
@@ -147,24 +152,37 @@ class Planner {
   void prepare_context(double time_s, float speed_limit0);
   /// Which predicted users the contact check covers (FeatureContext::user_checked).
   void mark_checked_users();
+  /// Each predicted user's extent over each level's segment of the horizon (Context), for
+  /// near_users.
+  void bound_users();
+  /// The predicted users that a rollout of `level` from `from` can come within their reach
+  /// of (FeatureContext::user_reach2; the others add nothing to its proximity or contact), for the
+  /// `count` sibling nodes from `first`: their indices, ascending, in thread `thread`'s list
+  /// for the level; `n` is set to how many.
+  const int* near_users(int level, int first, int count, const Carry& from, int thread, int& n);
   /// The cap of the reference speed per step (FeatureContext::ahead_s / ahead_v2) from the
   /// cycle's stop lines, predicted road users on the route ahead and `object_rear` (route s of
   /// the nearest static object's rear ahead; kNothingAheadM for none).
   void set_ahead(float object_rear);
   /// How deep a policy may overlap curbs and objects (FeatureContext::curb_allowance).
   void set_contact_allowance(const Point2& centre, double yaw, const float* ch);
-  void rollout(int level, int node, const Carry& from, Carry& to);
+  /// `users`, `num_users`: near_users' list for the node.
+  void rollout(int level, int node, const Carry& from, Carry& to, const int* users, int num_users);
   void finish_leaf(int leaf, const Carry& carry);
   /// rollout of `count` (<= kRolloutLanes) consecutive sibling nodes from `first`, all from
   /// `from`, into to[0, count): the vectorised kernel (rollout_block_sse2 / _avx2, the same
   /// code compiled for each).
-  void rollout_block(int level, int first, int count, const Carry& from, Carry* to);
-  void rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to);
-  void rollout_block_avx2(int level, int first, int count, const Carry& from, Carry* to);
-  /// The tree walk over blocks of siblings (every kernel): `carries` holds kRolloutLanes
-  /// carries per level.
-  void descend_block(int level, int first, int count, const Carry& parent, Carry* carries);
-  void evaluate_unit(int unit);
+  void rollout_block(int level, int first, int count, const Carry& from, Carry* to,
+                     const int* users, int num_users);
+  void rollout_block_sse2(int level, int first, int count, const Carry& from, Carry* to,
+                          const int* users, int num_users);
+  void rollout_block_avx2(int level, int first, int count, const Carry& from, Carry* to,
+                          const int* users, int num_users);
+  /// The tree walk over blocks of siblings (every kernel) on pool thread `thread`: `carries`
+  /// holds kRolloutLanes carries per level.
+  void descend_block(int level, int first, int count, const Carry& parent, Carry* carries,
+                     int thread);
+  void evaluate_unit(int unit, int thread);
   void select();
   /// Asks the prefetch thread for the first window placement that differs from the current
   /// window's along the chosen policy's path, then the route ahead of the root's point `fp`.
