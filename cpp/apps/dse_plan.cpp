@@ -132,58 +132,45 @@ void add_options(CLI::App& app, Options& o) {
 /// summary.json). `serve`: a drive of --serve (no progress on stderr, no summary on stdout,
 /// which carries the replies). Throws on bad input.
 void drive(const Options& o, bool serve) {
-  const std::string& scenario_path = o.scenario_path;
-  const std::string& theta_path = o.theta_path;
-  const std::string& reward_path = o.reward_path;
-  const std::string& out_dir = o.out_dir;
-  const std::string& rollout = o.rollout;
-  const std::string& predictor = o.predictor;
-  const int cycles = o.cycles, policies = o.policies, threads = o.threads;
-  const int inference_threads = o.inference_threads;
-  const uint64_t seed = o.seed;
-  const double deadline_ms = o.deadline_ms, horizon_s = o.horizon_s, dt_s = o.dt_s;
-  const double start_time_s = o.start_time_s, sample_jerk = o.sample_jerk;
-  const double accel_concentration = o.accel_concentration;
-  const bool no_prefetch = o.no_prefetch, realtime = o.realtime;
-  if (scenario_path.empty()) throw std::invalid_argument("a scenario JSON is required");
-  const dse::Scenario scenario = dse::Scenario::load(scenario_path);
+  if (o.scenario_path.empty()) throw std::invalid_argument("a scenario JSON is required");
+  const dse::Scenario scenario = dse::Scenario::load(o.scenario_path);
   Eigen::VectorXd theta(dse::kNumFeatures);
   const auto defaults = dse::default_theta();
   for (int i = 0; i < dse::kNumFeatures; ++i) theta[i] = defaults[i];
-  if (!theta_path.empty()) theta = load_theta(theta_path);
+  if (!o.theta_path.empty()) theta = load_theta(o.theta_path);
   dse::PlannerParams params;
-  params.tree.branching = dse::PolicyTreeParams::branching_for(policies);
-  params.tree.seed = seed;
-  params.tree.horizon_s = horizon_s;
-  params.tree.dt_s = dt_s;
-  params.tree.accel_concentration = accel_concentration;
-  params.vehicle.sample_jerk_mps3 = sample_jerk;
-  params.num_threads = threads;
-  params.deadline_ms = deadline_ms;
-  params.prefetch_maps = !no_prefetch;
-  params.prediction = predictor == "oracle" ? dse::PredictionMode::kOracle
-                      : predictor == "constant_acceleration"
+  params.tree.branching = dse::PolicyTreeParams::branching_for(o.policies);
+  params.tree.seed = o.seed;
+  params.tree.horizon_s = o.horizon_s;
+  params.tree.dt_s = o.dt_s;
+  params.tree.accel_concentration = o.accel_concentration;
+  params.vehicle.sample_jerk_mps3 = o.sample_jerk;
+  params.num_threads = o.threads;
+  params.deadline_ms = o.deadline_ms;
+  params.prefetch_maps = !o.no_prefetch;
+  params.prediction = o.predictor == "oracle" ? dse::PredictionMode::kOracle
+                      : o.predictor == "constant_acceleration"
                           ? dse::PredictionMode::kConstantAcceleration
                           : dse::PredictionMode::kConstantVelocity;
   for (const auto k : {dse::RolloutKernel::kAuto, dse::RolloutKernel::kScalar,
                        dse::RolloutKernel::kSse2, dse::RolloutKernel::kAvx2}) {
-    if (rollout == dse::to_string(k)) params.rollout = k;
+    if (o.rollout == dse::to_string(k)) params.rollout = k;
   }
   dse::Planner planner(scenario, params);
   dse::ClosedLoopParams loop;
-  loop.cycles = cycles;
-  loop.start_time_s = start_time_s;
+  loop.cycles = o.cycles;
+  loop.start_time_s = o.start_time_s;
 
   // The reward: a fixed theta, or a learned model with theta as its fallback.
   std::unique_ptr<dse::RewardModel> model;
   std::vector<std::string> warnings;
-  if (reward_path.empty()) {
+  if (o.reward_path.empty()) {
     model = std::make_unique<dse::LinearReward>(theta);
   } else {
     dse::RewardLoadOptions load;
     load.fallback = theta;
-    load.inference_threads = inference_threads;
-    model = dse::load_reward_model(reward_path, load);
+    load.inference_threads = o.inference_threads;
+    model = dse::load_reward_model(o.reward_path, load);
     model->check_planner(planner.num_policies());
     const auto& info = model->info();
     const auto& trained = info.trained_scenarios;
@@ -213,43 +200,43 @@ void drive(const Options& o, bool serve) {
   dse::OnlineReward reward(std::move(model), theta);
   const auto& info = reward.model().info();
 
-  std::filesystem::create_directories(out_dir);
+  std::filesystem::create_directories(o.out_dir);
   json config = {
-      {"scenario", std::filesystem::absolute(scenario_path).string()},
+      {"scenario", std::filesystem::absolute(o.scenario_path).string()},
       {"scenario_name", scenario.name},
       {"theta", std::vector<double>(theta.data(), theta.data() + theta.size())},
       {"feature_names", dse::feature_names()},
-      {"cycles", cycles},
+      {"cycles", o.cycles},
       {"cycle_s", loop.cycle_s},
       {"start_time_s", loop.start_time_s},
       {"policies", planner.num_policies()},
       {"branching", params.tree.branching},
-      {"horizon_s", horizon_s},
-      {"dt_s", dt_s},
-      {"sample_jerk_mps3", sample_jerk},
-      {"accel_concentration", accel_concentration},
-      {"seed", seed},
-      {"threads", threads},
-      {"deadline_ms", deadline_ms},
+      {"horizon_s", o.horizon_s},
+      {"dt_s", o.dt_s},
+      {"sample_jerk_mps3", o.sample_jerk},
+      {"accel_concentration", o.accel_concentration},
+      {"seed", o.seed},
+      {"threads", o.threads},
+      {"deadline_ms", o.deadline_ms},
       {"map_prefetch", params.prefetch_maps},
       {"rollout_kernel", dse::to_string(planner.rollout_kernel())},
-      {"predictor", predictor},
-      {"realtime", realtime},
+      {"predictor", o.predictor},
+      {"realtime", o.realtime},
       {"reward",
-       {{"path", reward_path.empty() ? "" : std::filesystem::absolute(reward_path).string()},
+       {{"path", o.reward_path.empty() ? "" : std::filesystem::absolute(o.reward_path).string()},
         {"model", info.model},
         {"method", info.method},
         {"run_id", info.run_id},
         {"runtime", info.runtime},
         {"history", info.history},
         {"subset", info.subset},
-        {"inference_threads", inference_threads},
+        {"inference_threads", o.inference_threads},
         {"fallback_theta", std::vector<double>(theta.data(), theta.data() + theta.size())},
         {"warnings", warnings}}},
       {"dse_version", DSE_VERSION}};
-  std::ofstream(out_dir + "/config.json") << config.dump(2) << "\n";
+  std::ofstream(o.out_dir + "/config.json") << config.dump(2) << "\n";
 
-  std::ofstream csv(out_dir + "/trajectory.csv");
+  std::ofstream csv(o.out_dir + "/trajectory.csv");
   csv << "cycle,t,x,y,yaw,v,a,steer,status,optimal_index,value,num_valid,fallback_brake,"
          "map_rebuilt,map_prefetched,route_s,lateral,map_ms,rollout_ms,select_ms,total_ms,"
          "situation,"
@@ -264,7 +251,7 @@ void drive(const Options& o, bool serve) {
   // vehicle (the time between cycles is the prefetch thread's).
   const auto loop_start = std::chrono::steady_clock::now();
   auto on_cycle = [&](const dse::CycleRecord& r) {
-    if (realtime) {
+    if (o.realtime) {
       std::this_thread::sleep_until(
           loop_start + std::chrono::microseconds(std::llround(1e6 * loop.cycle_s * (r.cycle + 1))));
     }
@@ -283,10 +270,10 @@ void drive(const Options& o, bool serve) {
                 << ", keeping the last good theta: " << reward.last_error() << "\n";
     }
     csv.flush();  // a killed run keeps every finished cycle
-    const int percent = 100 * (r.cycle + 1) / cycles;
+    const int percent = 100 * (r.cycle + 1) / o.cycles;
     if (!serve && percent != last_percent && (tty || percent % 10 == 0)) {
       last_percent = percent;
-      std::cerr << (tty ? "\r" : "") << "dse-plan: cycle " << r.cycle + 1 << "/" << cycles << " ["
+      std::cerr << (tty ? "\r" : "") << "dse-plan: cycle " << r.cycle + 1 << "/" << o.cycles << " ["
                 << std::string(percent / 5, '#') << std::string(20 - percent / 5, '.') << "] "
                 << std::fixed << std::setprecision(1) << r.timing.total_ms << " ms  "
                 << dse::to_string(r.status) << (tty ? "    " : "\n") << std::flush;
@@ -327,7 +314,7 @@ void drive(const Options& o, bool serve) {
                   {"reward_failures", reward.failures()},
                   {"reward_last_error", reward.last_error()},
                   {"warnings", warnings}};
-  std::ofstream(out_dir + "/summary.json") << summary.dump(2) << "\n";
+  std::ofstream(o.out_dir + "/summary.json") << summary.dump(2) << "\n";
   if (!serve) std::cout << summary.dump(2) << std::endl;
 }
 
@@ -359,7 +346,9 @@ int serve() {
     } catch (const std::exception& e) {
       reply = {{"ok", false}, {"error", e.what()}};
     }
-    std::cout << reply.dump() << std::endl;  // endl flushes: the client waits for the line
+    // A message may quote bytes that are not UTF-8 (a parse error's context, a path): they
+    // are replaced, never a failure to encode. endl flushes: the client waits for the line.
+    std::cout << reply.dump(-1, ' ', false, json::error_handler_t::replace) << std::endl;
   }
   return 0;
 }

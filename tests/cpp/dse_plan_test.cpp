@@ -346,6 +346,24 @@ TEST_P(DsePlanEncoder, ServeDrivesEachRequestAsItsOwnCallWouldAndAnswersEveryLin
   EXPECT_THAT(r.err, Not(HasSubstr("dse-plan: cycle")));  // no progress lines in serve mode
 }
 
+TEST_F(DsePlan, ServeAnswersARequestThatIsNotUtf8AndGoesOn) {
+  // The parser's message quotes the bad bytes: the reply replaces them instead of failing to
+  // encode (which would end the server for every drive after it).
+  const std::string good = json({test::data_path("straight.json"), "--cycles", "2", "--policies",
+                                 "64", "--out", (dir_ / "a").string()})
+                               .dump();
+  const std::string requests = write("requests.jsonl", "[\"\xff\xfe\"]\n" + good + "\n");
+  const Result r = run("--serve < '" + requests + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::vector<json> replies;
+  std::stringstream lines(r.out);
+  for (std::string line; std::getline(lines, line);) replies.push_back(json::parse(line));
+  ASSERT_EQ(replies.size(), 2u) << r.out;
+  EXPECT_EQ(replies[0].at("ok"), false);
+  EXPECT_THAT(replies[0].at("error").get<std::string>(), HasSubstr("UTF-8"));
+  EXPECT_EQ(replies[1], json({{"ok", true}}));
+}
+
 TEST_F(DsePlan, BadRewardModelsFailAtLoadWithAClearMessage) {
   std::vector<std::pair<std::string, std::string>> cases = {
       {(dir_ / "missing.pt").string(), "cannot read the file"},

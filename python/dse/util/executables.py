@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -70,7 +71,7 @@ class PlanServer:
         proc = self._proc if self._proc is not None and self._proc.poll() is None else None
         proc = proc or self._start()
         assert proc.stdin is not None and proc.stdout is not None
-        where = f"{self.exe} --serve: {' '.join([str(self.exe), *args])}"
+        where = f"{self.exe} --serve: request {shlex.join(args)}"
         mark = self._stderr_size()
         try:
             proc.stdin.write(json.dumps(args) + "\n")
