@@ -195,6 +195,14 @@ TEST_F(DsePlan, AnOverflowingThetaNamesTheOptionAndTheFile) {
 }
 
 // A drive's columns without its timing ones (trajectory.csv's *_ms and map columns vary by run).
+// One JSON document per line of `text` (the replies of dse-plan --serve).
+std::vector<json> json_lines(const std::string& text) {
+  std::vector<json> out;
+  std::stringstream lines(text);
+  for (std::string line; std::getline(lines, line);) out.push_back(json::parse(line));
+  return out;
+}
+
 std::vector<std::string> drive_columns(const fs::path& csv_path) {
   std::ifstream csv(csv_path);
   std::string line;
@@ -327,9 +335,7 @@ TEST_P(DsePlanEncoder, ServeDrivesEachRequestAsItsOwnCallWouldAndAnswersEveryLin
                                   request("c", test::data_path("straight.json")) + "\n");
   const Result r = run("--serve < '" + requests + "'");
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  std::vector<json> replies;
-  std::stringstream lines(r.out);
-  for (std::string line; std::getline(lines, line);) replies.push_back(json::parse(line));
+  const std::vector<json> replies = json_lines(r.out);
   ASSERT_EQ(replies.size(), 5u) << r.out;
   EXPECT_EQ(replies[0], json({{"ok", true}}));
   EXPECT_EQ(replies[1].at("ok"), false);
@@ -355,9 +361,7 @@ TEST_F(DsePlan, ServeAnswersARequestThatIsNotUtf8AndGoesOn) {
   const std::string requests = write("requests.jsonl", "[\"\xff\xfe\"]\n" + good + "\n");
   const Result r = run("--serve < '" + requests + "'");
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  std::vector<json> replies;
-  std::stringstream lines(r.out);
-  for (std::string line; std::getline(lines, line);) replies.push_back(json::parse(line));
+  const std::vector<json> replies = json_lines(r.out);
   ASSERT_EQ(replies.size(), 2u) << r.out;
   EXPECT_EQ(replies[0].at("ok"), false);
   EXPECT_THAT(replies[0].at("error").get<std::string>(), HasSubstr("UTF-8"));
