@@ -39,6 +39,18 @@ constexpr size_t kReservedUserObstacles = 64;
 // The sampling key changes with each millisecond of scenario time (cycles 0.1 s apart differ).
 constexpr double kCycleKeyPerS = 1000.0;
 
+// The acceleration a policy's state row holds after a step, `end` the fraction of the segment
+// done: the command's linear ramp there (the instant's acceleration; the step itself integrates
+// the mean over it), and 0 once the vehicle stands with a braking command (it holds, and the
+// next segment starts from 0). A cycle that executes the row goes on from this command, as the
+// plan does; the mean would restart the ramp half a step back every cycle (a closed loop would
+// then change its acceleration at half the rate its plans do) and differs from the steering,
+// whose row is also the command at the step's end.
+inline double row_accel(double accel0, double accel1, double end, double v) {
+  const double a = accel0 + (accel1 - accel0) * end;
+  return v <= 0.0 && a < 0.0 ? 0.0 : a;
+}
+
 // -theta . f, summed in feature order (plan and revalue must agree bit for bit).
 inline float policy_value(const float* f, const float* theta) {
   float value = 0.0f;
@@ -622,7 +634,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to, const i
     out[1] = static_cast<float>(y);
     out[2] = static_cast<float>(yaw);
     out[3] = static_cast<float>(v);
-    out[4] = static_cast<float>(a);
+    out[4] = static_cast<float>(row_accel(accel0, accel1, end, v));
     out[5] = static_cast<float>(steer);
     out += kStateDim;
     if (invalid & kOffMap) continue;  // nothing to look up any more
@@ -749,7 +761,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to, const i
       o[1] = static_cast<float>(y[l]);
       o[2] = static_cast<float>(yaw[l]);
       o[3] = static_cast<float>(v[l]);
-      o[4] = static_cast<float>(a[l]);
+      o[4] = static_cast<float>(row_accel(accel0, accel1[l], end, v[l]));
       o[5] = static_cast<float>(steer[l]);
     }
     for (int l = 0; l < W; ++l) {

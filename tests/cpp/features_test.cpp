@@ -193,7 +193,11 @@ TEST_F(Features, RunningFeaturesMatchTheirDefinitionOnEachPolicysRollout) {
       for (int j = 0; j < steps; ++j) {
         const int k = tree.segment_begin(level) + j;
         const double w = test::weight(params, k);
-        const double v = s(k, 3), a = s(k, 4), yaw = s(k, 2);
+        // The step's acceleration is the command's mean over it (the rows hold the command at
+        // each step's end); a car standing with a braking command holds (step_travel).
+        const double v = s(k, 3), yaw = s(k, 2), v_prev = s(k - 1, 3);
+        const double a_mid = accel0 + (accel1 - accel0) * (j + 0.5) / steps;
+        const double a = v_prev + a_mid * dt < 0.0 && !(v_prev > 0.0) ? 0.0 : a_mid;
         const double steer_mid = steer0 + (steer1 - steer0) * (j + 0.5) / steps;
         const double kappa = std::tan(steer_mid) / kL;
         const double lat = test::centre_of(s, k, kL).y();  // the route is the x axis

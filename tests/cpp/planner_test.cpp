@@ -659,6 +659,49 @@ TEST(Planner, VectorisedRolloutsGiveTheScalarSetBitForBit) {
   }
 }
 
+TEST(Planner, AStateRowHoldsTheCommandedAccelerationAtItsStepsEnd) {
+  // The rows' acceleration is the command's linear ramp at each step's end (what the next
+  // cycle starts from), and a step's speed change is the mean of its two rows: a closed loop
+  // that executes a row goes on from its own plan's command, not half a step behind it.
+  const Scenario sc = straight();
+  Planner planner(sc, small_params(1024, 2, 4));
+  VehicleState s = sc.ego;
+  s.v = 10.0;
+  s.a = -3.0;
+  const PolicySet& set = planner.plan(s, test::theta_default(), 0.0);
+  ASSERT_EQ(set.status, PlanStatus::kOk) << set.message;
+  const int steps = 12;  // the first segment of 50 steps: 1 + 50 / 4 - 1
+  const double dt = 0.1;
+  for (const int p : {set.optimal_index, 0, 511, 1023}) {
+    const RowMatrixXd rows = test::policy_states(planner, p);
+    const double accel1 = set.actions(p, 1);
+    EXPECT_DOUBLE_EQ(rows(0, 4), -3.0);
+    for (int k = 1; k <= steps; ++k) {
+      const double ramp = -3.0 + (accel1 + 3.0) * k / steps;
+      EXPECT_NEAR(rows(k, 4), ramp, 1e-5) << "policy " << p << ", step " << k;
+      const double mean = 0.5 * (rows(k - 1, 4) + rows(k, 4));
+      EXPECT_NEAR((rows(k, 3) - rows(k - 1, 3)) / dt, mean, 1e-3) << "policy " << p;
+    }
+  }
+  // Standing with a braking command: the car holds, and its rows say 0.
+  s.v = 0.0;
+  s.a = -2.0;
+  const PolicySet& standing = planner.plan(s, test::theta_default(), 0.1);
+  ASSERT_NE(standing.status, PlanStatus::kInvalidInput) << standing.message;
+  int held = 0;
+  for (int p = 0; p < planner.num_policies(); p += 37) {
+    const RowMatrixXd rows = test::policy_states(planner, p);
+    const double accel1 = standing.actions(p, 1);
+    for (int k = 1; k <= steps; ++k) {
+      const double ramp = -2.0 + (accel1 + 2.0) * k / steps;
+      if (rows(k, 3) > 0.0 || ramp >= 0.0) break;
+      EXPECT_EQ(rows(k, 4), 0.0) << "policy " << p << ", step " << k;
+      ++held;
+    }
+  }
+  EXPECT_GT(held, 0);
+}
+
 TEST(Planner, CullingTheRoadUsersPerSegmentChangesNoFeature) {
   // Road users in the band the culling decides on: 12-90 m from the ego, standing or driving
   // towards it, across or away, one of them leaving the recording mid-horizon (the oracle's

@@ -52,11 +52,13 @@ inline const std::array<std::string, kNumFeatures>& feature_names() {
 
 /// Ego state of the kinematic single-track model (reference point: rear axle).
 struct VehicleState {
-  double x{0.0};      ///< m
-  double y{0.0};      ///< m
-  double yaw{0.0};    ///< rad, counter-clockwise from +x
-  double v{0.0};      ///< m/s, must be >= 0
-  double a{0.0};      ///< longitudinal acceleration, m/s^2
+  double x{0.0};    ///< m
+  double y{0.0};    ///< m
+  double yaw{0.0};  ///< rad, counter-clockwise from +x
+  double v{0.0};    ///< m/s, must be >= 0
+  /// Longitudinal acceleration at this instant, m/s^2: the planner's command here (a policy's
+  /// state rows: its linear ramp at each step's end, 0 while standing with a braking one).
+  double a{0.0};
   double steer{0.0};  ///< front-wheel steering angle, rad
 };
 
