@@ -61,7 +61,7 @@ void FeatureContext::configure(const FeatureParams& features, const VehicleParam
 }
 
 void FeatureContext::set_users(const Predictor* users) {
-  predictor = users;
+  users_ = users;
   const int n = users != nullptr ? users->num_users() : 0;
   user_reach2.resize(n);
   for (int u = 0; u < n; ++u) {

@@ -72,8 +72,7 @@ struct FeatureContext {
   /// not green less stop_standoff; kNothingAheadM for none) and the square of that thing's
   /// speed along the route (0 for objects and stop lines). Set by the planner each cycle.
   std::vector<float> ahead_s, ahead_v2;
-  float two_follow_decel{0};            ///< 2 * follow_decel_mps2 (0: no cap)
-  const Predictor* predictor{nullptr};  ///< the cycle's road users (none when null; set_users)
+  float two_follow_decel{0};  ///< 2 * follow_decel_mps2 (0: no cap)
   /// Per predicted user: the squared distance between centres below which step_proximity looks
   /// at it, the larger of its proximity cutoff (clearance proximity_cutoff_m) and its contact
   /// reach (the two boxes' half diagonals). set_users.
@@ -102,14 +101,20 @@ struct FeatureContext {
   /// Throws std::invalid_argument for invalid params (FeatureParams::validate).
   void configure(const FeatureParams& features, const VehicleParams& vehicle, double dt_s,
                  int num_steps);
-  /// The cycle's predicted road users (null: none): sets predictor and user_reach2.
+  /// The cycle's predicted road users (null: none): sets users() and user_reach2, which only
+  /// change together.
   void set_users(const Predictor* users);
+  /// The cycle's road users (null: none).
+  const Predictor* users() const { return users_; }
   /// The root: its vehicle centre's route s and lateral offset (sets s0, s_front0, side).
   void set_start(float route_s, float lateral);
   /// min_progress's target p_min = progress_fraction * v_ref * horizon, capped at the stop lines
   /// whose light is not green at step 0 (stop_standoff_m before them) and at the first obstacle
   /// ahead (space_min_m before it). Needs the stop lines, obstacles and start set.
   void set_min_progress(float speed_limit_mps, double horizon_s);
+
+ private:
+  const Predictor* users_{nullptr};
 };
 
 /// What the features read of one step's vehicle state: the state after the step, the step's
@@ -190,8 +195,8 @@ template <int Stride = 1>
   float prox = 0.0f;
   const float c_obj = ch[kChObject * Stride] - ctx.radius;
   if (c_obj < ctx.proximity_cutoff_m) prox += std::exp(-std::max(0.0f, c_obj) * ctx.inv_sigma);
-  if (ctx.predictor != nullptr) {
-    const Predictor& pred = *ctx.predictor;
+  if (ctx.users() != nullptr) {
+    const Predictor& pred = *ctx.users();
     const int n = users != nullptr ? num_users : pred.num_users();
     for (int i = 0; i < n; ++i) {
       const int u = users != nullptr ? users[i] : i;

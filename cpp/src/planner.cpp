@@ -39,6 +39,9 @@ constexpr size_t kReservedUserObstacles = 64;
 // The sampling key changes with each millisecond of scenario time (cycles 0.1 s apart differ).
 constexpr double kCycleKeyPerS = 1000.0;
 
+// A vehicle that stands with a braking command holds: its acceleration is 0.
+inline double held_accel(double a, double v) { return v <= 0.0 && a < 0.0 ? 0.0 : a; }
+
 // The acceleration a policy's state row holds after a step, `end` the fraction of the segment
 // done: the command's linear ramp there (the instant's acceleration; the step itself integrates
 // the mean over it), and 0 once the vehicle stands with a braking command (it holds, and the
@@ -47,8 +50,7 @@ constexpr double kCycleKeyPerS = 1000.0;
 // then change its acceleration at half the rate its plans do) and differs from the steering,
 // whose row is also the command at the step's end.
 inline double row_accel(double accel0, double accel1, double end, double v) {
-  const double a = accel0 + (accel1 - accel0) * end;
-  return v <= 0.0 && a < 0.0 ? 0.0 : a;
+  return held_accel(accel0 + (accel1 - accel0) * end, v);
 }
 
 // -theta . f, summed in feature order (plan and revalue must agree bit for bit).
@@ -563,13 +565,11 @@ const int* Planner::near_users(int level, int first, int count, const Carry& fro
   int* out = ctx.near.data() + (static_cast<size_t>(thread) * kNumControlPoints + level) * users;
   const double T = tree_.segment_steps(level) * params_.tree.dt_s;
   const float* ctrl = tree_.controls(level) + 2 * static_cast<size_t>(first);
-  double up = std::max(0.0, from.cmd_accel), mag = std::abs(from.cmd_accel);
-  for (int i = 0; i < count; ++i) {
-    up = std::max(up, static_cast<double>(ctrl[2 * i + 1]));
-    mag = std::max(mag, std::abs(static_cast<double>(ctrl[2 * i + 1])));
-  }
-  // From a non-negative speed it stays in [0, v + up * T] (step_travel stops at zero).
-  const double V = from.v >= 0.0 ? from.v + up * T : std::abs(from.v) + mag * T;
+  double up = std::max(0.0, from.cmd_accel);
+  for (int i = 0; i < count; ++i) up = std::max(up, static_cast<double>(ctrl[2 * i + 1]));
+  // Speeds are never negative (validate_state, step_travel stops at zero): within the segment
+  // the speed stays in [0, v + up * T].
+  const double V = from.v + up * T;
   const double offset = std::abs(ctx.center_offset);
   const double travel = T * V + 2.0 * offset + 1.0;
   const double cx = from.x + ctx.center_offset * from.heading.cos;
@@ -654,7 +654,7 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to, const i
   // At standstill a braking command only holds the car: the next segment starts from zero
   // acceleration (otherwise "hold, then ramp up from the negative command" is cheaper than
   // starting, and the receding horizon never starts).
-  if (v <= 0.0 && to.cmd_accel < 0.0) to.cmd_accel = 0.0;
+  to.cmd_accel = held_accel(to.cmd_accel, v);
   to.x = x;
   to.y = y;
   to.yaw = yaw;
@@ -800,9 +800,8 @@ void Planner::rollout(int level, int node, const Carry& from, Carry& to, const i
     Carry& c = to[l];
     c = from;
     c.cmd_steer = steer1[l];
-    c.cmd_accel = accel1[l];
     // At standstill a braking command only holds the car (rollout()).
-    if (v[l] <= 0.0 && c.cmd_accel < 0.0) c.cmd_accel = 0.0;
+    c.cmd_accel = held_accel(accel1[l], v[l]);
     c.x = x[l];
     c.y = y[l];
     c.yaw = yaw[l];

@@ -246,7 +246,7 @@ TEST_F(FeatureUnit, ARoadUserIsLookedAtWithinTheLargerOfItsCutoffAndItsContactRe
   EXPECT_DOUBLE_EQ(ctx_.user_reach2[0], contact * contact);
   ctx_.set_users(nullptr);
   EXPECT_TRUE(ctx_.user_reach2.empty());
-  EXPECT_EQ(ctx_.predictor, nullptr);
+  EXPECT_EQ(ctx_.users(), nullptr);
 }
 
 TEST_F(FeatureUnit, ProximityToTheNextStopLineAheadWhileItsLightIsNotGreen) {
