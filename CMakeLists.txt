@@ -85,7 +85,7 @@ target_link_libraries(dse_core PUBLIC Eigen3::Eigen dse::opencv nlohmann_json::n
                                       Threads::Threads)
 target_compile_options(dse_core PRIVATE -Wall -Wextra -Wpedantic)
 # Its sources reuse helper names in anonymous namespaces: never one unity translation unit
-# (CMAKE_UNITY_BUILD=ON, which the wheel round-trip test uses for the bindings).
+# (CMAKE_UNITY_BUILD=ON; the bindings are built as two, below).
 set_target_properties(dse_core PROPERTIES UNITY_BUILD OFF)
 # The hot loop is arithmetic-bound: let the compiler vectorise, but keep IEEE semantics (no
 # -ffast-math: NaN checks must keep working).
@@ -190,6 +190,11 @@ endif()
 if(DSE_BUILD_PYTHON)
   set(PYBIND11_FINDPYTHON ON)
   find_package(pybind11 CONFIG REQUIRED)
+  # No link-time optimisation of the bindings (pybind11_add_module's default when this is not
+  # set): they are thin wrappers, the hot loop is dse_core's, compiled without it; LTO doubled
+  # the extension's build (about 180 s of CPU on this machine's 2 cores, 40 s of it in the
+  # serial link).
+  set(CMAKE_INTERPROCEDURAL_OPTIMIZATION OFF)
   pybind11_add_module(_core
     bindings/module.cpp
     bindings/geometry.cpp
@@ -207,6 +212,9 @@ if(DSE_BUILD_PYTHON)
     bindings/closed_loop.cpp
   )
   target_link_libraries(_core PRIVATE dse_core)
+  # The binding files share pybind11's heavy headers: two unity translation units (batches of
+  # 8) parse them twice instead of 14 times.
+  set_target_properties(_core PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 8)
   install(TARGETS _core DESTINATION dse COMPONENT dse_python)
   if(DEFINED SKBUILD_SCRIPTS_DIR)
     install(TARGETS dse-plan dse-infer DESTINATION ${SKBUILD_SCRIPTS_DIR} COMPONENT dse_python)

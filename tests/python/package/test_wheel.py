@@ -3,9 +3,8 @@ environment), installed into a fresh virtual environment with no extras, plans: 
 dse-plan, the data commands, and the CMake package inside the wheel through find_package(dse).
 The learning commands name the extra they need. Slow (a full build of the planner and the
 extension); `make test` runs it. The wheel is built unoptimised (`-C cmake.build-type=Debug`,
-no -g) and the bindings as unity translation units (CMAKE_UNITY_BUILD: 72 instead of 120 s for
-the C++ on 2 cores): what is tested is the packaging (isolation, extras, RPATHs, the CMake
-package), and -O3 would double the test's time; a user's `pip wheel .` builds Release."""
+no -g): what is tested is the packaging (isolation, extras, RPATHs, the CMake package), and -O3
+would double the test's time; a user's `pip wheel .` builds Release."""
 
 from __future__ import annotations
 
@@ -56,7 +55,6 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
             builder / "bin" / "python", "-m", "pip", "wheel", ROOT, "--no-deps",
             "-w", work / "dist", "-C", f"build-dir={work / 'build'}",
             "-C", "cmake.build-type=Debug", "-C", "cmake.define.CMAKE_CXX_FLAGS_DEBUG=-O0",
-            "-C", "cmake.define.CMAKE_UNITY_BUILD=ON",
         ]
     )  # fmt: skip
     print(f"isolated pip wheel: {time.perf_counter() - start:.0f} s")
