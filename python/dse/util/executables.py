@@ -69,10 +69,12 @@ class PlanServer:
         """Drives ``dse-plan ARGS`` in the server; RuntimeError naming the command and the
         server's message (or its stderr, when it died) when the drive fails."""
         proc = self._proc if self._proc is not None and self._proc.poll() is None else None
+        # A server started for this request: all of its stderr is this request's (what it
+        # wrote while starting, maybe before this line runs, included).
+        mark = self._stderr_size() if proc is not None else 0
         proc = proc or self._start()
         assert proc.stdin is not None and proc.stdout is not None
         where = f"{self.exe} --serve: request {shlex.join(args)}"
-        mark = self._stderr_size()
         try:
             proc.stdin.write(json.dumps(args) + "\n")
             proc.stdin.flush()

@@ -4,6 +4,7 @@ drive names the command and the reason, and a server that died is started again.
 from __future__ import annotations
 
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -45,14 +46,41 @@ def test_a_served_drive_is_the_drive_of_its_own_call(tmp_path: Path) -> None:
     assert server._proc is None
 
 
-def test_a_server_that_cannot_start_serving_names_its_stderr(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("reads", "wait"),
+    [
+        (False, False),  # it dies before reading the request (a broken pipe)
+        (True, False),  # ... after reading it
+        # The race made certain: the server has written its stderr before drive() goes on;
+        # what it wrote while starting belongs to the request it was started for.
+        (True, True),
+    ],
+)
+def test_a_server_that_cannot_start_serving_names_its_stderr(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, reads: bool, wait: bool
+) -> None:
     fake = tmp_path / "dse-plan"
-    fake.write_text("#!/bin/sh\necho 'no libtorch here' >&2\nexit 3\n")
+    fake.write_text(
+        f"#!/bin/sh\necho 'no libtorch here' >&2\n{'read line' if reads else ''}\nexit 3\n"
+    )
     fake.chmod(0o755)
+    start = PlanServer._start
+
+    def slow_start(self: PlanServer) -> subprocess.Popen[str]:
+        proc = start(self)
+        deadline = time.monotonic() + 10.0
+        while self._stderr_size() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return proc
+
+    if wait:
+        monkeypatch.setattr(PlanServer, "_start", slow_start)
     server = PlanServer(fake)
-    with pytest.raises(RuntimeError, match=r"the server exited \(3\): no libtorch here"):
-        server.drive(_args(tmp_path / "out"))
-    server.close()
+    try:
+        with pytest.raises(RuntimeError, match=r"the server exited \(3\): no libtorch here"):
+            server.drive(_args(tmp_path / "out"))
+    finally:
+        server.close()
 
 
 def test_a_failed_drive_reports_only_its_own_stderr(tmp_path: Path) -> None:
