@@ -15,20 +15,39 @@ import itertools
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor as FuturesExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["EXECUTORS", "Executor", "TaskFailedError", "spawn_pool"]
+__all__ = ["EXECUTORS", "Executor", "InProcessPool", "TaskFailedError", "spawn_pool"]
 
 #: The engines an :class:`Executor` can use.
 EXECUTORS = ("local", "ray")
 
 
-def spawn_pool(workers: int, jobs: int) -> ProcessPoolExecutor:
+class InProcessPool(FuturesExecutor):
+    """A pool of one worker that is this process: each job runs when it is submitted (its
+    exception is the future's, as from a worker). What ``workers == 1`` means for the process
+    pools, as for :meth:`Executor.imap_unordered`: no child to spawn and import the package
+    (seconds per stage)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as err:  # the future carries it, as a worker's would
+            future.set_exception(err)
+        return future
+
+
+def spawn_pool(workers: int, jobs: int) -> FuturesExecutor:
     """At most ``workers`` (0: one per CPU) worker processes, no more than ``jobs``; spawned,
-    not forked: the parent may hold torch's threads."""
+    not forked: the parent may hold torch's threads. One worker is this process
+    (:class:`InProcessPool`)."""
     n = min(workers or os.cpu_count() or 1, max(1, jobs))
+    if n == 1:
+        return InProcessPool()
     return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
 
 
