@@ -57,8 +57,12 @@ def _shard_problems(path: Path, listed: dict[str, Any] | None) -> list[str]:
             if arr.shape[0] < n:
                 problems.append(f"field {name!r} holds {arr.shape[0]} rows, {n} committed")
                 continue
-            for lo in range(0, n, CHUNK_CYCLES):
-                np.asarray(arr[lo : min(n, lo + CHUNK_CYCLES)])
+            try:  # every chunk in one read (zarr decodes them concurrently) ...
+                np.asarray(arr[:n])
+            except Exception as whole:  # ... and one by one only to name the one that fails
+                for lo in range(0, n, CHUNK_CYCLES):
+                    np.asarray(arr[lo : min(n, lo + CHUNK_CYCLES)])
+                problems.append(f"field {name!r}: fails to decode whole, not by chunk ({whole})")
         except Exception as err:  # a checksum mismatch is a RuntimeError, bad metadata others
             problems.append(f"field {name!r}: chunk at cycle {lo} fails to decode ({err})")
     if problems:
