@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import dse
@@ -26,9 +26,12 @@ def _schedule(t: float, cycle: float, offset: float, green: float, yellow: float
     green_share=st.floats(0.0, 1.0),
     yellow_share=st.floats(0.0, 1.0),
 )
+@example(t=0.0, cycle=51.99529179517362, offset=1.0, green_share=0.375, yellow_share=1.0)
 def test_light_state_follows_the_schedule(t, cycle, offset, green_share, yellow_share) -> None:
     green = green_share * cycle
     yellow = yellow_share * (cycle - green)
+    while green + yellow > cycle:  # a rounding past the cycle, which the reader refuses
+        yellow = float(np.nextafter(yellow, 0.0))
     stop = {
         **STOP,
         "light": {"cycle_s": cycle, "offset_s": offset, "green_s": green, "yellow_s": yellow},

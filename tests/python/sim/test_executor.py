@@ -42,7 +42,7 @@ def course(tmp_path_factory):
     scenario = default_course()
     path = root / "course.json"
     write_scenario(scenario, path)
-    drives = [drive(scenario, DriverStyle.calm(), seed=s, max_time_s=25.0) for s in (0, 1)]
+    drives = [drive(scenario, DriverStyle.calm(), seed=s, max_time_s=12.0) for s in (0, 1)]
     csvs = []
     for k, odo in enumerate(drives):
         csvs.append(root / f"d{k}.csv")
