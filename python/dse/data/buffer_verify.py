@@ -28,6 +28,12 @@ from dse.data.chunks import ChunkError, check_chunks, shard_digest
 __all__ = ["verify_buffer"]
 
 
+#: Cycles verify decodes per read: 32 chunks (a 2,048-policy features block is about 31 MB),
+#: so memory stays bounded however large a shard is, and zarr's per-read cost is paid 32 times
+#: less often than chunk by chunk.
+_BLOCK = 32 * CHUNK_CYCLES
+
+
 def _committed(group: zarr.Group) -> int:
     value = group.attrs.get("committed", 0)
     return int(value) if isinstance(value, (int, float)) else 0
@@ -57,12 +63,15 @@ def _shard_problems(path: Path, listed: dict[str, Any] | None) -> list[str]:
             if arr.shape[0] < n:
                 problems.append(f"field {name!r} holds {arr.shape[0]} rows, {n} committed")
                 continue
-            try:  # every chunk in one read (zarr decodes them concurrently) ...
-                np.asarray(arr[:n])
-            except Exception as whole:  # ... and one by one only to name the one that fails
-                for lo in range(0, n, CHUNK_CYCLES):
-                    np.asarray(arr[lo : min(n, lo + CHUNK_CYCLES)])
-                problems.append(f"field {name!r}: fails to decode whole, not by chunk ({whole})")
+            for start in range(0, n, _BLOCK):
+                end = min(n, start + _BLOCK)
+                try:  # a block of chunks in one read (zarr decodes them concurrently) ...
+                    np.asarray(arr[start:end])
+                except Exception as block:  # ... one by one only to name the one that fails
+                    for lo in range(start, end, CHUNK_CYCLES):
+                        np.asarray(arr[lo : min(end, lo + CHUNK_CYCLES)])
+                    lo = start
+                    raise RuntimeError(f"decodes by chunk, not as a block ({block})") from block
         except Exception as err:  # a checksum mismatch is a RuntimeError, bad metadata others
             problems.append(f"field {name!r}: chunk at cycle {lo} fails to decode ({err})")
     if problems:

@@ -222,3 +222,18 @@ def test_verify_finds_a_sealed_index_that_disagrees_with_the_shards(buffer):
     result = verify_buffer(buffer, progress=False)
     why = "field 'situation' differs from the shards' (1 cycles)"
     assert result["damaged"] == {INDEX_FILE: [why]}
+
+
+def test_verify_names_a_damaged_chunk_inside_a_later_block(buffer, monkeypatch):
+    # verify decodes blocks of chunks; a damaged chunk in the second block is still named.
+    import dse.data.buffer_verify as bv
+
+    monkeypatch.setattr(bv, "_BLOCK", 2 * CHUNK_CYCLES)
+    shard = sorted((buffer / "shards").glob("*.zarr"))[0]
+    ndim = dict(field_dims())["features"]
+    chunk = chunk_files(shard, "features", 4 * CHUNK_CYCLES, ndim, CHUNK_CYCLES)[3]
+    damaged = bytearray(chunk.read_bytes())
+    damaged[len(damaged) // 2] ^= 0xFF
+    chunk.write_bytes(bytes(damaged))
+    problems = verify_buffer(buffer, progress=False)["damaged"][shard.name]
+    assert any(f"'features': chunk at cycle {3 * CHUNK_CYCLES} fails" in p for p in problems)
