@@ -43,10 +43,11 @@ def buffer(built, tmp_path):
     return copy
 
 
-def _feature_chunk(buffer):
+def _feature_chunk(buffer, k=0):
+    """The first shard and the file of its features chunk ``k``."""
     shard = sorted((buffer / "shards").glob("*.zarr"))[0]
     ndim = dict(field_dims())["features"]
-    return shard, chunk_files(shard, "features", CHUNK_CYCLES, ndim, CHUNK_CYCLES)[0]
+    return shard, chunk_files(shard, "features", (k + 1) * CHUNK_CYCLES, ndim, CHUNK_CYCLES)[k]
 
 
 def test_the_build_seals_every_shard_with_its_cycles_and_digest(buffer):
@@ -229,9 +230,7 @@ def test_verify_names_a_damaged_chunk_inside_a_later_block(buffer, monkeypatch):
     import dse.data.buffer_verify as bv
 
     monkeypatch.setattr(bv, "_BLOCK", 2 * CHUNK_CYCLES)
-    shard = sorted((buffer / "shards").glob("*.zarr"))[0]
-    ndim = dict(field_dims())["features"]
-    chunk = chunk_files(shard, "features", 4 * CHUNK_CYCLES, ndim, CHUNK_CYCLES)[3]
+    shard, chunk = _feature_chunk(buffer, 3)
     damaged = bytearray(chunk.read_bytes())
     damaged[len(damaged) // 2] ^= 0xFF
     chunk.write_bytes(bytes(damaged))
