@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shlex
@@ -96,7 +97,9 @@ class PlanServer:
         """Ends the server (end of its input) and drops its stderr file."""
         if self._proc is not None:
             if self._proc.stdin is not None:
-                self._proc.stdin.close()
+                # A server that died leaves the request it did not read in the pipe's buffer.
+                with contextlib.suppress(BrokenPipeError):
+                    self._proc.stdin.close()
             try:
                 self._proc.wait(timeout=10)
             except subprocess.TimeoutExpired:

@@ -49,7 +49,9 @@ def test_a_served_drive_is_the_drive_of_its_own_call(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("reads", "wait"),
     [
-        (False, False),  # it dies before reading the request (a broken pipe)
+        (False, False),  # it dies before reading the request (maybe a broken pipe)
+        # The broken pipe made certain: the server has exited before drive() writes to it.
+        (False, True),
         (True, False),  # ... after reading it
         # The race made certain: the server has written its stderr before drive() goes on;
         # what it wrote while starting belongs to the request it was started for.
@@ -68,6 +70,8 @@ def test_a_server_that_cannot_start_serving_names_its_stderr(
 
     def slow_start(self: PlanServer) -> subprocess.Popen[str]:
         proc = start(self)
+        if not reads:
+            proc.wait(timeout=10)
         deadline = time.monotonic() + 10.0
         while self._stderr_size() == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -77,10 +81,13 @@ def test_a_server_that_cannot_start_serving_names_its_stderr(
         monkeypatch.setattr(PlanServer, "_start", slow_start)
     server = PlanServer(fake)
     try:
-        with pytest.raises(RuntimeError, match=r"the server exited \(3\): no libtorch here"):
-            server.drive(_args(tmp_path / "out"))
+        # Twice: the second request starts the server again, past the dead one's pipe.
+        for _ in range(2):
+            with pytest.raises(RuntimeError, match=r"the server exited \(3\): no libtorch here"):
+                server.drive(_args(tmp_path / "out"))
     finally:
         server.close()
+    assert server._proc is None
 
 
 def test_a_failed_drive_reports_only_its_own_stderr(tmp_path: Path) -> None:
