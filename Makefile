@@ -56,9 +56,16 @@ ctest: install
 pytest: install
 	$(PYTEST)
 
-# CI runs this: the linters beside the build (they need only the venv; each one's output is
-# printed whole when it ends), then both suites.
-test: $(VENV)/.stamp
+# CI runs this: the wheel round trip's isolated build (tests/python/package/wheel_build.py) in
+# the background beside the .venv's pip install, which is mostly one core's work; the linters
+# beside the build (they need only the venv; each one's output is printed whole when it ends);
+# then both suites (the wheel test waits for its wheel, or builds its own if there is none).
+WHEEL_TEST := build/wheel-test
+test: build/.deps-stamp
+	@mkdir -p $(WHEEL_TEST)
+	@echo "wheel round trip: building the isolated wheel in the background ($(WHEEL_TEST)/build.log)"
+	@setsid $(PYTHON) tests/python/package/wheel_build.py $(WHEEL_TEST) > $(WHEEL_TEST)/build.log 2>&1 < /dev/null &
+	$(MAKE) --no-print-directory venv
 	$(MAKE) --no-print-directory -j 2 -O lint install
 	$(CTEST)
 	$(PYTEST)

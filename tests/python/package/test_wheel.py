@@ -2,19 +2,21 @@
 environment), installed into a fresh virtual environment with no extras, plans: the Python API,
 dse-plan, the data commands, and the CMake package inside the wheel through find_package(dse).
 The learning commands name the extra they need. Slow (a full build of the planner and the
-extension); `make test` runs it. The wheel is built unoptimised (`-C cmake.build-type=Debug`,
-no -g): what is tested is the packaging (isolation, extras, RPATHs, the CMake package), and -O3
-would double the test's time; a user's `pip wheel .` builds Release."""
+extension, unoptimised: wheel_build.py); `make test` runs it, and builds the wheel in the
+background beside the `.venv` so that this test finds it built."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
 import subprocess
+import sys
 import time
 import venv
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -23,6 +25,20 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[3]
 STRAIGHT = ROOT / "tests" / "data" / "straight.json"
 DIST = "driving-style-encoder"
+
+
+def _load_wheel_build() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        "wheel_build", Path(__file__).with_name("wheel_build.py")
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+wheel_build = _load_wheel_build()
 
 
 def _run(cmd: list[str | Path], cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
@@ -45,22 +61,19 @@ def _ok(cmd: list[str | Path], cwd: Path | None = None) -> subprocess.CompletedP
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The wheel, built by `pip wheel .` with build isolation from a fresh venv."""
-    work = tmp_path_factory.mktemp("wheel")
-    builder = work / "builder"
-    venv.create(builder, with_pip=True)
-    start = time.perf_counter()
-    _ok(
-        [
-            builder / "bin" / "python", "-m", "pip", "wheel", ROOT, "--no-deps",
-            "-w", work / "dist", "-C", f"build-dir={work / 'build'}",
-            "-C", "cmake.build-type=Debug", "-C", "cmake.define.CMAKE_CXX_FLAGS_DEBUG=-O0",
-        ]
-    )  # fmt: skip
-    print(f"isolated pip wheel: {time.perf_counter() - start:.0f} s")
-    wheels = sorted((work / "dist").glob("driving_style_encoder-*.whl"))
-    assert len(wheels) == 1, wheels
-    return wheels[0]
+    """The wheel, built by `pip wheel .` with build isolation from a fresh venv: the one `make
+    test` built of this tree in the background (tests/python/package/wheel_build.py), or here."""
+    built = wheel_build.wait_for_prebuilt(ROOT, ROOT / "build" / "wheel-test")
+    where = "by make test, in the background"
+    if built is None:
+        built = wheel_build.build(ROOT, tmp_path_factory.mktemp("wheel"))
+        where = "here"
+    assert built.returncode == 0, (
+        f"isolated pip wheel exited {built.returncode}:\n{built.log[-8000:]}"
+    )
+    print(f"isolated pip wheel, built {where}: {built.seconds:.0f} s")
+    assert built.wheel is not None and built.wheel.is_file(), built
+    return built.wheel
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +145,40 @@ def test_the_wheels_cmake_package_builds_a_consumer(user: Path, tmp_path: Path) 
     _ok(["cmake", "--build", build])
     run = _ok([build / "plan_one_cycle", STRAIGHT])
     assert " ok," in run.stdout, run.stdout
+
+
+def _git_tree(root: Path) -> Path:
+    subprocess.run(["git", "init", "-q", str(root)], check=True)
+    (root / ".gitignore").write_text("/build/\n")
+    (root / "a.txt").write_text("one")
+    return root
+
+
+def test_the_background_build_is_named_by_the_tree_it_builds(tmp_path: Path) -> None:
+    root = _git_tree(tmp_path / "tree")
+    first = wheel_build.source_digest(root)
+    (root / "build").mkdir()
+    (root / "build" / "out.o").write_text("ignored")
+    assert wheel_build.source_digest(root) == first  # ignored files are not the tree
+    (root / "a.txt").write_text("two")
+    assert wheel_build.source_digest(root) != first
+    (root / "b.txt").write_text("one")  # untracked, not ignored: pip builds it
+    assert wheel_build.source_digest(root) not in (first, None)
+    assert wheel_build.source_digest(tmp_path / "not-a-tree") is None
+
+
+def test_the_wheel_test_takes_only_a_finished_build_of_its_tree(tmp_path: Path) -> None:
+    root, out = _git_tree(tmp_path / "tree"), tmp_path / "out"
+    assert wheel_build.wait_for_prebuilt(root, out) is None  # none started: the test builds
+    here = out / wheel_build.source_digest(root)
+    here.mkdir(parents=True)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout  # fmt: skip
+    (here / wheel_build.PID).write_text(dead)
+    assert wheel_build.wait_for_prebuilt(root, out) is None  # its builder died: the test builds
+    status = {"returncode": 1, "wheel": None, "seconds": 3.0, "log": "CMake Error at x"}
+    (here / wheel_build.STATUS).write_text(json.dumps(status))
+    failed = wheel_build.wait_for_prebuilt(root, out)
+    assert failed is not None and failed.returncode == 1 and "CMake Error" in failed.log
+    (root / "a.txt").write_text("changed")  # another tree: that build is not its wheel
+    assert wheel_build.wait_for_prebuilt(root, out) is None
