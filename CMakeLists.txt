@@ -182,6 +182,11 @@ add_executable(dse-plan cpp/apps/dse_plan.cpp)
 target_link_libraries(dse-plan PRIVATE dse_reward CLI11::CLI11)
 add_executable(dse-infer cpp/apps/dse_infer.cpp)
 target_link_libraries(dse-infer PRIVATE dse_reward CLI11::CLI11)
+# Their own code is argument parsing and file output around dse_core and dse_reward (built at
+# -O3: the planner, the closed loop, the encoder runtimes); -O1 builds them in about 60 % of
+# the time (CLI11 and nlohmann/json are header-only templates).
+target_compile_options(dse-plan PRIVATE $<$<CONFIG:Release>:-O1>)
+target_compile_options(dse-infer PRIVATE $<$<CONFIG:Release>:-O1>)
 if(DSE_WITH_TORCH)
   set_target_properties(dse-plan dse-infer PROPERTIES INSTALL_RPATH "${DSE_TORCH_RPATH}")
 endif()

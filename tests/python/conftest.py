@@ -11,10 +11,19 @@ import dse
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
-# The longest files first (the wheel round trip builds the package twice, the real pipeline
-# imports, trains and evaluates): `make pytest` runs whole files on one pytest-xdist worker per
-# core (--dist loadfile), and these then start at once instead of ending the run alone.
-FIRST = ("package/test_wheel.py", "apps/test_real.py", "irl/test_export.py")
+# The longest files first (the real pipeline imports, trains, evaluates and drives twice; the
+# buffer's resume tests kill builds; the Ray tests start a cluster): `make pytest` runs whole
+# files on one pytest-xdist worker per core (--dist loadfile), and these then start at once
+# instead of ending the run alone. The wheel round trip is not among them: `make test` builds
+# its wheel in the background, and the test waits for that build.
+FIRST = (
+    "apps/test_real.py",
+    "irl/test_export.py",
+    "data/test_buffer.py",
+    "irl/test_irl_pipeline.py",
+    "sim/test_executor.py",
+    "sim/test_expert.py",
+)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
