@@ -46,6 +46,7 @@ __all__ = [
     "load_payload",
     "load_torch_file",
     "newest_intact",
+    "same_payload",
     "save_torch_file",
     "set_aside",
     "tensor_problem",
@@ -213,13 +214,47 @@ def check_tensors(payload: Any, path: Path) -> None:
         raise DamagedFileError(f"{path} is damaged or from a diverged run: {problem}")
 
 
-def save_torch_file(payload: Any, path: Path) -> None:
+def same_payload(a: Any, b: Any) -> bool:
+    """Whether two ``torch.save`` payloads hold the same values: tensors of one dtype, shape and
+    value, the same keys in the same order, the same plain values (a NaN is never the same)."""
+    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
+        return (
+            isinstance(a, torch.Tensor)
+            and isinstance(b, torch.Tensor)
+            and a.dtype == b.dtype
+            and a.shape == b.shape
+            and bool(torch.equal(a, b))
+        )
+    if isinstance(a, dict):
+        return (
+            isinstance(b, dict) and list(a) == list(b) and all(same_payload(a[k], b[k]) for k in a)
+        )
+    if isinstance(a, list | tuple):
+        return (
+            type(a) is type(b)
+            and len(a) == len(b)
+            and all(same_payload(x, y) for x, y in zip(a, b, strict=True))
+        )
+    return type(a) is type(b) and bool(a == b)
+
+
+def save_torch_file(payload: Any, path: Path, keep_same: bool = False) -> None:
     """``torch.save`` to ``path`` atomically and synced (:func:`dse.util.io.atomic_open`).
     Raises ValueError, writing nothing, when a tensor is not finite or not bounded
-    (:func:`tensor_problem`): such a file would be refused on load."""
+    (:func:`tensor_problem`): such a file would be refused on load. ``keep_same``: leave an
+    intact file at ``path`` that holds the same values (:func:`same_payload`) as it is (its
+    bytes and time: torch.save of equal values is not always byte-identical, and what was made
+    from the file is stamped with its digest)."""
     problem = tensor_problem(payload)
     if problem is not None:
         raise ValueError(f"{path} not written: {problem}; the training diverged (lower the lr)")
+    if keep_same and path.is_file():
+        try:
+            existing = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception:  # damaged or of another kind: written anew
+            existing = None
+        if existing is not None and same_payload(payload, existing):
+            return
     with atomic_open(path, "wb") as fh:
         torch.save(payload, fh)
 

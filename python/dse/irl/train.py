@@ -571,5 +571,5 @@ def save_model(
         payload["action_scale"] = [float(x) for x in model.action_scale]
         # The P its subset rule was applied to: with the rule, the exact input policies.
         payload["policies"] = _policies(model)
-    save_torch_file(payload, path)
+    save_torch_file(payload, path, keep_same=True)  # a resume of a finished run keeps it
     return path

@@ -20,7 +20,7 @@ import torch
 from dse.apps.cli import main
 from dse.data.buffer import SPLITS, ShardWriter, create_or_check_manifest
 from dse.irl import load_model
-from dse.irl.checkpoint_files import WEIGHT_LIMIT
+from dse.irl.checkpoint_files import WEIGHT_LIMIT, same_payload, save_torch_file
 from dse.irl.export import export_run, load_exported
 from dse.irl.train import TrainConfig, checkpoints, load_checkpoint, save_model, train
 
@@ -184,6 +184,42 @@ def test_the_cli_trains_and_resumes_without_a_test_split(buffer: Path, tmp_path:
     assert [r["epoch"] for r in rows] == [0, 1, 2]
     assert all("train_ed" in r and not any(k.startswith("test_") for k in r) for r in rows)
     assert json.loads((out / "config.json").read_text())["config"]["test_split"] is None
+
+
+def test_a_resume_of_a_finished_run_keeps_its_model_file(buffer: Path, tmp_path: Path) -> None:
+    """The model file of a finished run is not rewritten by a resume (torch.save of equal values
+    is not always byte-identical, and an evaluation read back on resume is stamped with its
+    bytes); a resume that trains on rewrites it."""
+    out = tmp_path / "finished"
+    args = ["train", str(buffer), "--out", str(out), "--no-progress", "--validation", "0"]
+    assert main([*args, "--epochs", "1"]) == 0
+    model = out / "model.pt"
+    before = (model.read_bytes(), model.stat().st_mtime_ns)
+    assert main([*args, "--epochs", "1", "--resume"]) == 0
+    assert (model.read_bytes(), model.stat().st_mtime_ns) == before
+    assert main([*args, "--epochs", "2", "--resume"]) == 0  # the last epoch is kept: another
+    assert model.read_bytes() != before[0]
+
+
+def test_same_payload_compares_values_dtypes_and_key_order(tmp_path: Path) -> None:
+    a = {"x": torch.ones(3), "n": [1, (2.0, "s")], "none": None}
+    assert same_payload(a, {"x": torch.ones(3), "n": [1, (2.0, "s")], "none": None})
+    assert not same_payload(a, {"x": torch.ones(3, dtype=torch.float64), "n": [1, (2.0, "s")],
+                                "none": None})  # fmt: skip
+    assert not same_payload(a, {"n": [1, (2.0, "s")], "x": torch.ones(3), "none": None})
+    assert not same_payload(a, {"x": torch.ones(3), "n": [1, [2.0, "s"]], "none": None})
+    assert not same_payload({"v": float("nan")}, {"v": float("nan")})
+    assert not same_payload({"t": torch.ones(2)}, {"t": 1.0})
+    path = tmp_path / "m.pt"
+    save_torch_file(a, path, keep_same=True)
+    stamp = path.stat().st_mtime_ns
+    save_torch_file({**a}, path, keep_same=True)
+    assert path.stat().st_mtime_ns == stamp
+    save_torch_file({**a, "x": torch.zeros(3)}, path, keep_same=True)
+    assert torch.equal(torch.load(path, weights_only=True)["x"], torch.zeros(3))
+    path.write_bytes(b"damaged")
+    save_torch_file(a, path, keep_same=True)  # a damaged file is written anew
+    assert same_payload(torch.load(path, weights_only=True), a)
 
 
 # --- what load refuses -----------------------------------------------------------------------
