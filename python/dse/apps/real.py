@@ -289,11 +289,13 @@ def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
         last = _train(config, method, run)
         cache.add_run(run)
         t1 = time.perf_counter()
-        summary = evaluate_run(run, eval_config, cache)
+        # A resume reads back the evaluations whose inputs are unchanged (inputs.sha256).
+        summary = evaluate_run(run, eval_config, cache, reuse=True)
         t2 = time.perf_counter()
         results[method] = {
             "train_s": round(t1 - t0, 2),
             "evaluate_s": round(t2 - t1, 2),
+            "evaluation_reused": bool(summary.get("reused")),
             "test_ed": summary["ed"]["mean"],
             "test_optimal_distance": summary["optimal_distance"]["mean"],
             "kept_epoch": last.pop("kept_epoch", None),
@@ -302,6 +304,7 @@ def _train_and_evaluate(config: RealConfig) -> dict[str, Any]:
         _log(
             f"{method}: test ED {summary['ed']['mean']:.3f} m, optimal-policy distance "
             f"{summary['optimal_distance']['mean']:.3f} m"
+            + (" (evaluation reused: its inputs are unchanged)" if summary.get("reused") else "")
         )
     return results
 

@@ -15,15 +15,19 @@ Outputs in ``RUN_DIR/evaluation/``: ``summary.json`` and ``cycles.npz`` (per tar
 position, segment_id, situation, drive_id, time_s, theta_raw (n, 15), ed, nll, optimal,
 optimal_distance, demo_distance, standing; per baseline ``<name>_ed`` and
 ``<name>_optimal_distance``; with ``expert``: expert_optimal, evd, match), and
-``direct_search.json`` where the direct-search theta was fitted here.
+``direct_search.json`` where the direct-search theta was fitted here; ``inputs.sha256``, the
+digest of what the evaluation was computed from (the run folder's files, the evaluated buffer's
+manifest and index, the direct-search theta, the options, the installed package's code): with
+``reuse`` (``dse real``'s resume) an evaluation whose inputs match is read back, not computed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +49,7 @@ from dse.eval.baselines import (
 )
 from dse.irl.base import score_cycles
 from dse.irl.data import CycleData, load_cycles, no_demonstration_error
-from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult
+from dse.irl.direct_search import DirectSearchConfig, DirectSearchResult, buffer_fingerprint
 from dse.irl.maths import NUM_FEATURES, optimal_index
 from dse.irl.pidirl import PIDIRL
 from dse.irl.registry import DIRECT_SEARCH
@@ -53,11 +57,12 @@ from dse.irl.stream import open_stream
 from dse.irl.train import load_model
 from dse.sim.expert import hidden_theta, theta_for, theta_star_from_manifest
 from dse.util.config import write_config
-from dse.util.io import read_json
+from dse.util.io import read_json, tree_digest
 from dse.util.workers import Executor
 
 __all__ = [
     "EVAL_DIR",
+    "INPUTS_FILE",
     "EvaluateConfig",
     "ed_reduction",
     "evaluate_baseline",
@@ -70,6 +75,8 @@ __all__ = [
 ]
 
 EVAL_DIR = "evaluation"
+#: The digest of an evaluation's inputs, written last (beside summary.json and cycles.npz).
+INPUTS_FILE = "inputs.sha256"
 
 
 @dataclass(frozen=True)
@@ -421,16 +428,66 @@ def _with_baselines(
         summary["curve"].update(_curve_relative(summary["curve"], train_ref, test_ref))
 
 
+def _inputs_digest(
+    run: Path,
+    config: EvaluateConfig,
+    buffer: Buffer,
+    trained_on: Buffer | None,
+    ds: tuple[DirectSearchResult | None, dict[str, Any]],
+) -> str:
+    """What an evaluation's summary and per-cycle arrays are computed from: the direct-search
+    theta by value, not where it was found (fitted now, or read from a cache or a run)."""
+    result = ds[0]
+    key = {
+        "run": tree_digest(run, skip=(EVAL_DIR,)),
+        "buffer": [str(buffer.root.resolve()), buffer_fingerprint(buffer)],
+        "trained_on": None if trained_on is None else str(trained_on.root.resolve()),
+        "direct_search": None if result is None else result.to_json(),
+        "config": {k: v for k, v in asdict(config).items() if k != "progress"},
+        "code": _package_digest(),
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
+
+
+_PACKAGE_DIGEST: list[str] = []
+
+
+def _package_digest() -> str:
+    """The installed package's Python files and extension (once per process)."""
+    if not _PACKAGE_DIGEST:
+        root = Path(__file__).resolve().parents[1]
+        _PACKAGE_DIGEST.append(tree_digest(root, skip=("include", "lib"), suffixes=(".py", ".so")))
+    return _PACKAGE_DIGEST[0]
+
+
+def _stored_evaluation(out: Path, digest: str) -> dict[str, Any] | None:
+    """The evaluation in ``out`` when it was computed from the inputs ``digest``, else None."""
+    stamp = out / INPUTS_FILE
+    try:
+        if stamp.read_text().strip() != digest:
+            return None
+        summary = read_json(out / "summary.json")
+        with np.load(out / "cycles.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, KeyError):
+        return None
+    return {**summary, "arrays": arrays}
+
+
 def evaluate_run(
     run_dir: str | Path,
     config: EvaluateConfig | None = None,
     direct_search: DirectSearchCache | None = None,
+    *,
+    reuse: bool = False,
 ) -> dict[str, Any]:
     """Evaluates the model of a run folder on ``config.split``, with the baselines; writes and
     returns the summary (plus the per-cycle arrays under ``"arrays"`` in the return value).
 
     ``direct_search``: the direct-search thetas of this command invocation (one search per
-    training buffer; a new cache where None)."""
+    training buffer; a new cache where None). ``reuse``: read back the evaluation already in
+    ``RUN/evaluation`` when its ``inputs.sha256`` matches (the summary says ``"reused": true``
+    in the return value only)."""
     config = config or EvaluateConfig()
     torch.set_num_threads(config.threads)
     run = Path(run_dir)
@@ -442,6 +499,11 @@ def evaluate_run(
         else DirectSearchCache(config.direct_search_config())
     )
     ds = _direct_search(run, meta, trained_on, cache)
+    out = run / EVAL_DIR
+    digest = _inputs_digest(run, config, buffer, trained_on, ds)
+    stored = _stored_evaluation(out, digest) if reuse else None
+    if stored is not None:
+        return {**stored, "reused": True}
     ds_theta = None if ds[0] is None else np.asarray(ds[0].theta)
     theta0, theta0_src = theta0_source(buffer)
     cycles, refs, stream = _score_split(model, buffer, config, (theta0, ds_theta))
@@ -467,12 +529,13 @@ def evaluate_run(
             "config": meta.get("direct_search", meta.get("config", {})),
         }
     )
-    out = run / EVAL_DIR
     out.mkdir(exist_ok=True)
+    (out / INPUTS_FILE).unlink(missing_ok=True)  # written again once the outputs are
     savez: Any = np.savez_compressed  # its stub types **kwds as allow_pickle
     savez(out / "cycles.npz", **cycles)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_config(config, out, name="evaluate_config.json", command="evaluate", run=str(run))
+    (out / INPUTS_FILE).write_text(digest + "\n")
     return {**summary, "arrays": cycles}
 
 

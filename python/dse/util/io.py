@@ -11,7 +11,7 @@ import hashlib
 import json
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from itertools import accumulate
 from pathlib import Path
@@ -28,6 +28,7 @@ __all__ = [
     "parse_json_text",
     "read_json",
     "temporary_path",
+    "tree_digest",
 ]
 
 #: Deepest nesting of arrays and objects a JSON file may have (the C++ ``kMaxJsonDepth``):
@@ -156,3 +157,21 @@ def file_digest(path: Path) -> str:
     """The first 16 hex digits of the SHA-256 of the file ``path``'s bytes (a stamp of what a
     cached output was made from)."""
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def tree_digest(root: Path, skip: Sequence[str] = (), suffixes: Sequence[str] = ()) -> str:
+    """The first 16 hex digits of the SHA-256 of every file below ``root`` (by relative path and
+    bytes): a stamp of a folder an output was made from. ``skip``: names of folders and files
+    left out wherever they occur; ``suffixes``: only files ending so (all where empty).
+    ``__pycache__`` folders are always left out."""
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*")):
+        rel = path.relative_to(root)
+        if any(part in skip or part == "__pycache__" for part in rel.parts):
+            continue
+        if not path.is_file() or (suffixes and not path.name.endswith(tuple(suffixes))):
+            continue
+        data = path.read_bytes()
+        h.update(f"{rel.as_posix()}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()[:16]

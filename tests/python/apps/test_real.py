@@ -316,9 +316,11 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     lost = results[0]  # as after a run killed before this drive finished
     before = json.loads(lost.read_text())
     lost.unlink()
-    # A second run reuses every finished stage, the closed loop's drives and pictures too; the
-    # deleted picture is drawn again and the lost drive driven again, by Ray tasks where the ray
-    # extra is installed, to the same result.
+    evaluations = sorted((out / "runs").glob("*/evaluation/summary.json"))
+    evaluated = [p.stat().st_mtime_ns for p in evaluations]
+    # A second run reuses every finished stage, the evaluations, the closed loop's drives and
+    # pictures too; the deleted picture is drawn again and the lost drive driven again, by Ray
+    # tasks where the ray extra is installed, to the same result.
     rerun = [sys.executable, "-m", "dse", *args, "--config", str(config)]
     if importlib.util.find_spec("ray") is not None:
         rerun += ["--executor", "ray"]
@@ -326,6 +328,8 @@ def test_real_pipeline_end_to_end(recordings: dict[str, Any], tmp_path: Path) ->
     assert done.returncode == 0, done.stderr[-3000:]
     again = json.loads((out / "real_summary.json").read_text())
     assert again["buffer"]["cycles"] == 0
+    assert all(m["evaluation_reused"] for m in again["methods"].values()), again["methods"]
+    assert len(evaluations) == 6 and [p.stat().st_mtime_ns for p in evaluations] == evaluated
     assert json.loads(lost.read_text()) == before
     resolved = json.loads((out / "closed_loop" / "config.json").read_text())["config"]
     assert resolved["executor"] == ("ray" if "--executor" in rerun else "local")

@@ -4,6 +4,7 @@ demonstrations follow a hidden theta* far from theta0 (so a search has something
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import shutil
@@ -22,7 +23,7 @@ from dse.eval.baselines import (
     check_same_planner,
     standing_cycles,
 )
-from dse.eval.open_loop import EvaluateConfig, evaluate_baseline
+from dse.eval.open_loop import INPUTS_FILE, EvaluateConfig, evaluate_baseline, evaluate_run
 from dse.irl import load_cycles, load_model
 from dse.irl.direct_search import (
     DirectSearchConfig,
@@ -264,3 +265,42 @@ def test_bad_input_names_the_field(buffer: Path, tmp_path: Path, capsys) -> None
     assert "EvaluateConfig.direct_search_budget" in capsys.readouterr().err
     with pytest.raises(ValueError, match=r"DirectSearchConfig\.popsize"):
         DirectSearchConfig(popsize=1)
+
+
+def test_an_evaluation_is_reused_only_for_the_same_inputs(tmp_path: Path) -> None:
+    """``reuse`` (dse real's resume) reads an evaluation back while its inputs are unchanged:
+    the run's files, the buffer, the direct-search theta, the options; any change computes it."""
+    buffer = _write_buffer(tmp_path / "buffer", seed=3)
+    run = tmp_path / "piirl"
+    args = ["train", str(buffer), "--method", "piirl", "--out", str(run), "--epochs", "1"]
+    assert main([*args, "--no-progress", "--threads", "1"]) == 0
+    config = EvaluateConfig(direct_search_budget=49, progress=False)
+    summary_file = run / "evaluation" / "summary.json"
+
+    def evaluate(c: EvaluateConfig = config, reuse: bool = True) -> tuple[bool, int]:
+        got = evaluate_run(run, c, reuse=reuse)
+        assert got["arrays"]["ed"].shape == (got["cycles"],)
+        return bool(got.get("reused")), summary_file.stat().st_mtime_ns
+
+    first = evaluate()
+    assert not first[0]
+    again = evaluate()
+    assert again == (True, first[1])
+    assert evaluate(reuse=False)[0] is False  # without reuse: computed again
+    stamp = run / "evaluation" / INPUTS_FILE
+    assert evaluate()[0] is True
+    assert evaluate(dataclasses.replace(config, match_threshold_m=0.7))[0] is False
+    assert evaluate(dataclasses.replace(config, match_threshold_m=0.7))[0] is True
+    # The run changed (trained on): computed again.
+    assert main([*args, "--no-progress", "--threads", "1", "--epochs", "2", "--resume"]) == 0
+    assert evaluate()[0] is False
+    # A damaged stamp or summary: computed again, never read back.
+    stamp.write_text("not a digest")
+    assert evaluate()[0] is False
+    summary_file.write_text("{")
+    assert evaluate()[0] is False
+    # The buffer rebuilt from other drives at the same path: computed again.
+    shutil.rmtree(buffer)
+    _write_buffer(buffer, seed=4)
+    assert evaluate()[0] is False
+    assert evaluate()[0] is True
