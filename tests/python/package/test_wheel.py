@@ -182,3 +182,30 @@ def test_the_wheel_test_takes_only_a_finished_build_of_its_tree(tmp_path: Path) 
     assert failed is not None and failed.returncode == 1 and "CMake Error" in failed.log
     (root / "a.txt").write_text("changed")  # another tree: that build is not its wheel
     assert wheel_build.wait_for_prebuilt(root, out) is None
+
+
+def test_a_failed_background_build_is_redone_and_a_finished_one_kept(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    root, out = _git_tree(tmp_path / "tree"), tmp_path / "out"
+    calls: list[Path] = []
+
+    def fake_build(tree: Path, work: Path) -> object:
+        calls.append(work)
+        (work / "dist").mkdir()
+        wheel = work / "dist" / "driving_style_encoder-0-py3-none-any.whl"
+        wheel.write_bytes(b"")
+        return wheel_build.Built(0, wheel, 1.0, "built")
+
+    monkeypatch.setattr(wheel_build, "build", fake_build)
+    here = out / wheel_build.source_digest(root)
+    here.mkdir(parents=True)
+    failed = {"returncode": 1, "wheel": None, "seconds": 1.0, "log": "the index did not answer"}
+    (here / wheel_build.STATUS).write_text(json.dumps(failed))
+    (out / "another-tree").mkdir()
+    assert wheel_build.prebuild(root, out) == here and calls == [here]  # redone
+    assert not (out / "another-tree").exists()
+    built = wheel_build.wait_for_prebuilt(root, out)
+    assert built is not None and built.returncode == 0 and built.wheel is not None
+    assert built.wheel.is_file() and not (here / wheel_build.PID).exists()
+    assert wheel_build.prebuild(root, out) == here and calls == [here]  # kept

@@ -116,9 +116,17 @@ def _alive(pid_file: Path) -> bool:
     return True
 
 
+def _succeeded(here: Path) -> bool:
+    try:
+        return json.loads((here / STATUS).read_text())["returncode"] == 0
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
 def prebuild(root: Path, out: Path) -> Path | None:
-    """Build the wheel of root's tree into out/<digest>/ unless one is built or being built;
-    removes the finished builds of other trees. Returns the folder, None without a digest."""
+    """Build the wheel of root's tree into out/<digest>/ unless one was built or is being built
+    (a failed build is redone); removes the finished builds of other trees. Returns the folder,
+    None without a digest."""
     digest = source_digest(root)
     if digest is None:
         return None
@@ -127,8 +135,8 @@ def prebuild(root: Path, out: Path) -> Path | None:
         if old.is_dir() and old.name != digest and not _alive(old / PID):
             shutil.rmtree(old, ignore_errors=True)
     here = out / digest
-    if (here / STATUS).is_file() or _alive(here / PID):
-        return here
+    if _alive(here / PID) or _succeeded(here):
+        return here  # a failed build (a package index that did not answer) is tried again
     shutil.rmtree(here, ignore_errors=True)
     here.mkdir()
     (here / PID).write_text(str(os.getpid()))
