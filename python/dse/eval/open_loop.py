@@ -23,6 +23,7 @@ manifest and index, the direct-search theta, the options, the installed package'
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -449,15 +450,11 @@ def _inputs_digest(
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
 
 
-_PACKAGE_DIGEST: list[str] = []
-
-
+@functools.cache
 def _package_digest() -> str:
     """The installed package's Python files and extension (once per process)."""
-    if not _PACKAGE_DIGEST:
-        root = Path(__file__).resolve().parents[1]
-        _PACKAGE_DIGEST.append(tree_digest(root, skip=("include", "lib"), suffixes=(".py", ".so")))
-    return _PACKAGE_DIGEST[0]
+    root = Path(__file__).resolve().parents[1]
+    return tree_digest(root, skip=("include", "lib"), suffixes=(".py", ".so"))
 
 
 def _stored_evaluation(out: Path, digest: str) -> dict[str, Any] | None:

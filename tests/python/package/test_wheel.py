@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -42,11 +41,13 @@ wheel_build = _load_wheel_build()
 
 
 def _run(cmd: list[str | Path], cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
-    env["CMAKE_BUILD_PARALLEL_LEVEL"] = str(os.cpu_count() or 2)
     return subprocess.run(
-        [str(c) for c in cmd], capture_output=True, text=True, env=env, cwd=cwd, check=False
+        [str(c) for c in cmd],
+        capture_output=True,
+        text=True,
+        env=wheel_build.clean_env(),
+        cwd=cwd,
+        check=False,
     )
 
 

@@ -40,7 +40,9 @@ class Built:
     log: str
 
 
-def _clean_env() -> dict[str, str]:
+def clean_env() -> dict[str, str]:
+    """This environment for a build or a fresh venv's commands: no PYTHONPATH, VIRTUAL_ENV or
+    make's flags; pip quiet about its version; CMake on every core."""
     env = {
         k: v
         for k, v in os.environ.items()
@@ -98,7 +100,7 @@ def build(root: Path, work: Path) -> Built:
         "-w", str(work / "dist"), "-C", f"build-dir={work / 'build'}",
         "-C", "cmake.build-type=Debug", "-C", "cmake.define.CMAKE_CXX_FLAGS_DEBUG=-O0",
     ]  # fmt: skip
-    run = subprocess.run(cmd, capture_output=True, text=True, env=_clean_env(), check=False)
+    run = subprocess.run(cmd, capture_output=True, text=True, env=clean_env(), check=False)
     seconds = time.perf_counter() - start
     log = f"$ {' '.join(cmd)}\n{run.stdout}\n{run.stderr}"
     wheels = sorted((work / "dist").glob(DIST_GLOB))
